@@ -1,0 +1,153 @@
+//! The in-memory episode: what a robot saw and did, where it came from, how it ended.
+
+use serde::{Deserialize, Serialize};
+
+/// An RGB image, row-major, 3 bytes per pixel, top row first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    pub fn new(width: u32, height: u32, rgb: Vec<u8>) -> Self {
+        debug_assert_eq!(rgb.len(), (width * height * 3) as usize);
+        Self { width, height, rgb }
+    }
+
+    pub fn black(width: u32, height: u32) -> Self {
+        Self::new(width, height, vec![0; (width * height * 3) as usize])
+    }
+
+    /// Places `images` left to right into one image (all must share a height).
+    pub fn side_by_side(images: &[&Image]) -> Image {
+        let height = images.first().map_or(0, |image| image.height);
+        let width: u32 = images.iter().map(|image| image.width).sum();
+        let mut rgb = Vec::with_capacity((width * height * 3) as usize);
+        for row in 0..height as usize {
+            for image in images {
+                let stride = image.width as usize * 3;
+                rgb.extend_from_slice(&image.rgb[row * stride..(row + 1) * stride]);
+            }
+        }
+        Image::new(width, height, rgb)
+    }
+}
+
+/// One control step: the observation and the action taken from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// One image per camera, in the order of [`Episode::cameras`].
+    pub images: Vec<Image>,
+    /// Joint positions (rad) then gripper opening (m).
+    pub state: Vec<f32>,
+    /// Absolute joint-position targets (rad) then gripper opening target (m).
+    pub action: Vec<f32>,
+    pub timestamp_secs: f32,
+}
+
+/// Who produced an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Origin {
+    /// A seed demonstration (scripted expert standing in for a human).
+    Seed,
+    /// A scripted-expert episode that is not a seed (e.g. a reference dataset).
+    Expert,
+    /// A rollout of the collector policy.
+    Collector,
+    /// A rollout of a baseline data generator.
+    Baseline,
+}
+
+impl Origin {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Origin::Seed => "seed",
+            Origin::Expert => "expert",
+            Origin::Collector => "collector",
+            Origin::Baseline => "baseline",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<Self> {
+        [Origin::Seed, Origin::Expert, Origin::Collector, Origin::Baseline]
+            .into_iter()
+            .find(|origin| origin.as_str() == text)
+    }
+}
+
+/// Where an episode came from; stored with it in the dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    pub origin: Origin,
+    /// The self-evolution iteration that produced it (seeds: none).
+    pub iteration: Option<u32>,
+    /// The seed its start state was drawn from.
+    pub rollout_seed: u64,
+    /// The object's start position on the table (m, world frame).
+    pub start_xy_m: [f64; 2],
+    /// The verifier's score (0-10), when it was verified.
+    pub verdict_score: Option<f32>,
+    /// Whether the verifier admitted it, when it was verified.
+    pub verdict_admitted: Option<bool>,
+}
+
+/// How an episode ended, measured by the simulator (privileged information), recorded so that
+/// verification and metrics can run offline on a dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Outcome {
+    /// The task's success predicate at the episode's end.
+    pub success: bool,
+    /// The object's final position (m, world frame).
+    pub final_object_pos_m: [f64; 3],
+    /// The target's position (m, world frame).
+    pub target_pos_m: [f64; 3],
+    /// Whether the object fell from the gripper while carried (lifted, then dropped away from
+    /// the target).
+    pub dropped: bool,
+    /// Number of control steps where the arm touched the table.
+    pub table_contact_steps: u32,
+    /// The first control step at which the success predicate held (and kept holding to the end),
+    /// if any.
+    pub success_step: Option<u32>,
+}
+
+/// One demonstration or rollout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// The task's name (e.g. `cylinder-to-box`).
+    pub task: String,
+    /// The natural-language instruction.
+    pub instruction: String,
+    /// Control rate (frames per second).
+    pub fps: u32,
+    /// Camera names, in the order of [`Frame::images`].
+    pub cameras: Vec<String>,
+    pub frames: Vec<Frame>,
+    pub provenance: Provenance,
+    pub outcome: Option<Outcome>,
+}
+
+impl Episode {
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// The action trajectory as rows of f64.
+    pub fn actions(&self) -> Vec<Vec<f64>> {
+        self.frames
+            .iter()
+            .map(|frame| frame.action.iter().map(|&v| f64::from(v)).collect())
+            .collect()
+    }
+
+    pub fn success(&self) -> Option<bool> {
+        self.outcome.as_ref().map(|outcome| outcome.success)
+    }
+}

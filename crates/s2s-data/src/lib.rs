@@ -1,0 +1,12 @@
+//! seed2scale's data layer: the in-memory [`Episode`], LeRobotDataset v3.0 on disk, video
+//! encoding, statistics and the paper's trajectory-quality metrics.
+//!
+//! Owns everything about how demonstrations are stored. Must not know about MuJoCo or burn: it
+//! sees frames, states, actions and the outcome the simulator recorded.
+
+pub mod episode;
+mod error;
+pub mod video;
+
+pub use episode::{Episode, Frame, Image, Origin, Outcome, Provenance};
+pub use error::DataError;

@@ -1,0 +1,375 @@
+//! One simulated environment: a task's scene, its state, its cameras and its outcome.
+
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+use s2s_data::{Image, Outcome};
+
+use crate::task::Task;
+use crate::SimError;
+
+/// Arm joints (the Panda's seven).
+pub const ARM_JOINTS: usize = 7;
+/// State and action: 7 joint angles (rad) and the gripper opening (m).
+pub const STATE_DIM: usize = ARM_JOINTS + 1;
+pub const ACTION_DIM: usize = ARM_JOINTS + 1;
+/// Fingertip separation with the gripper fully open.
+pub const GRIPPER_MAX_OPENING_M: f64 = 0.08;
+/// Camera names, in the order of every observation's images.
+pub const CAMERAS: [&str; 2] = ["front", "wrist"];
+/// A start pose with the hand above the table, pointing down (refined by IK at load time).
+const HOME_GUESS_QPOS: [f64; ARM_JOINTS] = [0.0, -0.2, 0.0, -2.3, 0.0, 2.1, 0.785];
+/// Where the home pose puts the tool centre point (m, world frame).
+pub const HOME_TCP_M: [f64; 3] = [0.45, 0.0, 0.32];
+
+/// A task's model with the ids everything else needs, shared by all environments.
+pub struct SimModel {
+    pub task: Task,
+    pub model: Arc<MjModel>,
+    pub arm_qpos_adr: [usize; ARM_JOINTS],
+    pub arm_dof_adr: [usize; ARM_JOINTS],
+    pub arm_range: [[f64; 2]; ARM_JOINTS],
+    pub finger_qpos_adr: [usize; 2],
+    pub arm_actuators: [usize; ARM_JOINTS],
+    pub finger_actuators: [usize; 2],
+    pub object_qpos_adr: usize,
+    pub object_dof_adr: usize,
+    pub target_site: usize,
+    pub tcp_site: usize,
+    pub upright_body: Option<usize>,
+    pub table_geom: usize,
+    /// Geoms of the robot's bodies (for table-contact counting).
+    pub robot_body_root: usize,
+    pub camera_ids: [usize; 2],
+    pub substeps: u32,
+    pub home_qpos: [f64; ARM_JOINTS],
+}
+
+impl SimModel {
+    pub fn load(task: Task) -> Result<Arc<SimModel>, SimError> {
+        let model = task.load_model()?;
+        let scene = task.spec.scene.display().to_string();
+        let missing = |kind: &str, name: &str| SimError::BadScene {
+            path: scene.clone().into(),
+            message: format!("the scene has no {kind} named '{name}'"),
+        };
+        let id = |kind: MjtObjBase, label: &str, name: &str| {
+            model.name_to_id(kind, name).ok_or_else(|| missing(label, name))
+        };
+        let joint = |name: &str| id(MjtObjBase::mjOBJ_JOINT, "joint", name);
+        let mut arm_qpos_adr = [0; ARM_JOINTS];
+        let mut arm_dof_adr = [0; ARM_JOINTS];
+        let mut arm_range = [[0.0; 2]; ARM_JOINTS];
+        let mut arm_actuators = [0; ARM_JOINTS];
+        for i in 0..ARM_JOINTS {
+            let j = joint(&format!("joint{}", i + 1))?;
+            arm_qpos_adr[i] = model.jnt_qposadr()[j] as usize;
+            arm_dof_adr[i] = model.jnt_dofadr()[j] as usize;
+            arm_range[i] = model.jnt_range()[j];
+            arm_actuators[i] = id(MjtObjBase::mjOBJ_ACTUATOR, "actuator", &format!("act{}", i + 1))?;
+        }
+        let finger_l = joint("finger_left")?;
+        let finger_r = joint("finger_right")?;
+        let object_joint = joint("object")?;
+        let control_hz = f64::from(task.spec.control_hz);
+        let timestep = model.ffi().opt.timestep;
+        let substeps = (1.0 / (control_hz * timestep)).round().max(1.0) as u32;
+        let upright_body = match &task.spec.success.upright_body {
+            Some(name) => Some(id(MjtObjBase::mjOBJ_BODY, "body", name)?),
+            None => None,
+        };
+        let sim = SimModel {
+            arm_qpos_adr,
+            arm_dof_adr,
+            arm_range,
+            finger_qpos_adr: [model.jnt_qposadr()[finger_l] as usize, model.jnt_qposadr()[finger_r] as usize],
+            arm_actuators,
+            finger_actuators: [
+                id(MjtObjBase::mjOBJ_ACTUATOR, "actuator", "act_finger_left")?,
+                id(MjtObjBase::mjOBJ_ACTUATOR, "actuator", "act_finger_right")?,
+            ],
+            object_qpos_adr: model.jnt_qposadr()[object_joint] as usize,
+            object_dof_adr: model.jnt_dofadr()[object_joint] as usize,
+            target_site: id(MjtObjBase::mjOBJ_SITE, "site", "target")?,
+            tcp_site: id(MjtObjBase::mjOBJ_SITE, "site", "tcp")?,
+            upright_body,
+            table_geom: id(MjtObjBase::mjOBJ_GEOM, "geom", "table")?,
+            robot_body_root: id(MjtObjBase::mjOBJ_BODY, "body", "link0")?,
+            camera_ids: [
+                id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[0])?,
+                id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[1])?,
+            ],
+            substeps,
+            home_qpos: HOME_GUESS_QPOS,
+            task,
+            model: Arc::new(model),
+        };
+        let home_qpos = crate::ik::Ik::new(&sim).solve(&sim.home_qpos, HOME_TCP_M, 200);
+        Ok(Arc::new(SimModel { home_qpos, ..sim }))
+    }
+
+    pub fn control_hz(&self) -> u32 {
+        self.task.spec.control_hz
+    }
+
+    fn is_robot_geom(&self, geom: usize) -> bool {
+        let body = self.model.geom_bodyid()[geom] as usize;
+        self.model.body_rootid()[body] as usize == self.robot_body_root
+    }
+}
+
+/// What the policy and the expert see at one control step. `privileged` is the simulator's
+/// ground truth, used by the scripted expert and recorded into outcomes, never by policies.
+#[derive(Debug, Clone)]
+pub struct Observation {
+    pub step: u32,
+    pub images: Vec<Image>,
+    pub state: Vec<f32>,
+    pub privileged: Privileged,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Privileged {
+    pub object_pos_m: [f64; 3],
+    pub target_pos_m: [f64; 3],
+    pub tcp_pos_m: [f64; 3],
+    pub arm_qpos: [f64; ARM_JOINTS],
+}
+
+/// Tracks, step by step, what the outcome needs (speeds, drops, contacts).
+#[derive(Debug, Clone, Default)]
+struct OutcomeTracker {
+    lifted: bool,
+    dropped: bool,
+    table_contact_steps: u32,
+    /// Consecutive control steps (ending now) where the object was slow.
+    slow_steps: u32,
+    /// First step of the current streak where the success predicate held.
+    success_since: Option<u32>,
+}
+
+/// One environment: its own MjData on the shared model.
+pub struct Env {
+    sim: Arc<SimModel>,
+    data: MjData<Arc<MjModel>>,
+    step: u32,
+    tracker: OutcomeTracker,
+}
+
+impl Env {
+    pub fn new(sim: Arc<SimModel>) -> Env {
+        let data = MjData::new(sim.model.clone());
+        let mut env = Env { sim, data, step: 0, tracker: OutcomeTracker::default() };
+        env.reset([0.5, 0.0]);
+        env
+    }
+
+    pub fn sim(&self) -> &Arc<SimModel> {
+        &self.sim
+    }
+
+    /// Puts the robot at home with the gripper open and the object at `start_xy_m`, at rest.
+    pub fn reset(&mut self, start_xy_m: [f64; 2]) {
+        let sim = &*self.sim;
+        self.data.reset();
+        let rest_z = sim.task.spec.start_area.rest_z_m;
+        {
+            let qpos = self.data.qpos_mut();
+            for i in 0..ARM_JOINTS {
+                qpos[sim.arm_qpos_adr[i]] = sim.home_qpos[i];
+            }
+            for adr in sim.finger_qpos_adr {
+                qpos[adr] = GRIPPER_MAX_OPENING_M / 2.0;
+            }
+            let o = sim.object_qpos_adr;
+            qpos[o..o + 7].copy_from_slice(&[start_xy_m[0], start_xy_m[1], rest_z, 1.0, 0.0, 0.0, 0.0]);
+        }
+        let mut home_action = [0.0f32; ACTION_DIM];
+        for i in 0..ARM_JOINTS {
+            home_action[i] = sim.home_qpos[i] as f32;
+        }
+        home_action[ARM_JOINTS] = GRIPPER_MAX_OPENING_M as f32;
+        self.apply_action(&home_action);
+        self.data.forward();
+        self.step = 0;
+        self.tracker = OutcomeTracker::default();
+    }
+
+    fn apply_action(&mut self, action: &[f32]) {
+        let sim = &*self.sim;
+        let ctrl = self.data.ctrl_mut();
+        for i in 0..ARM_JOINTS {
+            let [low, high] = sim.arm_range[i];
+            ctrl[sim.arm_actuators[i]] = f64::from(action[i]).clamp(low, high);
+        }
+        let half_opening = (f64::from(action[ARM_JOINTS]) / 2.0).clamp(0.0, GRIPPER_MAX_OPENING_M / 2.0);
+        for actuator in sim.finger_actuators {
+            ctrl[actuator] = half_opening;
+        }
+    }
+
+    /// Applies `action` (absolute joint targets + gripper opening) for one control period.
+    pub fn step(&mut self, action: &[f32]) {
+        assert_eq!(action.len(), ACTION_DIM, "an action has {ACTION_DIM} values");
+        self.apply_action(action);
+        for _ in 0..self.sim.substeps {
+            self.data.step();
+        }
+        self.step += 1;
+        self.track();
+    }
+
+    fn track(&mut self) {
+        let sim = &*self.sim;
+        let spec = &sim.task.spec;
+        let object = self.object_pos();
+        let target = self.target_pos();
+        let rest_z = spec.start_area.rest_z_m;
+        let xy_dist = ((object[0] - target[0]).powi(2) + (object[1] - target[1]).powi(2)).sqrt();
+        if object[2] > rest_z + 0.05 {
+            self.tracker.lifted = true;
+        }
+        if self.tracker.lifted && object[2] < rest_z + 0.01 && xy_dist > spec.success.xy_radius_m {
+            self.tracker.dropped = true;
+        }
+        let touching_table = self.data.contact().iter().any(|contact| {
+            let (g1, g2) = (contact.geom1 as usize, contact.geom2 as usize);
+            (g1 == sim.table_geom && sim.is_robot_geom(g2)) || (g2 == sim.table_geom && sim.is_robot_geom(g1))
+        });
+        if touching_table {
+            self.tracker.table_contact_steps += 1;
+        }
+        let qvel = self.data.qvel();
+        let d = sim.object_dof_adr;
+        let linear = norm3(&qvel[d..d + 3]);
+        let angular = norm3(&qvel[d + 3..d + 6]);
+        let slow = linear < spec.success.max_linear_speed_m_per_s && angular < spec.success.max_angular_speed_rad_per_s;
+        self.tracker.slow_steps = if slow { self.tracker.slow_steps + 1 } else { 0 };
+        if self.success_now() {
+            self.tracker.success_since.get_or_insert(self.step);
+        } else {
+            self.tracker.success_since = None;
+        }
+    }
+
+    /// The success predicate on the current state.
+    pub fn success_now(&self) -> bool {
+        let spec = &self.sim.task.spec.success;
+        let object = self.object_pos();
+        let target = self.target_pos();
+        let xy_dist = ((object[0] - target[0]).powi(2) + (object[1] - target[1]).powi(2)).sqrt();
+        let dz = object[2] - target[2];
+        let placed = xy_dist < spec.xy_radius_m && dz > spec.dz_min_m && dz < spec.dz_max_m;
+        let stable_steps = (spec.stable_secs * f64::from(self.sim.control_hz())).ceil() as u32;
+        let stable = spec.stable_secs <= 0.0 || self.tracker.slow_steps >= stable_steps;
+        let upright = self.sim.upright_body.is_none_or(|body| {
+            // The body's z axis in world coordinates is the last column of xmat.
+            let xmat = self.data.xmat()[body];
+            xmat[8] > 20f64.to_radians().cos()
+        });
+        placed && stable && upright
+    }
+
+    pub fn step_index(&self) -> u32 {
+        self.step
+    }
+
+    pub fn object_pos(&self) -> [f64; 3] {
+        let q = &self.data.qpos()[self.sim.object_qpos_adr..];
+        [q[0], q[1], q[2]]
+    }
+
+    pub fn target_pos(&self) -> [f64; 3] {
+        self.data.site_xpos()[self.sim.target_site]
+    }
+
+    pub fn state(&self) -> Vec<f32> {
+        let qpos = self.data.qpos();
+        let mut state: Vec<f32> = self.sim.arm_qpos_adr.iter().map(|&adr| qpos[adr] as f32).collect();
+        let opening: f64 = self.sim.finger_qpos_adr.iter().map(|&adr| qpos[adr]).sum();
+        state.push(opening as f32);
+        state
+    }
+
+    pub fn privileged(&self) -> Privileged {
+        let qpos = self.data.qpos();
+        let mut arm_qpos = [0.0; ARM_JOINTS];
+        for i in 0..ARM_JOINTS {
+            arm_qpos[i] = qpos[self.sim.arm_qpos_adr[i]];
+        }
+        Privileged {
+            object_pos_m: self.object_pos(),
+            target_pos_m: self.target_pos(),
+            tcp_pos_m: self.data.site_xpos()[self.sim.tcp_site],
+            arm_qpos,
+        }
+    }
+
+    /// The current observation, rendering through `cameras` when given (else no images).
+    pub fn observe(&mut self, cameras: Option<&mut Cameras>) -> Result<Observation, SimError> {
+        let images = match cameras {
+            Some(cameras) => cameras.render(&mut self.data)?,
+            None => Vec::new(),
+        };
+        Ok(Observation { step: self.step, images, state: self.state(), privileged: self.privileged() })
+    }
+
+    /// How the episode stands now (final when called after the last step).
+    pub fn outcome(&self) -> Outcome {
+        Outcome {
+            success: self.success_now(),
+            final_object_pos_m: self.object_pos(),
+            target_pos_m: self.target_pos(),
+            dropped: self.tracker.dropped,
+            table_contact_steps: self.tracker.table_contact_steps,
+            success_step: if self.success_now() { self.tracker.success_since } else { None },
+        }
+    }
+}
+
+fn norm3(v: &[f64]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// An offscreen renderer drawing the task's cameras. Not `Send`: create one per thread.
+pub struct Cameras {
+    renderer: MjRenderer,
+    cameras: Vec<MjvCamera>,
+    width: u32,
+    height: u32,
+}
+
+impl Cameras {
+    /// Renders `CAMERAS` at `width` x `height` (at most 640x480, the scenes' offscreen buffer).
+    pub fn new(sim: &SimModel, width: u32, height: u32) -> Result<Cameras, SimError> {
+        if width == 0 || height == 0 || width > 640 || height > 480 {
+            return Err(SimError::BadImageSize { width, height });
+        }
+        let renderer = MjRenderer::builder()
+            .width(width)
+            .height(height)
+            .rgb(true)
+            .depth(false)
+            .build(&sim.model)
+            .map_err(|error| SimError::Renderer(format!("{error:?}")))?;
+        let cameras = sim.camera_ids.iter().map(|&id| MjvCamera::new_fixed(id)).collect();
+        Ok(Cameras { renderer, cameras, width, height })
+    }
+
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    fn render(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<Image>, SimError> {
+        let mut images = Vec::with_capacity(self.cameras.len());
+        for camera in &self.cameras {
+            self.renderer.set_camera(camera.clone());
+            self.renderer.sync_data(data).map_err(|error| SimError::Renderer(format!("{error:?}")))?;
+            self.renderer.render().map_err(|error| SimError::Renderer(format!("{error:?}")))?;
+            let rgb = self.renderer.rgb_flat().ok_or_else(|| SimError::Renderer("no RGB buffer".into()))?;
+            images.push(Image::new(self.width, self.height, rgb.to_vec()));
+        }
+        Ok(images)
+    }
+}

@@ -1,0 +1,21 @@
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the simulation layer, with what a user needs to fix it.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("unknown task '{name}': not a built-in task ({known}) nor a path to a task.toml")]
+    UnknownTask { name: String, known: String },
+    #[error("malformed task spec {path}: {message}")]
+    BadTaskSpec { path: PathBuf, message: String },
+    #[error("cannot load MuJoCo scene {path}: {message}")]
+    BadScene { path: PathBuf, message: String },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("image size {width}x{height} is not supported (1..=640 x 1..=480)")]
+    BadImageSize { width: u32, height: u32 },
+    #[error(
+        "headless rendering failed ({0}); EGL with Mesa is needed: run scripts/setup.sh \
+         (installs libegl1 libegl-mesa0 libgl1-mesa-dri)"
+    )]
+    Renderer(String),
+}

@@ -1,0 +1,21 @@
+//! seed2scale's simulation layer: MuJoCo tabletop tasks, the 7-DoF arm, task specs, success
+//! predicates, evaluation grids, scripted experts, cameras and the parallel environment pool.
+//!
+//! Owns everything physical. Must not know about learning or datasets on disk: it produces
+//! in-memory [`s2s_data::Episode`]s and consumes actions.
+
+pub mod env;
+mod error;
+pub mod expert;
+pub mod ik;
+pub mod pool;
+pub mod rng;
+pub mod rollout;
+pub mod task;
+
+pub use env::{ACTION_DIM, CAMERAS, Cameras, Env, Observation, STATE_DIM, SimModel};
+pub use error::SimError;
+pub use pool::{EnvPool, PoolConfig};
+pub use rng::Rng;
+pub use rollout::{BatchController, EpisodeRequest, ExpertController, run_episodes};
+pub use task::{BUILTIN_TASKS, Task, TaskSpec};

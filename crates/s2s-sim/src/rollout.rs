@@ -1,0 +1,143 @@
+//! Running whole episodes across an [`EnvPool`]: every live environment is observed, the
+//! controller acts for all of them at once (one batched policy forward), and they step together.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use s2s_data::{Episode, Frame, Provenance};
+
+use crate::SimError;
+use crate::env::{CAMERAS, Observation, SimModel};
+use crate::expert::Expert;
+use crate::pool::EnvPool;
+
+/// One episode to run: where the object starts and the seed of everything random in it.
+#[derive(Debug, Clone)]
+pub struct EpisodeRequest {
+    pub start_xy_m: [f64; 2],
+    pub seed: u64,
+    pub provenance: Provenance,
+}
+
+/// Decides actions for a batch of environments.
+pub trait BatchController {
+    /// A new episode starts in `env` with this first observation.
+    fn begin(&mut self, env: usize, first: &Observation, seed: u64);
+    /// One action per listed environment, or `None` where the controller is done.
+    fn act(&mut self, batch: &[(usize, &Observation)]) -> Vec<Option<Vec<f32>>>;
+}
+
+/// The scripted expert, one per environment.
+pub struct ExpertController {
+    sim: Arc<SimModel>,
+    experts: BTreeMap<usize, Expert>,
+}
+
+impl ExpertController {
+    pub fn new(sim: Arc<SimModel>) -> Self {
+        ExpertController { sim, experts: BTreeMap::new() }
+    }
+}
+
+impl BatchController for ExpertController {
+    fn begin(&mut self, env: usize, first: &Observation, seed: u64) {
+        self.experts.insert(env, Expert::new(self.sim.clone(), first, seed));
+    }
+
+    fn act(&mut self, batch: &[(usize, &Observation)]) -> Vec<Option<Vec<f32>>> {
+        batch
+            .iter()
+            .map(|(env, observation)| self.experts.get_mut(env).and_then(|expert| expert.act(observation)))
+            .collect()
+    }
+}
+
+struct Live {
+    request: EpisodeRequest,
+    observation: Observation,
+    frames: Vec<Frame>,
+}
+
+/// Runs `requests` to completion over the pool (an episode ends when the controller stops or
+/// after `max_steps`), calling `on_done` as each finishes; episodes come back in request order.
+pub fn run_episodes(
+    pool: &mut EnvPool,
+    controller: &mut dyn BatchController,
+    requests: Vec<EpisodeRequest>,
+    max_steps: u32,
+    mut on_done: impl FnMut(&Episode),
+) -> Result<Vec<Episode>, SimError> {
+    let sim = pool.sim().clone();
+    let spec = &sim.task.spec;
+    let fps = spec.control_hz;
+    let total = requests.len();
+    let mut queue: VecDeque<(usize, EpisodeRequest)> = requests.into_iter().enumerate().collect();
+    let mut live: BTreeMap<usize, (usize, Live)> = BTreeMap::new();
+    let mut done: Vec<Option<Episode>> = (0..total).map(|_| None).collect();
+    let mut free: Vec<usize> = (0..pool.len()).rev().collect();
+    loop {
+        // Start queued episodes on free environments.
+        let mut starts = Vec::new();
+        let mut started = Vec::new();
+        while let (Some(env), false) = (free.last().copied(), queue.is_empty()) {
+            free.pop();
+            let (index, request) = queue.pop_front().expect("queue is not empty");
+            starts.push((env, request.start_xy_m));
+            started.push((env, index, request));
+        }
+        if !starts.is_empty() {
+            let mut firsts: BTreeMap<usize, Observation> = pool.reset(starts)?.into_iter().collect();
+            for (env, index, request) in started {
+                let observation = firsts.remove(&env).expect("the pool answers for every reset env");
+                controller.begin(env, &observation, request.seed);
+                live.insert(env, (index, Live { request, observation, frames: Vec::new() }));
+            }
+        }
+        if live.is_empty() {
+            break;
+        }
+        let batch: Vec<(usize, &Observation)> = live.iter().map(|(env, (_, l))| (*env, &l.observation)).collect();
+        let actions = controller.act(&batch);
+        let mut to_step = Vec::new();
+        let mut finished = Vec::new();
+        for ((env, observation), action) in batch.iter().zip(actions) {
+            match action {
+                Some(action) if observation.step < max_steps => to_step.push((*env, action)),
+                _ => finished.push(*env),
+            }
+        }
+        for (env, action) in &to_step {
+            let (_, l) = live.get_mut(env).expect("live env");
+            let observation = &mut l.observation;
+            l.frames.push(Frame {
+                images: std::mem::take(&mut observation.images),
+                state: observation.state.clone(),
+                action: action.clone(),
+                timestamp_secs: observation.step as f32 / fps as f32,
+            });
+        }
+        if !to_step.is_empty() {
+            for (env, observation) in pool.step(to_step)? {
+                live.get_mut(&env).expect("live env").1.observation = observation;
+            }
+        }
+        if !finished.is_empty() {
+            for (env, outcome) in pool.outcomes(finished)? {
+                let (index, l) = live.remove(&env).expect("live env");
+                let episode = Episode {
+                    task: spec.name.clone(),
+                    instruction: spec.instruction.clone(),
+                    fps,
+                    cameras: CAMERAS.iter().map(|name| name.to_string()).collect(),
+                    frames: l.frames,
+                    provenance: l.request.provenance,
+                    outcome: Some(outcome),
+                };
+                on_done(&episode);
+                done[index] = Some(episode);
+                free.push(env);
+            }
+        }
+    }
+    Ok(done.into_iter().map(|episode| episode.expect("every request ran")).collect())
+}

@@ -1,0 +1,86 @@
+use anyhow::Context;
+use s2s_data::{Origin, Provenance};
+use s2s_sim::{EnvPool, EpisodeRequest, ExpertController, PoolConfig, Rng, SimModel, Task, run_episodes};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A built-in task name or a path to a task.toml.
+    #[arg(long)]
+    task: String,
+    /// Print one JSON object (task, episodes, successes, success_rate, per_episode).
+    #[arg(long)]
+    json: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Environments run at once (default: one per thread).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Seed of the expert's tremor and timing.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let task = Task::load(&args.task)?;
+    let sim = SimModel::load(task)?;
+    let grid = sim.task.evaluation_grid();
+    let threads = args.threads.unwrap_or_else(super::default_threads);
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: args.envs.unwrap_or(threads), threads, image_size: None })?;
+    let requests: Vec<EpisodeRequest> = grid
+        .iter()
+        .enumerate()
+        .map(|(index, start)| EpisodeRequest {
+            start_xy_m: *start,
+            seed: Rng::derive(&[args.seed, index as u64]),
+            provenance: Provenance {
+                origin: Origin::Expert,
+                iteration: None,
+                rollout_seed: index as u64,
+                start_xy_m: *start,
+                verdict_score: None,
+                verdict_admitted: None,
+            },
+        })
+        .collect();
+    let seeds: Vec<u64> = requests.iter().map(|request| request.seed).collect();
+    let bar = super::progress_bar(requests.len() as u64, "expert", args.quiet || args.json);
+    let mut controller = ExpertController::new(sim.clone());
+    let episodes = run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| bar.inc(1))
+        .context("running the expert")?;
+    bar.finish_and_clear();
+    let successes = episodes.iter().filter(|episode| episode.success() == Some(true)).count();
+    let rate = successes as f64 / episodes.len() as f64;
+    if args.json {
+        let per_episode: Vec<_> = episodes
+            .iter()
+            .zip(&seeds)
+            .map(|(episode, seed)| {
+                let outcome = episode.outcome.as_ref().expect("simulated episodes have outcomes");
+                serde_json::json!({
+                    "start_xy_m": episode.provenance.start_xy_m,
+                    "seed": seed,
+                    "success": outcome.success,
+                    "steps": episode.len(),
+                    "final_object_pos_m": outcome.final_object_pos_m,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": sim.task.name(),
+                "episodes": episodes.len(),
+                "successes": successes,
+                "success_rate": rate,
+                "per_episode": per_episode,
+            })
+        );
+    } else {
+        println!("{}: expert succeeded on {successes}/{} grid points ({:.1}%)", sim.task.name(), episodes.len(), rate * 100.0);
+    }
+    Ok(())
+}

@@ -1,0 +1,57 @@
+//! `s2s`: the seed2scale command line. It parses arguments, resolves settings and calls the
+//! library crates; the work happens there.
+
+mod commands;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// seed2scale: from 4 seed demonstrations to a large, verified robot dataset.
+#[derive(Parser)]
+#[command(name = "s2s", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the built-in tasks.
+    Tasks(commands::tasks::Args),
+    /// Run the scripted expert over a task's evaluation grid and print its success rate.
+    Expert(commands::expert::Args),
+    /// Record the 4 corner seed demonstrations of a task as a LeRobotDataset v3.0.
+    Seeds(commands::seeds::Args),
+    /// Simulator utilities.
+    #[command(subcommand)]
+    Sim(commands::sim::Command),
+}
+
+/// Exit codes: 1 for a failure while running, 2 for bad input (clap uses 2 as well).
+pub const EXIT_FAILURE: u8 = 1;
+pub const EXIT_BAD_INPUT: u8 = 2;
+
+fn main() -> ExitCode {
+    // Mesa's software rasteriser spawns a thread per core by default; our environment threads
+    // already use the cores, so each renderer gets one (users may override).
+    if std::env::var_os("LP_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("LP_NUM_THREADS", "1") };
+    }
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Tasks(args) => commands::tasks::run(args),
+        Command::Expert(args) => commands::expert::run(args),
+        Command::Seeds(args) => commands::seeds::run(args),
+        Command::Sim(command) => commands::sim::run(command),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            let bad_input = commands::is_bad_input(&error);
+            eprintln!("error: {error:#}");
+            ExitCode::from(if bad_input { EXIT_BAD_INPUT } else { EXIT_FAILURE })
+        }
+    }
+}

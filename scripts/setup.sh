@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# One-time (idempotent) set-up of everything seed2scale needs on a fresh Debian machine:
+#   - system packages: EGL + Mesa (headless rendering on CPU), ffmpeg (video encode/probe);
+#   - libmujoco.so.3.17.0 from the pinned PyPI wheel, checked against its sha256, cached in
+#     ${S2S_CACHE_DIR:-~/.cache/seed2scale} (outside target/, so clean builds never refetch) and
+#     linked into .mujoco/lib where .cargo/config.toml points MUJOCO_DYNAMIC_LINK_DIR.
+# A user who already has MuJoCo 3.17.0 may set MUJOCO_DYNAMIC_LINK_DIR instead; then no fetch.
+set -euo pipefail
+
+repo_root=$(cd "$(dirname "$0")/.." && pwd)
+cache_dir=${S2S_CACHE_DIR:-$HOME/.cache/seed2scale}
+mujoco_version=3.17.0
+wheel_sha256=d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874
+
+log() { printf 'setup: %s\n' "$*" >&2; }
+
+install_system_packages() {
+    local missing=()
+    for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri ffmpeg; do
+        dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+    done
+    if [ ${#missing[@]} -eq 0 ]; then return; fi
+    log "installing system packages: ${missing[*]}"
+    local sudo=""
+    if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
+    $sudo apt-get update -q >/dev/null
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+fetch_mujoco() {
+    local lib_dir="$cache_dir/mujoco-$mujoco_version/lib"
+    if [ ! -f "$lib_dir/libmujoco.so.$mujoco_version" ]; then
+        local tmp
+        tmp=$(mktemp -d)
+        log "fetching mujoco==$mujoco_version wheel from PyPI"
+        python3 -m pip download -q --no-deps --only-binary :all: --python-version 3.11 \
+            --platform manylinux_2_28_x86_64 "mujoco==$mujoco_version" -d "$tmp"
+        local wheel
+        wheel=$(ls "$tmp"/mujoco-*.whl)
+        echo "$wheel_sha256  $wheel" | sha256sum -c --quiet - || {
+            log "sha256 mismatch for $wheel; refusing to use it"; exit 1; }
+        mkdir -p "$tmp/x" "$lib_dir"
+        python3 -c 'import sys, zipfile; z = zipfile.ZipFile(sys.argv[1]); [z.extract(n, sys.argv[2]) for n in z.namelist() if n.startswith("mujoco/libmujoco.so") or n.startswith("mujoco/include/")]' "$wheel" "$tmp/x"
+        cp "$tmp/x/mujoco/libmujoco.so.$mujoco_version" "$lib_dir/"
+        rm -rf "$cache_dir/mujoco-$mujoco_version/include"
+        cp -r "$tmp/x/mujoco/include" "$cache_dir/mujoco-$mujoco_version/include"
+        rm -rf "$tmp"
+    fi
+    ln -sf "libmujoco.so.$mujoco_version" "$lib_dir/libmujoco.so"
+    mkdir -p "$repo_root/.mujoco"
+    ln -sfn "$lib_dir" "$repo_root/.mujoco/lib"
+}
+
+install_system_packages
+if [ -n "${MUJOCO_DYNAMIC_LINK_DIR:-}" ]; then
+    log "using MUJOCO_DYNAMIC_LINK_DIR=$MUJOCO_DYNAMIC_LINK_DIR"
+else
+    fetch_mujoco
+fi
+log "ok"
