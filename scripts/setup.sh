@@ -5,6 +5,12 @@
 #     ${S2S_CACHE_DIR:-~/.cache/seed2scale} (outside target/, so clean builds never refetch) and
 #     linked into .mujoco/lib where .cargo/config.toml points MUJOCO_DYNAMIC_LINK_DIR.
 # A user who already has MuJoCo 3.17.0 may set MUJOCO_DYNAMIC_LINK_DIR instead; then no fetch.
+#
+# Options:
+#   --test     also a Python venv with pyarrow, used by the test suite to check datasets
+#              independently of our own reader (${S2S_CACHE_DIR}/test-venv);
+#   --lerobot  also a Python 3.12 venv with lerobot[dataset]==0.6.1 for the opt-in test that
+#              loads our datasets with lerobot itself (${S2S_CACHE_DIR}/lerobot-venv).
 set -euo pipefail
 
 repo_root=$(cd "$(dirname "$0")/.." && pwd)
@@ -51,7 +57,45 @@ fetch_mujoco() {
     ln -sfn "$lib_dir" "$repo_root/.mujoco/lib"
 }
 
+make_venv() {
+    local dir=$1 python=$2
+    shift 2
+    if [ ! -x "$dir/bin/python" ]; then
+        log "creating $dir"
+        "$python" -m venv "$dir"
+    fi
+    if ! "$dir/bin/python" -c "import sys; sys.exit(0)" 2>/dev/null; then
+        rm -rf "$dir"; "$python" -m venv "$dir"
+    fi
+    "$dir/bin/python" -m pip install -q --disable-pip-version-check "$@"
+}
+
+find_python312() {
+    for candidate in python3.12 "$HOME/.pyenv/versions/"3.12*/bin/python3.12 /usr/bin/python3.12; do
+        if command -v "$candidate" >/dev/null 2>&1; then command -v "$candidate"; return; fi
+        if [ -x "$candidate" ]; then echo "$candidate"; return; fi
+    done
+    return 1
+}
+
+want_test=0
+want_lerobot=0
+for arg in "$@"; do
+    case "$arg" in
+        --test) want_test=1 ;;
+        --lerobot) want_lerobot=1 ;;
+        *) log "unknown option $arg"; exit 2 ;;
+    esac
+done
+
 install_system_packages
+if [ "$want_test" = 1 ]; then
+    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15"
+fi
+if [ "$want_lerobot" = 1 ]; then
+    python312=$(find_python312) || { log "lerobot 0.6.1 needs Python >= 3.12 and none was found"; exit 1; }
+    make_venv "$cache_dir/lerobot-venv" "$python312" "lerobot[dataset]==0.6.1"
+fi
 if [ -n "${MUJOCO_DYNAMIC_LINK_DIR:-}" ]; then
     log "using MUJOCO_DYNAMIC_LINK_DIR=$MUJOCO_DYNAMIC_LINK_DIR"
 else

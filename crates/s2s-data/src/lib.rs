@@ -4,9 +4,17 @@
 //! Owns everything about how demonstrations are stored. Must not know about MuJoCo or burn: it
 //! sees frames, states, actions and the outcome the simulator recorded.
 
+pub mod check;
 pub mod episode;
 mod error;
+pub mod lerobot;
+pub mod merge;
+pub mod metrics;
+pub mod stats;
+mod table;
 pub mod video;
 
 pub use episode::{Episode, Frame, Image, Origin, Outcome, Provenance};
 pub use error::DataError;
+pub use lerobot::{DatasetFeatures, EpisodeMeta, LeRobotDataset};
+pub use metrics::TrajectoryMetrics;

@@ -92,3 +92,22 @@ pub fn probe_frames(path: &Path) -> Result<(u64, f64), DataError> {
     let frames = fields[1].parse::<u64>().map_err(|_| bad())?;
     Ok((frames, duration))
 }
+
+/// Decodes `frames` RGB frames of `width` x `height` starting at `from_secs`.
+pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, height: u32) -> Result<Vec<Image>, DataError> {
+    let output = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-ss", &format!("{from_secs:.6}"), "-i"])
+        .arg(path)
+        .args(["-frames:v", &frames.to_string(), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+        .output()
+        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
+    if !output.status.success() {
+        return Err(DataError::Video { path: path.to_path_buf(), message: String::from_utf8_lossy(&output.stderr).trim().to_string() });
+    }
+    let frame_bytes = (width * height * 3) as usize;
+    let decoded = output.stdout.len() / frame_bytes;
+    if decoded as u64 != frames {
+        return Err(DataError::Video { path: path.to_path_buf(), message: format!("expected {frames} frames from {from_secs:.3} s, decoded {decoded}") });
+    }
+    Ok(output.stdout.chunks_exact(frame_bytes).map(|rgb| Image::new(width, height, rgb.to_vec())).collect())
+}

@@ -20,6 +20,8 @@ pub const GRIPPER_MAX_OPENING_M: f64 = 0.08;
 pub const CAMERAS: [&str; 2] = ["front", "wrist"];
 /// A start pose with the hand above the table, pointing down (refined by IK at load time).
 const HOME_GUESS_QPOS: [f64; ARM_JOINTS] = [0.0, -0.2, 0.0, -2.3, 0.0, 2.1, 0.785];
+/// The robot's name in datasets.
+pub const ROBOT_TYPE: &str = "s2s_panda_primitive";
 /// Where the home pose puts the tool centre point (m, world frame).
 pub const HOME_TCP_M: [f64; 3] = [0.45, 0.0, 0.32];
 
@@ -107,6 +109,21 @@ impl SimModel {
         };
         let home_qpos = crate::ik::Ik::new(&sim).solve(&sim.home_qpos, HOME_TCP_M, 200);
         Ok(Arc::new(SimModel { home_qpos, ..sim }))
+    }
+
+    /// The LeRobot features of episodes recorded in this task at `width` x `height`.
+    pub fn dataset_features(&self, width: u32, height: u32) -> s2s_data::DatasetFeatures {
+        let mut names: Vec<String> = (1..=ARM_JOINTS).map(|i| format!("joint{i}")).collect();
+        names.push("gripper_opening_m".into());
+        s2s_data::DatasetFeatures {
+            fps: self.control_hz(),
+            robot_type: ROBOT_TYPE.into(),
+            cameras: CAMERAS.iter().map(|c| c.to_string()).collect(),
+            image_height: height,
+            image_width: width,
+            state_names: names.clone(),
+            action_names: names,
+        }
     }
 
     pub fn control_hz(&self) -> u32 {

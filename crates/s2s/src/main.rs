@@ -23,6 +23,11 @@ enum Command {
     Expert(commands::expert::Args),
     /// Record the 4 corner seed demonstrations of a task as a LeRobotDataset v3.0.
     Seeds(commands::seeds::Args),
+    /// Dataset utilities: check, info, merge.
+    #[command(subcommand)]
+    Data(commands::data::Command),
+    /// The paper's trajectory-quality metrics of a dataset's action trajectories.
+    Metrics(commands::metrics::Args),
     /// Simulator utilities.
     #[command(subcommand)]
     Sim(commands::sim::Command),
@@ -45,6 +50,8 @@ fn main() -> ExitCode {
         Command::Expert(args) => commands::expert::run(args),
         Command::Seeds(args) => commands::seeds::run(args),
         Command::Sim(command) => commands::sim::run(command),
+        Command::Data(command) => commands::data::run(command),
+        Command::Metrics(args) => commands::metrics::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
+pub mod data;
 pub mod expert;
+pub mod metrics;
 pub mod seeds;
 pub mod sim;
 pub mod tasks;
@@ -43,4 +45,16 @@ pub fn progress_bar(total: u64, message: &str, quiet: bool) -> indicatif::Progre
     );
     bar.set_message(message.to_string());
     bar
+}
+
+/// For crash tests: with `S2S_DEBUG_PAUSE_APPEND=<stage>` (`files` or `meta`), an append stops at
+/// that stage, says so on stderr and waits, so a test can kill the process exactly there.
+pub fn debug_append_hook() -> impl FnMut(&str) {
+    let pause_at = std::env::var("S2S_DEBUG_PAUSE_APPEND").ok();
+    move |stage: &str| {
+        if pause_at.as_deref() == Some(stage) {
+            eprintln!("paused in append at stage {stage}");
+            std::thread::sleep(std::time::Duration::from_secs(600));
+        }
+    }
 }

@@ -1,0 +1,131 @@
+//! `merge A B --out C`: the union of datasets with the same features, episodes and tasks
+//! re-indexed, videos copied as they are (no re-encoding), statistics combined.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use crate::lerobot::{DatasetFeatures, LeRobotDataset, data_batch, episodes_batch, placement_stats, rename_synced};
+use crate::{DataError, table};
+
+/// Writes the union of `sources` to `out` (which must not exist). Built in a temporary sibling
+/// directory and renamed into place, so an interrupted merge leaves no partial `out`.
+pub fn merge(sources: &[&Path], out: &Path) -> Result<LeRobotDataset, DataError> {
+    if out.exists() {
+        return Err(DataError::Invalid(format!("{} already exists; refusing to overwrite it", out.display())));
+    }
+    let datasets: Vec<LeRobotDataset> = sources.iter().map(|path| LeRobotDataset::open(path)).collect::<Result<_, _>>()?;
+    let first = datasets.first().ok_or_else(|| DataError::Invalid("nothing to merge".into()))?;
+    for (dataset, path) in datasets.iter().zip(sources).skip(1) {
+        if dataset.features != first.features {
+            return Err(DataError::Mismatch(format!(
+                "{} has features {:?}; {} has {:?}",
+                path.display(),
+                dataset.features,
+                sources[0].display(),
+                first.features
+            )));
+        }
+    }
+    let tmp = out.with_file_name(format!(
+        ".{}.merging-{}",
+        out.file_name().and_then(|n| n.to_str()).unwrap_or("dataset"),
+        std::process::id()
+    ));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(DataError::io(&tmp))?;
+    }
+    let mut merged = LeRobotDataset::create(&tmp, first.features.clone())?;
+    for source in &datasets {
+        append_dataset(&mut merged, source)?;
+    }
+    merged.write_tasks(&tmp.join("meta/tasks.parquet"))?;
+    crate::lerobot::write_atomic(&tmp.join("meta/stats.json"), &serde_json::to_vec_pretty(&merged.dataset_stats_json()).expect("stats serialise"))?;
+    merged.update_totals();
+    crate::lerobot::write_atomic(&tmp.join("meta/info.json"), &serde_json::to_vec_pretty(&merged.info).expect("info serialises"))?;
+    rename_synced(&tmp, out)?;
+    LeRobotDataset::open(out)
+}
+
+/// Copies every episode of `source` into `merged`'s files (the metadata totals are set after).
+fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Result<(), DataError> {
+    let (mut data_counter, mut video_counters, meta_counter) = merged.next_counters();
+    let episode_offset = merged.episodes.len() as u64;
+    let frame_offset = merged.episodes.last().map_or(0, |e| e.dataset_to_index);
+    let task_map: Vec<i64> = source
+        .tasks
+        .iter()
+        .map(|task| match merged.tasks.iter().position(|t| t == task) {
+            Some(i) => i as i64,
+            None => {
+                merged.tasks.push(task.clone());
+                (merged.tasks.len() - 1) as i64
+            }
+        })
+        .collect();
+    let camera_keys: Vec<String> = source.features.cameras.iter().map(|c| DatasetFeatures::camera_key(c)).collect();
+    let mut video_map: Vec<BTreeMap<(u64, u64), (u64, u64)>> = vec![BTreeMap::new(); camera_keys.len()];
+    let mut data_map: BTreeMap<(u64, u64), (u64, u64)> = BTreeMap::new();
+    let (meta_chunk, meta_file) = merged.chunk_file(meta_counter);
+    let mut metas = Vec::new();
+    for episode in &source.episodes {
+        let data_key = (episode.data_chunk_index, episode.data_file_index);
+        if !data_map.contains_key(&data_key) {
+            data_map.insert(data_key, merged.chunk_file(data_counter));
+            data_counter += 1;
+        }
+        for (camera, location) in episode.videos.iter().enumerate() {
+            let key = (location.chunk_index, location.file_index);
+            if !video_map[camera].contains_key(&key) {
+                let (chunk, file) = merged.chunk_file(video_counters[camera]);
+                video_counters[camera] += 1;
+                let from = source.video_path(&camera_keys[camera], key.0, key.1);
+                let to = merged.video_path(&camera_keys[camera], chunk, file);
+                crate::lerobot::create_parent(&to)?;
+                std::fs::copy(&from, &to).map_err(DataError::io(&from))?;
+                video_map[camera].insert(key, (chunk, file));
+            }
+        }
+    }
+    // Rewrite each data file with the new indices.
+    for (&(chunk, file), &(new_chunk, new_file)) in &data_map {
+        let frames = source.read_data_file(chunk, file)?;
+        let mut batches = Vec::new();
+        for (episode_index, rows) in frames {
+            let meta = source.episode(episode_index)?;
+            let new_episode = episode_offset + episode_index;
+            let new_from = frame_offset + meta.dataset_from_index;
+            let task = rows.task_index.first().copied().unwrap_or(0);
+            let new_task = task_map.get(task as usize).copied().ok_or_else(|| DataError::Corrupt {
+                path: source.root.join("meta/tasks.parquet"),
+                message: format!("task_index {task} of episode {episode_index} is not a task"),
+            })?;
+            let states: Vec<&Vec<f32>> = rows.state.iter().collect();
+            let actions: Vec<&Vec<f32>> = rows.action.iter().collect();
+            batches.push(data_batch(&merged.features, &states, &actions, new_episode, new_from, new_task)?);
+            let mut new_meta = meta.clone();
+            new_meta.episode_index = new_episode;
+            new_meta.dataset_from_index = new_from;
+            new_meta.dataset_to_index = new_from + meta.length;
+            new_meta.data_chunk_index = new_chunk;
+            new_meta.data_file_index = new_file;
+            new_meta.meta_chunk_index = meta_chunk;
+            new_meta.meta_file_index = meta_file;
+            for (camera, location) in new_meta.videos.iter_mut().enumerate() {
+                let (c, f) = video_map[camera][&(location.chunk_index, location.file_index)];
+                location.chunk_index = c;
+                location.file_index = f;
+            }
+            new_meta.stats.extend(placement_stats(meta.length as usize, new_episode, new_from, new_task));
+            metas.push(new_meta);
+        }
+        let path = merged.data_path(new_chunk, new_file);
+        crate::lerobot::create_parent(&path)?;
+        table::write_parquet(&path, &batches)?;
+    }
+    metas.sort_by_key(|m| m.episode_index);
+    let meta_path = merged.meta_path(meta_chunk, meta_file);
+    crate::lerobot::create_parent(&meta_path)?;
+    table::write_parquet(&meta_path, &[episodes_batch(&metas, &merged.features)?])?;
+    merged.episodes.extend(metas);
+    Ok(())
+}

@@ -1,0 +1,198 @@
+//! The LeRobot writer and reader on synthetic episodes: round trip, crash recovery, merge, bad
+//! input.
+
+use std::path::Path;
+
+use s2s_data::check::check;
+use s2s_data::merge::merge;
+use s2s_data::{DatasetFeatures, Episode, Frame, Image, LeRobotDataset, Origin, Outcome, Provenance};
+
+fn features(size: u32) -> DatasetFeatures {
+    DatasetFeatures {
+        fps: 15,
+        robot_type: "test_arm".into(),
+        cameras: vec!["front".into(), "wrist".into()],
+        image_height: size,
+        image_width: size,
+        state_names: (0..8).map(|i| format!("s{i}")).collect(),
+        action_names: (0..8).map(|i| format!("a{i}")).collect(),
+    }
+}
+
+/// An episode whose images are smooth gradients (so lossy video keeps them close) and whose
+/// state/action encode the episode and frame.
+fn episode(seed: u32, frames: usize, size: u32, instruction: &str) -> Episode {
+    let image = |t: usize, camera: u32| {
+        let mut rgb = Vec::with_capacity((size * size * 3) as usize);
+        for y in 0..size {
+            for x in 0..size {
+                rgb.push(((x * 255) / size) as u8);
+                rgb.push(((y * 255) / size) as u8);
+                rgb.push(((t as u32 * 8 + seed * 40 + camera * 100) % 256) as u8);
+            }
+        }
+        Image::new(size, size, rgb)
+    };
+    Episode {
+        task: "synthetic".into(),
+        instruction: instruction.into(),
+        fps: 15,
+        cameras: vec!["front".into(), "wrist".into()],
+        frames: (0..frames)
+            .map(|t| Frame {
+                images: vec![image(t, 0), image(t, 1)],
+                state: (0..8).map(|j| seed as f32 + t as f32 * 0.01 + j as f32).collect(),
+                action: (0..8).map(|j| seed as f32 - t as f32 * 0.02 + j as f32).collect(),
+                timestamp_secs: t as f32 / 15.0,
+            })
+            .collect(),
+        provenance: Provenance {
+            origin: Origin::Collector,
+            iteration: Some(seed),
+            rollout_seed: u64::MAX - u64::from(seed),
+            start_xy_m: [0.5, -0.1],
+            verdict_score: Some(7.5),
+            verdict_admitted: Some(true),
+        },
+        outcome: Some(Outcome {
+            success: seed % 2 == 0,
+            final_object_pos_m: [0.5, 0.2, 0.05],
+            target_pos_m: [0.5, 0.2, 0.01],
+            dropped: false,
+            table_contact_steps: 3,
+            success_step: Some(20),
+        }),
+    }
+}
+
+fn assert_sound(root: &Path, episodes: u64) {
+    let report = check(root).expect("opens");
+    assert!(report.ok(), "{:?}", report.problems);
+    assert_eq!(report.episodes, episodes);
+}
+
+#[test]
+fn round_trip_keeps_frames_provenance_and_outcome() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let mut dataset = LeRobotDataset::create(&root, features(32)).unwrap();
+    let written = vec![episode(1, 20, 32, "pick"), episode(2, 31, 32, "place")];
+    assert_eq!(dataset.append(&written).unwrap(), vec![0, 1]);
+    assert_eq!(dataset.append(&[episode(3, 12, 32, "pick")]).unwrap(), vec![2]);
+    assert_sound(&root, 3);
+
+    let reopened = LeRobotDataset::open(&root).unwrap();
+    assert_eq!(reopened.tasks(), ["pick", "place"]);
+    assert_eq!(reopened.total_frames(), 63);
+    let back = reopened.read_episode(1, true).unwrap();
+    assert_eq!(back.len(), 31);
+    assert_eq!(back.provenance, written[1].provenance);
+    assert_eq!(back.outcome, written[1].outcome);
+    for (a, b) in back.frames.iter().zip(&written[1].frames) {
+        assert_eq!(a.state, b.state);
+        assert_eq!(a.action, b.action);
+        assert!((a.timestamp_secs - b.timestamp_secs).abs() < 1e-6);
+        for (decoded, original) in a.images.iter().zip(&b.images) {
+            let error: f64 = decoded.rgb.iter().zip(&original.rgb).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).sum::<f64>()
+                / original.rgb.len() as f64;
+            assert!(error < 6.0, "mean absolute pixel error {error}");
+        }
+    }
+    // Dataset stats aggregate every frame.
+    let stats = reopened.dataset_stats();
+    assert_eq!(stats["observation.state"].count, 63);
+    assert_eq!(stats["index"].max, vec![62.0]);
+}
+
+#[test]
+fn an_interrupted_append_is_rolled_back_on_open() {
+    for stage in ["files", "meta"] {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("ds");
+        let mut dataset = LeRobotDataset::create(&root, features(16)).unwrap();
+        dataset.append(&[episode(1, 10, 16, "pick")]).unwrap();
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let _ = dataset.append_with_hook(&[episode(2, 10, 16, "new task")], &mut |at| {
+                if at == stage {
+                    panic!("simulated crash at {at}");
+                }
+            });
+        }));
+        assert!(result.is_err());
+        // Reopening rolls back: one episode, one task, no orphan files.
+        let reopened = LeRobotDataset::open(&root).unwrap();
+        assert_eq!(reopened.episodes().len(), 1, "stage {stage}");
+        assert_eq!(reopened.tasks(), ["pick"]);
+        assert_sound(&root, 1);
+        assert_eq!(s2s_data::lerobot::list_files(&root.join("data"), "parquet").unwrap().len(), 1);
+        // And the next append works and lands where the rolled-back one would have.
+        let mut reopened = reopened;
+        reopened.append(&[episode(3, 10, 16, "pick")]).unwrap();
+        assert_sound(&root, 2);
+    }
+}
+
+#[test]
+fn merge_reindexes_episodes_and_tasks() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    LeRobotDataset::create(&a, features(16)).unwrap().append(&[episode(1, 10, 16, "pick"), episode(2, 11, 16, "place")]).unwrap();
+    LeRobotDataset::create(&b, features(16)).unwrap().append(&[episode(3, 12, 16, "stack"), episode(4, 13, 16, "pick")]).unwrap();
+    let merged = merge(&[&a, &b], &c).unwrap();
+    assert_eq!(merged.episodes().len(), 4);
+    assert_eq!(merged.tasks(), ["pick", "place", "stack"]);
+    assert_eq!(merged.total_frames(), 46);
+    assert_sound(&c, 4);
+    let last = merged.read_frames(3).unwrap();
+    assert_eq!(last.task_index, vec![0; 13]);
+    assert_eq!(last.state[0][0], 4.0);
+    assert_eq!(merged.episodes()[3].dataset_from_index, 33);
+
+    // Mismatched features and an existing output are refused, nothing written.
+    let d = dir.path().join("d");
+    LeRobotDataset::create(&d, features(32)).unwrap().append(&[episode(1, 10, 32, "pick")]).unwrap();
+    let error = merge(&[&a, &d], &dir.path().join("e")).unwrap_err().to_string();
+    assert!(error.contains("do not match"), "{error}");
+    assert!(!dir.path().join("e").exists());
+    assert!(merge(&[&a, &b], &c).unwrap_err().to_string().contains("already exists"));
+}
+
+#[test]
+fn bad_datasets_give_errors_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_a_dataset = LeRobotDataset::open(dir.path()).unwrap_err().to_string();
+    assert!(not_a_dataset.contains("not a LeRobot dataset"), "{not_a_dataset}");
+
+    let root = dir.path().join("ds");
+    LeRobotDataset::create(&root, features(16)).unwrap().append(&[episode(1, 10, 16, "pick")]).unwrap();
+    // Truncated data parquet: check reports the file.
+    let data = root.join("data/chunk-000/file-000.parquet");
+    let bytes = std::fs::read(&data).unwrap();
+    std::fs::write(&data, &bytes[..bytes.len() / 2]).unwrap();
+    let report = check(&root).unwrap();
+    assert!(!report.ok());
+    assert!(report.problems.iter().any(|p| p.contains("file-000.parquet")), "{:?}", report.problems);
+    std::fs::write(&data, &bytes).unwrap();
+    // Truncated video.
+    let video = root.join("videos/observation.images.front/chunk-000/file-000.mp4");
+    let video_bytes = std::fs::read(&video).unwrap();
+    std::fs::write(&video, &video_bytes[..video_bytes.len() / 3]).unwrap();
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("file-000.mp4")), "{:?}", report.problems);
+    std::fs::write(&video, &video_bytes).unwrap();
+    assert!(check(&root).unwrap().ok());
+    // Unknown codebase version.
+    let info_path = root.join("meta/info.json");
+    let info = std::fs::read_to_string(&info_path).unwrap();
+    std::fs::write(&info_path, info.replace("\"v3.0\"", "\"v2.1\"")).unwrap();
+    let error = LeRobotDataset::open(&root).unwrap_err().to_string();
+    assert!(error.contains("v2.1") && error.contains("info.json"), "{error}");
+    std::fs::write(&info_path, info).unwrap();
+    // Episodes with the wrong shape are refused before anything is written.
+    let mut dataset = LeRobotDataset::open(&root).unwrap();
+    let error = dataset.append(&[episode(2, 10, 32, "pick")]).unwrap_err().to_string();
+    assert!(error.contains("images"), "{error}");
+    assert_sound(&root, 1);
+    // Creating over an existing dataset is refused.
+    assert!(LeRobotDataset::create(&root, features(16)).unwrap_err().to_string().contains("refusing"));
+}

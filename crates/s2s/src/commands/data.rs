@@ -1,0 +1,111 @@
+use std::path::PathBuf;
+
+use s2s_data::{LeRobotDataset, check::check, merge::merge};
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Validate a dataset end to end (row counts, indices, timestamps, video frames, stats).
+    Check(CheckArgs),
+    /// Summarise a dataset.
+    Info(InfoArgs),
+    /// Write the union of datasets A and B (same features) to a new dataset.
+    Merge(MergeArgs),
+}
+
+#[derive(clap::Args)]
+pub struct CheckArgs {
+    dir: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct InfoArgs {
+    dir: PathBuf,
+    /// Print one JSON object (codebase_version, episodes, frames, fps, cameras, tasks, ...).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    a: PathBuf,
+    b: PathBuf,
+    /// The merged dataset's directory (must not exist).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Check(args) => {
+            let report = check(&args.dir)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                for problem in &report.problems {
+                    println!("problem: {problem}");
+                }
+                println!(
+                    "{}: {} episodes, {} frames, {} data files, {} video files: {}",
+                    args.dir.display(),
+                    report.episodes,
+                    report.frames,
+                    report.data_files,
+                    report.video_files,
+                    if report.ok() { "ok".to_string() } else { format!("{} problems", report.problems.len()) }
+                );
+            }
+            if !report.ok() {
+                anyhow::bail!("{} failed the check with {} problems", args.dir.display(), report.problems.len());
+            }
+            Ok(())
+        }
+        Command::Info(args) => {
+            let dataset = LeRobotDataset::open(&args.dir)?;
+            let features = dataset.features();
+            let successes = dataset.episodes().iter().filter(|e| e.outcome.as_ref().is_some_and(|o| o.success)).count();
+            let mut origins = std::collections::BTreeMap::<String, usize>::new();
+            for episode in dataset.episodes() {
+                let origin = episode.provenance.as_ref().map_or("unknown", |p| p.origin.as_str());
+                *origins.entry(origin.to_string()).or_default() += 1;
+            }
+            if args.json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "codebase_version": s2s_data::lerobot::CODEBASE_VERSION,
+                        "episodes": dataset.episodes().len(),
+                        "frames": dataset.total_frames(),
+                        "fps": dataset.fps(),
+                        "cameras": features.cameras,
+                        "image_size": [features.image_width, features.image_height],
+                        "state_dim": features.state_names.len(),
+                        "action_dim": features.action_names.len(),
+                        "robot_type": features.robot_type,
+                        "tasks": dataset.tasks(),
+                        "origins": origins,
+                        "successes": successes,
+                    })
+                );
+            } else {
+                println!("dataset     {}", args.dir.display());
+                println!("version     {}", s2s_data::lerobot::CODEBASE_VERSION);
+                println!("episodes    {} ({} successful; {:?})", dataset.episodes().len(), successes, origins);
+                println!("frames      {} at {} fps", dataset.total_frames(), dataset.fps());
+                println!("cameras     {} at {}x{}", features.cameras.join(", "), features.image_width, features.image_height);
+                println!("state/action {}/{} ({})", features.state_names.len(), features.action_names.len(), features.robot_type);
+                for (index, task) in dataset.tasks().iter().enumerate() {
+                    println!("task {index}      {task}");
+                }
+            }
+            Ok(())
+        }
+        Command::Merge(args) => {
+            let merged = merge(&[&args.a, &args.b], &args.out)?;
+            println!("{}: {} episodes, {} frames, {} tasks", args.out.display(), merged.episodes().len(), merged.total_frames(), merged.tasks().len());
+            Ok(())
+        }
+    }
+}
