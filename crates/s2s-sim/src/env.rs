@@ -358,10 +358,13 @@ pub struct Cameras {
 }
 
 impl Cameras {
-    /// Renders `CAMERAS` at `width` x `height` (at most 640x480, the scenes' offscreen buffer).
+    /// Renders `CAMERAS` at `width` x `height` (at most the scene's offscreen buffer, 640x480
+    /// in the built-in scenes).
     pub fn new(sim: &SimModel, width: u32, height: u32) -> Result<Cameras, SimError> {
-        if width == 0 || height == 0 || width > 640 || height > 480 {
-            return Err(SimError::BadImageSize { width, height });
+        let global = &sim.model.vis().global;
+        let (max_width, max_height) = (global.offwidth.max(0) as u32, global.offheight.max(0) as u32);
+        if width == 0 || height == 0 || width > max_width || height > max_height {
+            return Err(SimError::BadImageSize { width, height, max_width, max_height });
         }
         let renderer = MjRenderer::builder()
             .width(width)

@@ -19,8 +19,11 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Add the seeds to an existing dataset at --out (e.g. to build a multi-task seed set).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "force")]
     append: bool,
+    /// Replace a dataset already at --out (it is deleted first).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -28,6 +31,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sim = SimModel::load(task)?;
     let episodes = record_seeds(&sim, args.image_size, args.seed)?;
     let failed = episodes.iter().filter(|e| e.success() != Some(true)).count();
+    if args.force && args.out.join("meta/info.json").is_file() {
+        // Only ever delete something that is a dataset.
+        LeRobotDataset::open(&args.out).with_context(|| format!("--force: {} is not a dataset I can replace", args.out.display()))?;
+        std::fs::remove_dir_all(&args.out).with_context(|| format!("cannot remove {}", args.out.display()))?;
+    }
     let features = sim.dataset_features(args.image_size, args.image_size);
     let mut dataset = if args.append {
         LeRobotDataset::open_or_create(&args.out, features)

@@ -1,0 +1,161 @@
+//! `s2s-bench`: measures speed on this machine and prints JSON lines for BENCHMARKS.md.
+//! Run with `cargo run --release -p s2s-bench -- <benchmark>`.
+
+use std::time::Instant;
+
+use clap::{Parser, Subcommand};
+use s2s_data::{DatasetFeatures, Episode, Frame, Image, LeRobotDataset, Origin, Provenance};
+use s2s_sim::{ACTION_DIM, Cameras, Env, EnvPool, PoolConfig, SimModel, Task};
+
+#[derive(Parser)]
+struct Cli {
+    #[command(subcommand)]
+    bench: Bench,
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Environment control steps/s with both cameras rendered: one env on one core, and the
+    /// pool over all cores.
+    Env {
+        #[arg(long, default_value = "cylinder-to-box")]
+        task: String,
+        #[arg(long, default_value_t = 96)]
+        size: u32,
+        #[arg(long, default_value_t = 300)]
+        steps: u32,
+    },
+    /// Dataset frames/s written (with video encoding) and read back (with decoding).
+    Data {
+        #[arg(long, default_value_t = 96)]
+        size: u32,
+        #[arg(long, default_value_t = 8)]
+        episodes: usize,
+        #[arg(long, default_value_t = 150)]
+        frames: usize,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    if std::env::var_os("LP_NUM_THREADS").is_none() {
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("LP_NUM_THREADS", "1") };
+    }
+    match Cli::parse().bench {
+        Bench::Env { task, size, steps } => bench_env(&task, size, steps),
+        Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
+    }
+}
+
+/// A gentle joint-space sweep around home, so the arm moves and the renderer redraws.
+fn sweep_action(home: &[f64], step: u32) -> Vec<f32> {
+    let phase = f64::from(step) * 0.05;
+    let mut action: Vec<f32> = home.iter().enumerate().map(|(j, q)| (q + 0.2 * (phase + j as f64).sin()) as f32).collect();
+    action.push(0.04);
+    assert_eq!(action.len(), ACTION_DIM);
+    action
+}
+
+fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
+    let sim = SimModel::load(Task::load(task)?)?;
+    let home = sim.home_qpos;
+    // One env, one core, physics + both cameras.
+    let mut env = Env::new(sim.clone());
+    let mut cameras = Cameras::new(&sim, size, size)?;
+    env.reset([0.5, -0.1]);
+    let start = Instant::now();
+    for step in 0..steps {
+        env.step(&sweep_action(&home, step));
+        env.observe(Some(&mut cameras))?;
+    }
+    let single = f64::from(steps) / start.elapsed().as_secs_f64();
+    // Physics only.
+    env.reset([0.5, -0.1]);
+    let start = Instant::now();
+    for step in 0..steps {
+        env.step(&sweep_action(&home, step));
+    }
+    let physics_only = f64::from(steps) / start.elapsed().as_secs_f64();
+    // The pool on every core.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let envs = threads * 4;
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) })?;
+    pool.reset((0..envs).map(|e| (e, [0.5, -0.1])).collect())?;
+    let start = Instant::now();
+    for step in 0..steps / 4 {
+        pool.step((0..envs).map(|e| (e, sweep_action(&home, step))).collect())?;
+    }
+    let pooled = (envs as f64 * f64::from(steps / 4)) / start.elapsed().as_secs_f64();
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "env", "task": task, "image_size": size, "substeps_per_step": sim.substeps,
+            "single_env_steps_per_s": single, "single_env_physics_only_steps_per_s": physics_only,
+            "pool_envs": envs, "pool_threads": threads, "pool_steps_per_s": pooled,
+        })
+    );
+    Ok(())
+}
+
+fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
+    let image = |t: usize, c: usize| {
+        let rgb = (0..size * size)
+            .flat_map(|p| {
+                let (x, y) = (p % size, p / size);
+                [((x + t as u32) % 256) as u8, ((y * 2 + c as u32 * 50) % 256) as u8, ((x ^ y) % 256) as u8]
+            })
+            .collect();
+        Image::new(size, size, rgb)
+    };
+    Episode {
+        task: "bench".into(),
+        instruction: "benchmark".into(),
+        fps: 15,
+        cameras: vec!["front".into(), "wrist".into()],
+        frames: (0..frames)
+            .map(|t| Frame {
+                images: vec![image(t, 0), image(t, 1)],
+                state: vec![t as f32; 8],
+                action: vec![index as f32; 8],
+                timestamp_secs: t as f32 / 15.0,
+            })
+            .collect(),
+        provenance: Provenance { origin: Origin::Collector, iteration: Some(0), rollout_seed: index as u64, start_xy_m: [0.5, 0.0], verdict_score: None, verdict_admitted: None },
+        outcome: None,
+    }
+}
+
+fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let root = dir.path().join("ds");
+    let features = DatasetFeatures {
+        fps: 15,
+        robot_type: "bench".into(),
+        cameras: vec!["front".into(), "wrist".into()],
+        image_height: size,
+        image_width: size,
+        state_names: (0..8).map(|i| format!("s{i}")).collect(),
+        action_names: (0..8).map(|i| format!("a{i}")).collect(),
+    };
+    let batch: Vec<Episode> = (0..episodes).map(|i| synthetic_episode(i, frames, size)).collect();
+    let mut dataset = LeRobotDataset::create(&root, features)?;
+    let start = Instant::now();
+    dataset.append(&batch)?;
+    let write_secs = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let reopened = LeRobotDataset::open(&root)?;
+    let mut read_frames = 0;
+    for index in 0..episodes as u64 {
+        read_frames += reopened.read_episode(index, true)?.len();
+    }
+    let read_secs = start.elapsed().as_secs_f64();
+    let total = (episodes * frames) as f64;
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "data", "image_size": size, "cameras": 2, "episodes": episodes, "frames": total,
+            "write_frames_per_s": total / write_secs, "read_frames_per_s": read_frames as f64 / read_secs,
+        })
+    );
+    Ok(())
+}

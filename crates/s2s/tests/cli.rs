@@ -1,0 +1,257 @@
+//! Integration tests: the real `s2s` binary on the built-in tasks, real MuJoCo, real files.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
+
+fn s2s() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_s2s"))
+}
+
+fn run(args: &[&str]) -> Output {
+    s2s().args(args).output().expect("s2s runs")
+}
+
+fn stdout_json(output: &Output) -> serde_json::Value {
+    assert!(output.status.success(), "failed: {}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_slice(&output.stdout).expect("stdout is JSON")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).to_string()
+}
+
+/// One seed dataset of cylinder-to-box shared by the read-only tests.
+fn shared_seeds() -> &'static Path {
+    static SEEDS: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, path) = SEEDS.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("seeds");
+        let output = run(&["seeds", "--task", "cylinder-to-box", "--out", path.to_str().unwrap()]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        (dir, path)
+    });
+    path
+}
+
+/// The Python with pyarrow that `scripts/setup.sh --test` makes.
+fn test_python() -> PathBuf {
+    let cache = std::env::var_os("S2S_CACHE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(std::env::var_os("HOME").expect("HOME is set")).join(".cache/seed2scale"));
+    let python = cache.join("test-venv/bin/python");
+    assert!(python.exists(), "{} is missing: run scripts/setup.sh --test", python.display());
+    python
+}
+
+fn python_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python").join(name)
+}
+
+#[test]
+fn tasks_lists_the_three_builtin_tasks() {
+    let json = stdout_json(&run(&["tasks", "--json"]));
+    let names: Vec<&str> = json["tasks"].as_array().unwrap().iter().map(|t| t["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["cylinder-to-box", "chip-to-basket", "can-stacking"]);
+    for task in json["tasks"].as_array().unwrap() {
+        assert_eq!(task["grid_points"], 40);
+        assert_eq!(task["control_hz"], 15);
+    }
+}
+
+#[test]
+fn the_expert_solves_every_builtin_task() {
+    for task in ["cylinder-to-box", "chip-to-basket", "can-stacking"] {
+        let json = stdout_json(&run(&["expert", "--task", task, "--json"]));
+        assert_eq!(json["task"], task);
+        assert_eq!(json["episodes"], 40);
+        let rate = json["success_rate"].as_f64().unwrap();
+        assert!(rate >= 0.95, "{task}: expert success {rate}");
+    }
+}
+
+#[test]
+fn seeds_are_four_successful_corner_episodes_in_a_sound_dataset() {
+    let seeds = shared_seeds();
+    let check = run(&["data", "check", seeds.to_str().unwrap(), "--json"]);
+    let report = stdout_json(&check);
+    assert_eq!(report["problems"].as_array().unwrap().len(), 0, "{report}");
+    assert_eq!(report["episodes"], 4);
+
+    let info = stdout_json(&run(&["data", "info", seeds.to_str().unwrap(), "--json"]));
+    assert_eq!(info["codebase_version"], "v3.0");
+    assert_eq!(info["episodes"], 4);
+    assert_eq!(info["successes"], 4);
+    assert_eq!(info["fps"], 15);
+    assert_eq!(info["cameras"], serde_json::json!(["front", "wrist"]));
+    assert_eq!(info["origins"]["seed"], 4);
+    assert!(info["frames"].as_u64().unwrap() > 400);
+}
+
+#[test]
+fn seeds_pass_an_independent_pyarrow_and_ffprobe_check() {
+    let seeds = shared_seeds();
+    let output = Command::new(test_python()).arg(python_script("check_dataset.py")).arg(seeds).output().unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout)
+        .unwrap_or_else(|_| panic!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr)));
+    assert!(output.status.success(), "{report}");
+    assert_eq!(report["episodes"], 4);
+    assert_eq!(report["problems"], serde_json::json!([]));
+    assert_eq!(report["video_frames"].as_object().unwrap().len(), 2);
+    assert!(report["s2s_columns"].as_array().unwrap().iter().any(|c| c == "s2s/origin"));
+}
+
+#[test]
+fn metrics_of_the_seeds_are_smooth_like_human_demonstrations() {
+    let json = stdout_json(&run(&["metrics", shared_seeds().to_str().unwrap(), "--json"]));
+    assert_eq!(json["episodes"].as_array().unwrap().len(), 4);
+    let tv = json["total_variation"].as_f64().unwrap();
+    let jerk = json["mean_abs_jerk"].as_f64().unwrap();
+    let hf = json["hf_power_ratio"].as_f64().unwrap();
+    // Same order as the paper's expert demonstrations (1.32 / 0.0063 / 0.22%).
+    assert!((0.3..3.0).contains(&tv), "TV {tv}");
+    assert!(jerk > 0.0 && jerk < 0.02, "jerk {jerk}");
+    assert!(hf > 0.0 && hf < 0.02, "HF ratio {hf}");
+}
+
+/// Starts `seeds --append` paused at `stage` of the append, SIGKILLs it there, and checks the
+/// dataset still holds exactly the episodes from before.
+fn kill_append_at(dataset: &Path, stage: &str) {
+    let mut child = s2s()
+        .args(["seeds", "--task", "chip-to-basket", "--append", "--out", dataset.to_str().unwrap()])
+        .env("S2S_DEBUG_PAUSE_APPEND", stage)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let paused = lines.any(|line| line.is_ok_and(|l| l.contains(&format!("paused in append at stage {stage}"))));
+    assert!(paused, "the append never reached stage {stage}");
+    // SIGKILL: no destructors, no cleanup, like a crash or an OOM kill.
+    let status = Command::new("kill").args(["-9", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    child.wait().unwrap();
+}
+
+#[test]
+fn sigkill_in_the_middle_of_an_append_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("ds");
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--out", dataset.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let before = stdout_json(&run(&["data", "info", dataset.to_str().unwrap(), "--json"]));
+    for stage in ["files", "meta"] {
+        kill_append_at(&dataset, stage);
+        let report = stdout_json(&run(&["data", "check", dataset.to_str().unwrap(), "--json"]));
+        assert_eq!(report["problems"], serde_json::json!([]), "after a kill at {stage}");
+        let after = stdout_json(&run(&["data", "info", dataset.to_str().unwrap(), "--json"]));
+        assert_eq!(after["episodes"], before["episodes"], "after a kill at {stage}");
+        assert_eq!(after["frames"], before["frames"]);
+        assert_eq!(after["tasks"], before["tasks"]);
+    }
+    // The dataset still takes appends afterwards.
+    let output = run(&["seeds", "--task", "chip-to-basket", "--append", "--out", dataset.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = stdout_json(&run(&["data", "check", dataset.to_str().unwrap(), "--json"]));
+    assert_eq!(report["episodes"], 8);
+    assert_eq!(report["problems"], serde_json::json!([]));
+}
+
+#[test]
+fn merge_of_two_seed_sets_has_both_tasks() {
+    let dir = tempfile::tempdir().unwrap();
+    let chips = dir.path().join("chips");
+    let merged = dir.path().join("merged");
+    let output = run(&["seeds", "--task", "chip-to-basket", "--out", chips.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let output = run(&["data", "merge", shared_seeds().to_str().unwrap(), chips.to_str().unwrap(), "--out", merged.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let info = stdout_json(&run(&["data", "info", merged.to_str().unwrap(), "--json"]));
+    assert_eq!(info["episodes"], 8);
+    assert_eq!(info["tasks"].as_array().unwrap().len(), 2);
+    let report = stdout_json(&run(&["data", "check", merged.to_str().unwrap(), "--json"]));
+    assert_eq!(report["problems"], serde_json::json!([]));
+}
+
+#[test]
+fn sim_record_writes_a_side_by_side_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let video = dir.path().join("episode.mp4");
+    let output = run(&["sim", "record", "--task", "can-stacking", "--seed", "3", "--size", "64", "--out", video.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("success: true"));
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-count_frames", "-show_entries", "stream=width,height,nb_read_frames", "-of", "csv=p=0"])
+        .arg(&video)
+        .output()
+        .unwrap();
+    let fields: Vec<String> = String::from_utf8_lossy(&probe.stdout).trim().split(',').map(String::from).collect();
+    assert_eq!(&fields[..2], ["128", "64"]);
+    assert!(fields[2].parse::<u32>().unwrap() > 100);
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_and_exit_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let unknown = run(&["expert", "--task", "fold-laundry"]);
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(stderr(&unknown).contains("unknown task 'fold-laundry'"), "{}", stderr(&unknown));
+    assert!(!stderr(&unknown).contains("panicked"));
+
+    // A task spec with an unknown key.
+    let task_dir = dir.path().join("task");
+    std::fs::create_dir_all(&task_dir).unwrap();
+    std::fs::write(task_dir.join("task.toml"), "name = \"x\"\ncolour = \"red\"\n").unwrap();
+    let malformed = run(&["expert", "--task", task_dir.to_str().unwrap()]);
+    assert_eq!(malformed.status.code(), Some(2));
+    assert!(stderr(&malformed).contains("malformed task spec"), "{}", stderr(&malformed));
+
+    // A task whose scene is broken MJCF.
+    let builtin = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/tasks/cylinder-to-box/task.toml");
+    std::fs::write(task_dir.join("task.toml"), std::fs::read_to_string(builtin).unwrap()).unwrap();
+    std::fs::write(task_dir.join("scene.xml"), "<mujoco><worldbody><body></mujoco>").unwrap();
+    let bad_scene = run(&["expert", "--task", task_dir.to_str().unwrap()]);
+    assert_eq!(bad_scene.status.code(), Some(2));
+    assert!(stderr(&bad_scene).contains("cannot load MuJoCo scene"), "{}", stderr(&bad_scene));
+
+    // Not a dataset.
+    let not_dataset = run(&["data", "info", dir.path().to_str().unwrap()]);
+    assert_eq!(not_dataset.status.code(), Some(2));
+    assert!(stderr(&not_dataset).contains("not a LeRobot dataset"));
+
+    // An unwritable output path.
+    let unwritable = run(&["seeds", "--task", "cylinder-to-box", "--out", "/proc/s2s-seeds"]);
+    assert_ne!(unwritable.status.code(), Some(0));
+    assert!(stderr(&unwritable).contains("/proc/s2s-seeds"), "{}", stderr(&unwritable));
+
+    // Seeds refuse to overwrite an existing dataset.
+    let again = run(&["seeds", "--task", "cylinder-to-box", "--out", shared_seeds().to_str().unwrap()]);
+    assert_ne!(again.status.code(), Some(0));
+    assert!(stderr(&again).contains("refusing"), "{}", stderr(&again));
+}
+
+/// Opt-in (needs `scripts/setup.sh --lerobot`, about 90 s and 1 GB): lerobot's own
+/// `LeRobotDataset` loads a multi-task, multi-file dataset we wrote and decodes every camera.
+#[test]
+#[ignore = "needs the lerobot venv: scripts/setup.sh --lerobot, then cargo test -p s2s --test cli -- --ignored"]
+fn lerobot_loads_our_datasets_and_decodes_every_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("multi");
+    for (task, append) in [("cylinder-to-box", false), ("can-stacking", true)] {
+        let mut args = vec!["seeds", "--task", task, "--out", dataset.to_str().unwrap()];
+        if append {
+            args.push("--append");
+        }
+        let output = run(&args);
+        assert!(output.status.success(), "{}", stderr(&output));
+    }
+    let python = test_python().parent().unwrap().parent().unwrap().parent().unwrap().join("lerobot-venv/bin/python");
+    assert!(python.exists(), "{} is missing: run scripts/setup.sh --lerobot", python.display());
+    let output = Command::new(python).arg(python_script("lerobot_load.py")).arg(&dataset).env("HF_HUB_OFFLINE", "1").output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(report["lerobot_total_episodes"], 8);
+    assert_eq!(report["cameras"].as_array().unwrap().len(), 2);
+    assert!(report["decoded_frames"].as_u64().unwrap() >= 8 * 2 * 3);
+}
