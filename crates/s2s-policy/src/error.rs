@@ -1,0 +1,24 @@
+use std::path::{Path, PathBuf};
+
+/// Everything that can go wrong in the policy layer, naming what mismatched.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Dataset(#[from] s2s_data::DataError),
+    #[error("training data: {0}")]
+    Data(String),
+    #[error("weights: {0}")]
+    Weights(String),
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint { path: PathBuf, message: String },
+    #[error("unknown preset '{0}' (known: paper, cpu)")]
+    UnknownPreset(String),
+}
+
+impl PolicyError {
+    pub fn io(path: &Path, source: std::io::Error) -> PolicyError {
+        PolicyError::Io { path: path.to_path_buf(), source }
+    }
+}

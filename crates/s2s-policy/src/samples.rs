@@ -1,0 +1,181 @@
+//! Training data in memory: episodes decoded from LeRobot datasets, normalisation statistics,
+//! and (frame, chunk) samples with ACT-style padding at episode ends.
+
+use std::path::Path;
+
+use s2s_data::{DatasetFeatures, LeRobotDataset};
+
+use crate::PolicyError;
+
+/// One episode ready for training: images per frame and camera, states, actions.
+#[derive(Debug, Clone)]
+pub struct TrainingEpisode {
+    pub instruction: String,
+    /// `[frame][camera]` RGB bytes, HWC.
+    pub images: Vec<Vec<Vec<u8>>>,
+    pub states: Vec<Vec<f32>>,
+    pub actions: Vec<Vec<f32>>,
+}
+
+/// Mean and standard deviation per dimension (std floored so constant dims stay finite).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Normalizer {
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+impl Normalizer {
+    const MIN_STD: f32 = 1e-2;
+
+    pub fn fit<'a>(rows: impl Iterator<Item = &'a Vec<f32>>) -> Normalizer {
+        let rows: Vec<&Vec<f32>> = rows.collect();
+        let dims = rows.first().map_or(0, |r| r.len());
+        let n = rows.len().max(1) as f64;
+        let mut mean = vec![0.0f64; dims];
+        for row in &rows {
+            for (m, &v) in mean.iter_mut().zip(row.iter()) {
+                *m += f64::from(v) / n;
+            }
+        }
+        let mut var = vec![0.0f64; dims];
+        for row in &rows {
+            for d in 0..dims {
+                var[d] += (f64::from(row[d]) - mean[d]).powi(2) / n;
+            }
+        }
+        Normalizer {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: var.iter().map(|&v| (v.sqrt() as f32).max(Self::MIN_STD)).collect(),
+        }
+    }
+
+    pub fn normalize(&self, row: &[f32]) -> Vec<f32> {
+        row.iter().zip(&self.mean).zip(&self.std).map(|((v, m), s)| (v - m) / s).collect()
+    }
+
+    pub fn denormalize(&self, row: &[f32]) -> Vec<f32> {
+        row.iter().zip(&self.mean).zip(&self.std).map(|((v, m), s)| v * s + m).collect()
+    }
+}
+
+/// Everything a training run reads.
+#[derive(Debug, Clone)]
+pub struct TrainingSet {
+    pub features: DatasetFeatures,
+    pub episodes: Vec<TrainingEpisode>,
+    pub state_norm: Normalizer,
+    pub action_norm: Normalizer,
+}
+
+impl TrainingSet {
+    /// Loads every episode of `datasets` (which must share features), decoding the videos.
+    pub fn load(datasets: &[&Path], mut progress: impl FnMut(usize, usize)) -> Result<TrainingSet, PolicyError> {
+        let opened: Vec<LeRobotDataset> = datasets.iter().map(|p| LeRobotDataset::open(p)).collect::<Result<_, _>>()?;
+        let first = opened.first().ok_or_else(|| PolicyError::Data("no dataset given".into()))?;
+        let features = first.features().clone();
+        for (dataset, path) in opened.iter().zip(datasets) {
+            if dataset.features().state_names.len() != features.state_names.len()
+                || dataset.features().action_names.len() != features.action_names.len()
+                || dataset.features().cameras != features.cameras
+                || dataset.features().image_width != features.image_width
+            {
+                return Err(PolicyError::Data(format!(
+                    "{} has state/action {}/{} and cameras {:?} at {}, the first dataset {}/{} and {:?} at {}",
+                    path.display(),
+                    dataset.features().state_names.len(),
+                    dataset.features().action_names.len(),
+                    dataset.features().cameras,
+                    dataset.features().image_width,
+                    features.state_names.len(),
+                    features.action_names.len(),
+                    features.cameras,
+                    features.image_width
+                )));
+            }
+        }
+        let total: usize = opened.iter().map(|d| d.episodes().len()).sum();
+        let mut episodes = Vec::with_capacity(total);
+        for dataset in &opened {
+            for meta in dataset.episodes() {
+                let episode = dataset.read_episode(meta.episode_index, true)?;
+                episodes.push(TrainingEpisode {
+                    instruction: episode.instruction.clone(),
+                    images: episode.frames.iter().map(|f| f.images.iter().map(|i| i.rgb.clone()).collect()).collect(),
+                    states: episode.frames.iter().map(|f| f.state.clone()).collect(),
+                    actions: episode.frames.iter().map(|f| f.action.clone()).collect(),
+                });
+                progress(episodes.len(), total);
+            }
+        }
+        Self::from_episodes(features, episodes)
+    }
+
+    pub fn from_episodes(features: DatasetFeatures, episodes: Vec<TrainingEpisode>) -> Result<TrainingSet, PolicyError> {
+        if episodes.is_empty() {
+            return Err(PolicyError::Data("the training data has no episodes".into()));
+        }
+        let state_norm = Normalizer::fit(episodes.iter().flat_map(|e| e.states.iter()));
+        let action_norm = Normalizer::fit(episodes.iter().flat_map(|e| e.actions.iter()));
+        Ok(TrainingSet { features, episodes, state_norm, action_norm })
+    }
+
+    pub fn frames(&self) -> usize {
+        self.episodes.iter().map(|e| e.states.len()).sum()
+    }
+
+    /// Every (episode, frame) pair, the sample space of an epoch.
+    pub fn sample_index(&self) -> Vec<(usize, usize)> {
+        self.episodes.iter().enumerate().flat_map(|(e, episode)| (0..episode.states.len()).map(move |t| (e, t))).collect()
+    }
+
+    pub fn instructions(&self) -> Vec<String> {
+        let mut all: Vec<String> = self.episodes.iter().map(|e| e.instruction.clone()).collect();
+        all.sort();
+        all.dedup();
+        all
+    }
+
+    /// The normalised target chunk from frame `t` of episode `e` (K x A, row-major) and its
+    /// mask: steps past the episode's end repeat the last action and are masked out (ACT).
+    pub fn chunk(&self, e: usize, t: usize, chunk_len: usize) -> (Vec<f32>, Vec<f32>) {
+        let actions = &self.episodes[e].actions;
+        let mut values = Vec::with_capacity(chunk_len * actions[0].len());
+        let mut mask = Vec::with_capacity(chunk_len);
+        for k in 0..chunk_len {
+            let index = (t + k).min(actions.len() - 1);
+            values.extend(self.action_norm.normalize(&actions[index]));
+            mask.push(if t + k < actions.len() { 1.0 } else { 0.0 });
+        }
+        (values, mask)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunks_pad_with_the_last_action_and_mask_it() {
+        let features = DatasetFeatures {
+            fps: 15,
+            robot_type: "t".into(),
+            cameras: vec![],
+            image_height: 2,
+            image_width: 2,
+            state_names: vec!["s".into()],
+            action_names: vec!["a".into()],
+        };
+        let episode = TrainingEpisode {
+            instruction: "x".into(),
+            images: vec![vec![]; 3],
+            states: vec![vec![0.0], vec![1.0], vec![2.0]],
+            actions: vec![vec![1.0], vec![2.0], vec![3.0]],
+        };
+        let set = TrainingSet::from_episodes(features, vec![episode]).unwrap();
+        let (values, mask) = set.chunk(0, 1, 4);
+        let raw: Vec<f32> = values.chunks(1).map(|v| set.action_norm.denormalize(v)[0]).collect();
+        assert_eq!(raw.iter().map(|v| v.round()).collect::<Vec<_>>(), vec![2.0, 3.0, 3.0, 3.0]);
+        assert_eq!(mask, vec![1.0, 1.0, 0.0, 0.0]);
+        assert!((set.action_norm.mean[0] - 2.0).abs() < 1e-6);
+    }
+}
