@@ -25,6 +25,18 @@ enum Bench {
         #[arg(long, default_value_t = 300)]
         steps: u32,
     },
+    /// Collector training samples/s and inference latency (batch 1 and batched per env).
+    Collector {
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long, default_value_t = 16)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 10)]
+        steps: u64,
+        /// Environments in the batched-inference measurement.
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+    },
     /// Dataset frames/s written (with video encoding) and read back (with decoding).
     Data {
         #[arg(long, default_value_t = 96)]
@@ -44,6 +56,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
+        Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
     }
 }
 
@@ -155,6 +168,75 @@ fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
         serde_json::json!({
             "bench": "data", "image_size": size, "cameras": 2, "episodes": episodes, "frames": total,
             "write_frames_per_s": total / write_secs, "read_frames_per_s": read_frames as f64 / read_secs,
+        })
+    );
+    Ok(())
+}
+
+fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
+    use s2s_policy::{CollectorPolicy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet};
+    let model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
+    let size = model.image_size as u32;
+    // Synthetic episodes at the preset's image size.
+    let episodes: Vec<TrainingEpisode> = (0..4)
+        .map(|e| {
+            let episode = synthetic_episode(e, 60, size);
+            TrainingEpisode {
+                instruction: "benchmark the collector".into(),
+                images: episode.frames.iter().map(|f| f.images.iter().map(|i| i.rgb.clone()).collect()).collect(),
+                states: episode.frames.iter().map(|f| f.state.clone()).collect(),
+                actions: episode.frames.iter().map(|f| f.action.clone()).collect(),
+            }
+        })
+        .collect();
+    let features = DatasetFeatures {
+        fps: 15,
+        robot_type: "bench".into(),
+        cameras: vec!["front".into(), "wrist".into()],
+        image_height: size,
+        image_width: size,
+        state_names: (0..8).map(|i| format!("s{i}")).collect(),
+        action_names: (0..8).map(|i| format!("a{i}")).collect(),
+    };
+    let set = TrainingSet::from_episodes(features, episodes)?;
+    let encoder = TextEncoder::Hashed { dim: model.text_dim };
+    // Warm-up steps excluded: the first steps allocate.
+    let warmup = 2;
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
+    let mut step_started = Vec::new();
+    let checkpoint = s2s_policy::train(&set, &model, &encoder, &config, None, |_| step_started.push(Instant::now()))?;
+    let timed = &step_started[warmup as usize..];
+    let train_secs = timed.last().unwrap().duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64;
+    let policy = CollectorPolicy::from_checkpoint(checkpoint);
+    let image = Image::new(size, size, vec![128; (size * size * 3) as usize]);
+    let images = vec![image.clone(), image];
+    let state = vec![0.0f32; 8];
+    let input = || PolicyInput { images: &images, state: &state, instruction: "benchmark the collector" };
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let time = |n: usize, repeats: usize| -> anyhow::Result<f64> {
+        let inputs: Vec<PolicyInput> = (0..n).map(|_| input()).collect();
+        policy.predict(&inputs)?;
+        let mut samples = Vec::new();
+        for _ in 0..repeats {
+            let start = Instant::now();
+            policy.predict(&inputs)?;
+            samples.push(start.elapsed().as_secs_f64() * 1000.0);
+        }
+        Ok(median(samples))
+    };
+    let batch1_ms = time(1, 10)?;
+    let batched_ms = time(envs, 5)?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "collector", "preset": preset, "image_size": size, "batch_size": batch_size,
+            "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
+            "inference_batch1_ms": batch1_ms, "inference_batch_envs": envs,
+            "inference_batched_ms": batched_ms, "inference_per_env_ms": batched_ms / envs as f64,
+            "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
         })
     );
     Ok(())

@@ -75,7 +75,7 @@ fn joint_count(trajectory: &[Vec<f64>]) -> usize {
 }
 
 /// The three metrics of one trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrajectoryMetrics {
     pub total_variation: f64,
     pub mean_abs_jerk: f64,

@@ -18,4 +18,6 @@ pub enum SimError {
          (installs libegl1 libegl-mesa0 libgl1-mesa-dri)"
     )]
     Renderer(String),
+    #[error("the controller failed: {0}")]
+    Controller(String),
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use crate::env::{ACTION_DIM, ARM_JOINTS, GRIPPER_MAX_OPENING_M, Observation, SimModel};
 use crate::ik::Ik;
-use crate::rng::Rng;
+use s2s_data::Rng;
 
 /// Correlation time of the tremor (an Ornstein-Uhlenbeck process), seconds.
 const TREMOR_CORRELATION_SECS: f64 = 0.25;

@@ -9,13 +9,13 @@ mod error;
 pub mod expert;
 pub mod ik;
 pub mod pool;
-pub mod rng;
+
 pub mod rollout;
 pub mod task;
 
 pub use env::{ACTION_DIM, CAMERAS, Cameras, Env, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
 pub use pool::{EnvPool, PoolConfig};
-pub use rng::Rng;
+pub use s2s_data::Rng;
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, run_episodes};
 pub use task::{BUILTIN_TASKS, Task, TaskSpec};

@@ -24,7 +24,7 @@ pub trait BatchController {
     /// A new episode starts in `env` with this first observation.
     fn begin(&mut self, env: usize, first: &Observation, seed: u64);
     /// One action per listed environment, or `None` where the controller is done.
-    fn act(&mut self, batch: &[(usize, &Observation)]) -> Vec<Option<Vec<f32>>>;
+    fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError>;
 }
 
 /// The scripted expert, one per environment.
@@ -44,11 +44,11 @@ impl BatchController for ExpertController {
         self.experts.insert(env, Expert::new(self.sim.clone(), first, seed));
     }
 
-    fn act(&mut self, batch: &[(usize, &Observation)]) -> Vec<Option<Vec<f32>>> {
-        batch
+    fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {
+        Ok(batch
             .iter()
             .map(|(env, observation)| self.experts.get_mut(env).and_then(|expert| expert.act(observation)))
-            .collect()
+            .collect())
     }
 }
 
@@ -97,7 +97,7 @@ pub fn run_episodes(
             break;
         }
         let batch: Vec<(usize, &Observation)> = live.iter().map(|(env, (_, l))| (*env, &l.observation)).collect();
-        let actions = controller.act(&batch);
+        let actions = controller.act(&batch)?;
         let mut to_step = Vec::new();
         let mut finished = Vec::new();
         for ((env, observation), action) in batch.iter().zip(actions) {

@@ -1,6 +1,7 @@
 //! `s2s`: the seed2scale command line. It parses arguments, resolves settings and calls the
 //! library crates; the work happens there.
 
+
 mod commands;
 
 use std::process::ExitCode;
@@ -17,6 +18,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the self-evolving loop: seeds -> collector -> rollouts -> verifier -> dataset, repeated.
+    Run(commands::run::Args),
+    /// Compare runs: success per iteration side by side.
+    Compare(commands::compare::Args),
     /// List the built-in tasks.
     Tasks(commands::tasks::Args),
     /// Run the scripted expert over a task's evaluation grid and print its success rate.
@@ -28,6 +33,16 @@ enum Command {
     Data(commands::data::Command),
     /// The paper's trajectory-quality metrics of a dataset's action trajectories.
     Metrics(commands::metrics::Args),
+    /// Train a model.
+    #[command(subcommand)]
+    Train(commands::train::Command),
+    /// Evaluate a collector checkpoint on a task's evaluation grid.
+    Eval(commands::eval::Args),
+    /// Score every episode of a dataset with a verifier.
+    Verify(commands::verify::Args),
+    /// Model presets.
+    #[command(subcommand)]
+    Model(commands::model::Command),
     /// Simulator utilities.
     #[command(subcommand)]
     Sim(commands::sim::Command),
@@ -46,12 +61,18 @@ fn main() -> ExitCode {
     }
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run(args) => commands::run::run(args),
+        Command::Compare(args) => commands::compare::run(args),
         Command::Tasks(args) => commands::tasks::run(args),
         Command::Expert(args) => commands::expert::run(args),
         Command::Seeds(args) => commands::seeds::run(args),
         Command::Sim(command) => commands::sim::run(command),
         Command::Data(command) => commands::data::run(command),
         Command::Metrics(args) => commands::metrics::run(args),
+        Command::Train(command) => commands::train::run(command),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Model(command) => commands::model::run(command),
+        Command::Verify(args) => commands::verify::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -22,15 +22,33 @@ pub struct Args {
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Instead of the grid, record `--episodes` expert demonstrations from random start
+    /// positions (uniform in the start area) into a new dataset here.
+    #[arg(long)]
+    record: Option<std::path::PathBuf>,
+    /// Episodes to record with --record.
+    #[arg(long, default_value_t = 100, requires = "record")]
+    episodes: usize,
+    /// Camera image size for --record.
+    #[arg(long, default_value_t = 96, requires = "record")]
+    image_size: u32,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
-    let grid = sim.task.evaluation_grid();
+    let starts: Vec<[f64; 2]> = match &args.record {
+        None => sim.task.evaluation_grid(),
+        Some(_) => {
+            let mut rng = Rng::new(Rng::derive(&[args.seed, 0x57A27]));
+            let area = &sim.task.spec.start_area;
+            (0..args.episodes).map(|_| area.lerp(rng.uniform(), rng.uniform())).collect()
+        }
+    };
     let threads = args.threads.unwrap_or_else(super::default_threads);
-    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: args.envs.unwrap_or(threads), threads, image_size: None })?;
-    let requests: Vec<EpisodeRequest> = grid
+    let image_size = args.record.as_ref().map(|_| (args.image_size, args.image_size));
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: args.envs.unwrap_or(threads), threads, image_size })?;
+    let requests: Vec<EpisodeRequest> = starts
         .iter()
         .enumerate()
         .map(|(index, start)| EpisodeRequest {
@@ -54,6 +72,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let successes = episodes.iter().filter(|episode| episode.success() == Some(true)).count();
     let rate = successes as f64 / episodes.len() as f64;
+    if let Some(dir) = &args.record {
+        let mut dataset = s2s_data::LeRobotDataset::create(dir, sim.dataset_features(args.image_size, args.image_size))?;
+        dataset.append(&episodes)?;
+        if !args.json {
+            println!("{}: recorded {} expert episodes ({} frames) to {}", sim.task.name(), episodes.len(), dataset.total_frames(), dir.display());
+        }
+    }
     if args.json {
         let per_episode: Vec<_> = episodes
             .iter()

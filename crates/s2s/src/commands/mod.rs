@@ -1,18 +1,25 @@
 //! One module per subcommand.
 
+pub mod compare;
 pub mod data;
+pub mod eval;
 pub mod expert;
 pub mod metrics;
+pub mod model;
+pub mod run;
 pub mod seeds;
 pub mod sim;
 pub mod tasks;
+pub mod train;
+pub mod verify;
 
 use s2s_sim::SimError;
 
 /// Whether an error came from the user's input (exit 2) rather than from running (exit 1).
 pub fn is_bad_input(error: &anyhow::Error) -> bool {
     error.chain().any(|cause| {
-        matches!(
+        matches!(cause.downcast_ref::<s2s_engine::EngineError>(), Some(s2s_engine::EngineError::Config(_)))
+            || matches!(
             cause.downcast_ref::<SimError>(),
             Some(SimError::UnknownTask { .. } | SimError::BadTaskSpec { .. } | SimError::BadScene { .. } | SimError::BadImageSize { .. })
         ) || matches!(
@@ -22,6 +29,14 @@ pub fn is_bad_input(error: &anyhow::Error) -> bool {
                     | s2s_data::DataError::UnsupportedVersion { .. }
                     | s2s_data::DataError::Corrupt { .. }
                     | s2s_data::DataError::Mismatch(_)
+            )
+        ) || matches!(
+            cause.downcast_ref::<s2s_policy::PolicyError>(),
+            Some(
+                s2s_policy::PolicyError::Checkpoint { .. }
+                    | s2s_policy::PolicyError::Weights(_)
+                    | s2s_policy::PolicyError::UnknownPreset(_)
+                    | s2s_policy::PolicyError::Data(_)
             )
         )
     })

@@ -1,8 +1,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use s2s_data::{LeRobotDataset, Origin, Provenance};
-use s2s_sim::{EnvPool, EpisodeRequest, ExpertController, PoolConfig, Rng, SimModel, Task, run_episodes};
+use s2s_data::LeRobotDataset;
+use s2s_sim::{SimModel, Task};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -29,7 +29,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
-    let episodes = record_seeds(&sim, args.image_size, args.seed)?;
+    let episodes = s2s_engine::seeds::record_seeds(&sim, args.image_size, args.seed, super::default_threads())?;
     let failed = episodes.iter().filter(|e| e.success() != Some(true)).count();
     if args.force && args.out.join("meta/info.json").is_file() {
         // Only ever delete something that is a dataset.
@@ -55,27 +55,3 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The 4 corner seed demonstrations of a task, by the scripted expert, with both cameras.
-pub fn record_seeds(sim: &std::sync::Arc<SimModel>, image_size: u32, seed: u64) -> anyhow::Result<Vec<s2s_data::Episode>> {
-    let corners = sim.task.spec.start_area.corners();
-    let requests = corners
-        .iter()
-        .enumerate()
-        .map(|(index, start)| EpisodeRequest {
-            start_xy_m: *start,
-            seed: Rng::derive(&[seed, 0x5EED, index as u64]),
-            provenance: Provenance {
-                origin: Origin::Seed,
-                iteration: None,
-                rollout_seed: index as u64,
-                start_xy_m: *start,
-                verdict_score: None,
-                verdict_admitted: None,
-            },
-        })
-        .collect();
-    let threads = super::default_threads();
-    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: threads, threads, image_size: Some((image_size, image_size)) })?;
-    let mut controller = ExpertController::new(sim.clone());
-    Ok(run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| {})?)
-}

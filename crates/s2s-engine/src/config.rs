@@ -1,0 +1,182 @@
+//! `s2s run` settings: TOML, kebab-case, unknown keys rejected. Every key has a default, so
+//! the built-in run needs no file. `examples/run.toml` documents each one.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::EngineError;
+
+/// The resolved settings of one run; saved as RUN_DIR/config.toml.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct RunConfig {
+    /// Tasks trained jointly (built-in names or paths to task.toml files). Default:
+    /// ["cylinder-to-box"].
+    #[serde(default = "default_tasks")]
+    pub tasks: Vec<String>,
+    /// Collector trainings; rollouts follow each but the last. Default 4.
+    #[serde(default = "default_iterations")]
+    pub iterations: u32,
+    /// Rollouts per task per iteration, from random starts in the start area. Default 64.
+    #[serde(default = "default_rollouts")]
+    pub rollouts_per_iteration: u32,
+    /// Admission threshold: rollouts scoring at least gamma (0-10) join the dataset. Default 6.
+    #[serde(default = "default_gamma")]
+    pub gamma: f32,
+    /// `oracle` (default), `success-only` (every success scores 10), `none` (admit all).
+    #[serde(default = "default_verifier")]
+    pub verifier: String,
+    /// Collector preset, `cpu` (default) or `paper`.
+    #[serde(default = "default_preset")]
+    pub preset: String,
+    /// Optimiser steps per training. Default 600.
+    #[serde(default = "default_train_steps")]
+    pub train_steps: u64,
+    /// Default 16.
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+    /// Peak AdamW learning rate. Default 1e-3.
+    #[serde(default = "default_learning_rate")]
+    pub learning_rate: f64,
+    /// Start each training from the previous iteration's weights (true) or from scratch.
+    /// Default true.
+    #[serde(default = "default_true")]
+    pub warm_start: bool,
+    /// Environments stepped at once (one batched forward for all). Default 8.
+    #[serde(default = "default_envs")]
+    pub envs: usize,
+    /// Camera images, pixels square. Default 96.
+    #[serde(default = "default_image_size")]
+    pub image_size: u32,
+    /// Predict a new chunk every this many steps. Default 1.
+    #[serde(default = "default_query_every")]
+    pub query_every: u32,
+    /// Temporal-ensembling decay lambda. Default 0.1.
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    /// Every random draw derives from this and (iteration, index). Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// Evaluate on this many points of each task's grid, evenly spread (default: all 40).
+    #[serde(default)]
+    pub eval_episodes: Option<u32>,
+    /// A Hugging Face T5 directory for the instruction encoder (default: hashed embedding).
+    #[serde(default)]
+    pub t5: Option<PathBuf>,
+}
+
+fn default_tasks() -> Vec<String> {
+    vec!["cylinder-to-box".into()]
+}
+fn default_iterations() -> u32 {
+    4
+}
+fn default_rollouts() -> u32 {
+    64
+}
+fn default_gamma() -> f32 {
+    6.0
+}
+fn default_verifier() -> String {
+    "oracle".into()
+}
+fn default_preset() -> String {
+    "cpu".into()
+}
+fn default_train_steps() -> u64 {
+    600
+}
+fn default_batch_size() -> usize {
+    16
+}
+fn default_learning_rate() -> f64 {
+    1e-3
+}
+fn default_true() -> bool {
+    true
+}
+fn default_envs() -> usize {
+    8
+}
+fn default_image_size() -> u32 {
+    96
+}
+fn default_query_every() -> u32 {
+    1
+}
+fn default_lambda() -> f64 {
+    0.1
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("every key has a default")
+    }
+}
+
+impl RunConfig {
+    pub fn from_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
+        let config: RunConfig = toml::from_str(text).map_err(|error| EngineError::Config(format!("{origin}: {error}")))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+
+    /// Rejects impossible values with the key's name.
+    pub fn validate(&self) -> Result<(), EngineError> {
+        let bad = |message: String| Err(EngineError::Config(message));
+        if !(0.0..=10.0).contains(&self.gamma) {
+            return bad(format!("gamma must be within 0-10, got {}", self.gamma));
+        }
+        if self.tasks.is_empty() {
+            return bad("tasks must name at least one task".into());
+        }
+        if self.iterations == 0 {
+            return bad("iterations must be at least 1".into());
+        }
+        if self.rollouts_per_iteration == 0 && self.iterations > 1 {
+            return bad("rollouts-per-iteration must be positive".into());
+        }
+        if self.train_steps == 0 || self.batch_size == 0 || self.envs == 0 || self.query_every == 0 {
+            return bad("train-steps, batch-size, envs and query-every must be positive".into());
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
+            return bad(format!("learning-rate must be in (0, 1], got {}", self.learning_rate));
+        }
+        if s2s_verify::VerifierKind::parse(&self.verifier).is_none() {
+            return bad(format!("verifier '{}' is not one of oracle, success-only, none", self.verifier));
+        }
+        if !["cpu", "paper"].contains(&self.preset.as_str()) {
+            return bad(format!("preset '{}' is not one of cpu, paper", self.preset));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_and_bad_values_are_named() {
+        let config = RunConfig::default();
+        assert_eq!(config.tasks, ["cylinder-to-box"]);
+        assert_eq!(RunConfig::from_toml(&config.to_toml(), "x").unwrap(), config);
+        let unknown = RunConfig::from_toml("gama = 5", "run.toml").unwrap_err().to_string();
+        assert!(unknown.contains("gama"), "{unknown}");
+        let gamma = RunConfig::from_toml("gamma = 11.0", "run.toml").unwrap_err().to_string();
+        assert!(gamma.contains("gamma"), "{gamma}");
+        assert!(RunConfig::from_toml("rollouts-per-iteration = 0", "run.toml").is_err());
+        assert!(RunConfig::from_toml("verifier = \"vibes\"", "run.toml").is_err());
+    }
+
+    #[test]
+    fn the_documented_example_is_the_default() {
+        let text = include_str!("../../../examples/run.toml");
+        assert_eq!(RunConfig::from_toml(text, "examples/run.toml").unwrap(), RunConfig::default());
+    }
+}

@@ -1,0 +1,58 @@
+//! A collector's success on a task's fixed evaluation grid.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use s2s_data::{Origin, Provenance};
+use s2s_policy::CollectorPolicy;
+use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, run_episodes};
+
+use crate::collector::{EnsembleSettings, PolicyController};
+
+/// Success of `policy` on the task's evaluation grid.
+pub struct EvalResult {
+    pub episodes: Vec<s2s_data::Episode>,
+    pub success_rate: f64,
+    pub secs: f64,
+    pub forwards: u64,
+    pub queried_envs: u64,
+}
+
+pub fn evaluate(
+    policy: &CollectorPolicy,
+    sim: &Arc<SimModel>,
+    envs: usize,
+    threads: usize,
+    settings: EnsembleSettings,
+    limit: Option<u32>,
+    mut on_done: impl FnMut(&s2s_data::Episode),
+) -> anyhow::Result<EvalResult> {
+    let size = policy.checkpoint().meta.source_image_size;
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) })?;
+    let grid = sim.task.evaluation_grid();
+    // An evenly spread subset when limited (the same points every time).
+    let keep = limit.map_or(grid.len(), |n| (n as usize).clamp(1, grid.len()));
+    let requests: Vec<EpisodeRequest> = grid
+        .iter()
+        .enumerate()
+        .filter(|(index, _)| keep == grid.len() || (index * keep) % grid.len() < keep)
+        .map(|(index, start)| EpisodeRequest {
+            start_xy_m: *start,
+            seed: Rng::derive(&[0xE7A1, index as u64]),
+            provenance: Provenance { origin: Origin::Collector, iteration: None, rollout_seed: index as u64, start_xy_m: *start, verdict_score: None, verdict_admitted: None },
+        })
+        .collect();
+    let mut controller = PolicyController::new(policy, &sim.task.spec.instruction, settings);
+    let started = Instant::now();
+    let episodes = run_episodes(&mut pool, &mut controller, requests, sim.task.spec.max_steps, &mut on_done)?;
+    let secs = started.elapsed().as_secs_f64();
+    let successes = episodes.iter().filter(|e| e.success() == Some(true)).count();
+    Ok(EvalResult {
+        success_rate: successes as f64 / episodes.len().max(1) as f64,
+        episodes,
+        secs,
+        forwards: controller.forwards,
+        queried_envs: controller.queried_envs,
+    })
+}
+

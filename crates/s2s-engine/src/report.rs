@@ -1,0 +1,181 @@
+//! `report.json`, `report.md` and `plots/success.svg` of a run, regenerated after every
+//! iteration from the run's own figures.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use s2s_data::TrajectoryMetrics;
+use s2s_data::lerobot::write_atomic;
+use serde::{Deserialize, Serialize};
+
+use crate::EngineError;
+use crate::config::RunConfig;
+
+/// One task's figures in one iteration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskIteration {
+    pub iteration: u32,
+    pub task: String,
+    /// Collector success on the evaluation grid (trained on D(iteration)).
+    pub success_rate: f64,
+    pub rollouts: u32,
+    pub admitted: u32,
+    /// Rollouts that met the task predicate.
+    pub rollout_successes: u32,
+    /// Of the admitted rollouts, the fraction that truly succeeded (when the verifier is not
+    /// the oracle).
+    pub verifier_precision: Option<f64>,
+    /// Trajectory metrics (means) of the admitted rollouts.
+    pub admitted_metrics: Option<TrajectoryMetrics>,
+    /// Episodes of this task in D(iteration + 1) (D(iteration) for the last iteration).
+    pub dataset_episodes: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterationReport {
+    pub iteration: u32,
+    /// All episodes in the dataset after this iteration's admissions.
+    pub dataset_episodes: u64,
+    pub tasks: Vec<TaskIteration>,
+    /// Seconds per stage (train, eval, rollouts).
+    pub stage_secs: Vec<(String, f64)>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub config: RunConfig,
+    pub iterations: Vec<IterationReport>,
+}
+
+impl Report {
+    pub fn new(config: RunConfig) -> Self {
+        Report { config, iterations: Vec::new() }
+    }
+
+    /// Rows for report.json's `iterations` (one per iteration and task).
+    pub fn rows(&self) -> Vec<serde_json::Value> {
+        self.iterations
+            .iter()
+            .flat_map(|it| {
+                it.tasks.iter().map(move |t| {
+                    let acceptance = if t.rollouts > 0 { Some(f64::from(t.admitted) / f64::from(t.rollouts)) } else { None };
+                    serde_json::json!({
+                        "iteration": t.iteration,
+                        "task": t.task,
+                        "rollouts": t.rollouts,
+                        "admitted": t.admitted,
+                        "rollout_successes": t.rollout_successes,
+                        "acceptance_rate": acceptance,
+                        "verifier_precision": t.verifier_precision,
+                        "dataset_episodes": t.dataset_episodes,
+                        "dataset_episodes_total": it.dataset_episodes,
+                        "success_rate": t.success_rate,
+                        "admitted_metrics": t.admitted_metrics,
+                        "stage_secs": it.stage_secs,
+                    })
+                })
+            })
+            .collect()
+    }
+
+    pub fn write(&self, root: &Path) -> Result<(), EngineError> {
+        let json = serde_json::json!({ "config": self.config, "iterations": self.rows() });
+        write_atomic(&root.join("report.json"), &serde_json::to_vec_pretty(&json).expect("serialises"))?;
+        let plots = root.join("plots");
+        std::fs::create_dir_all(&plots).map_err(|e| EngineError::io(&plots, e))?;
+        write_atomic(&plots.join("success.svg"), self.svg().as_bytes())?;
+        write_atomic(&root.join("report.md"), self.markdown().as_bytes())?;
+        Ok(())
+    }
+
+    /// The table of report.md (also what README embeds).
+    pub fn table(&self) -> String {
+        let mut out = String::from("| iteration | task | collector success (grid) | rollouts | admitted | rollout successes | verifier precision | dataset episodes |\n|---|---|---|---|---|---|---|---|\n");
+        for it in &self.iterations {
+            for t in &it.tasks {
+                let _ = writeln!(
+                    out,
+                    "| {} | {} | {:.1}% | {} | {} | {} | {} | {} |",
+                    t.iteration,
+                    t.task,
+                    t.success_rate * 100.0,
+                    t.rollouts,
+                    t.admitted,
+                    t.rollout_successes,
+                    t.verifier_precision.map_or("-".to_string(), |p| format!("{:.2}", p)),
+                    t.dataset_episodes
+                );
+            }
+        }
+        out
+    }
+
+    fn markdown(&self) -> String {
+        let c = &self.config;
+        let mut out = format!(
+            "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, preset `{}`, {} training steps, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
+            c.tasks, c.verifier, c.gamma, c.iterations, c.rollouts_per_iteration, c.preset, c.train_steps, c.seed
+        );
+        out.push_str(&self.table());
+        out.push_str("\n## Stage times (s)\n\n| iteration | stage | seconds |\n|---|---|---|\n");
+        for it in &self.iterations {
+            for (stage, secs) in &it.stage_secs {
+                let _ = writeln!(out, "| {} | {stage} | {secs:.0} |", it.iteration);
+            }
+        }
+        out
+    }
+
+    /// Success rate per task (left axis, %) and dataset size (right axis) per iteration.
+    pub fn svg(&self) -> String {
+        let (width, height, margin) = (640.0, 360.0, 56.0);
+        let plot_w = width - 2.0 * margin;
+        let plot_h = height - 2.0 * margin;
+        let n = self.iterations.len().max(2) as f64 - 1.0;
+        let max_size = self.iterations.iter().map(|i| i.dataset_episodes).max().unwrap_or(1).max(1) as f64;
+        let x = |i: f64| margin + plot_w * i / n;
+        let y_rate = |r: f64| margin + plot_h * (1.0 - r);
+        let y_size = |s: f64| margin + plot_h * (1.0 - s / max_size);
+        let mut svg = format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{width}\" height=\"{height}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+        );
+        let _ = writeln!(svg, "<rect x=\"{margin}\" y=\"{margin}\" width=\"{plot_w}\" height=\"{plot_h}\" fill=\"none\" stroke=\"#888\"/>");
+        for tick in 0..=4 {
+            let r = f64::from(tick) / 4.0;
+            let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{:.0}%</text>", margin - 6.0, y_rate(r) + 4.0, r * 100.0);
+            let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\">{:.0}</text>", width - margin + 6.0, y_size(r * max_size) + 4.0, r * max_size);
+        }
+        for (i, it) in self.iterations.iter().enumerate() {
+            let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>", x(i as f64), height - margin + 18.0, it.iteration);
+        }
+        let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">iteration</text>", width / 2.0, height - 12.0);
+        let _ = writeln!(svg, "<text x=\"{margin}\" y=\"{}\">collector success on the evaluation grid (lines) and dataset episodes (bars)</text>", margin - 16.0);
+        let bar_w = plot_w / (n + 1.0) * 0.35;
+        for (i, it) in self.iterations.iter().enumerate() {
+            let top = y_size(it.dataset_episodes as f64);
+            let _ = writeln!(svg, "<rect x=\"{}\" y=\"{top}\" width=\"{bar_w}\" height=\"{}\" fill=\"#c8d7ea\"/>", x(i as f64) - bar_w / 2.0, margin + plot_h - top);
+        }
+        let colours = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd"];
+        let mut tasks: Vec<String> = self.iterations.iter().flat_map(|i| i.tasks.iter().map(|t| t.task.clone())).collect();
+        tasks.dedup();
+        tasks.sort();
+        tasks.dedup();
+        for (k, task) in tasks.iter().enumerate() {
+            let colour = colours[k % colours.len()];
+            let points: Vec<(f64, f64)> = self
+                .iterations
+                .iter()
+                .enumerate()
+                .filter_map(|(i, it)| it.tasks.iter().find(|t| &t.task == task).map(|t| (x(i as f64), y_rate(t.success_rate))))
+                .collect();
+            let path: Vec<String> = points.iter().map(|(px, py)| format!("{px:.1},{py:.1}")).collect();
+            let _ = writeln!(svg, "<polyline points=\"{}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>", path.join(" "));
+            for (px, py) in &points {
+                let _ = writeln!(svg, "<circle cx=\"{px:.1}\" cy=\"{py:.1}\" r=\"3.5\" fill=\"{colour}\"/>");
+            }
+            let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{task}</text>", margin + 8.0, margin + 16.0 + 14.0 * k as f64);
+        }
+        svg.push_str("</svg>\n");
+        svg
+    }
+}

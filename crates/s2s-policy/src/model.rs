@@ -1,0 +1,333 @@
+//! SuperTiny (the paper's equations 1-3): ResNet image features projected by a 1x1 convolution,
+//! instruction tokens from a frozen text encoder, a state MLP, all concatenated into a memory; a
+//! transformer decoder over K learnable queries cross-attending to that memory; a linear head
+//! giving a K x action-dim chunk.
+
+use burn::module::Param;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::transformer::{TransformerDecoder, TransformerDecoderConfig, TransformerDecoderInput};
+use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+use serde::{Deserialize, Serialize};
+
+/// Every size of the model; saved in checkpoints, so a checkpoint rebuilds its own model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct SuperTinyConfig {
+    /// The preset this came from (`paper`, `cpu`), for error messages.
+    pub preset: String,
+    /// Input images are square, this many pixels.
+    pub image_size: usize,
+    pub cameras: usize,
+    /// One ResNet for all cameras (true) or one per camera.
+    pub shared_backbone: bool,
+    /// Stem convolution kernel and stride; ResNet-18: 7 and 2, followed by a 3x3/2 max pool.
+    pub stem_kernel: usize,
+    pub stem_stride: usize,
+    pub stem_max_pool: bool,
+    /// Channels of the stem and the four stages (ResNet-18: 64, 64, 128, 256, 512).
+    pub widths: Vec<usize>,
+    /// Basic blocks per stage (ResNet-18: 2, 2, 2, 2).
+    pub blocks: Vec<usize>,
+    pub d_model: usize,
+    pub heads: usize,
+    pub decoder_layers: usize,
+    pub d_ff: usize,
+    pub dropout: f64,
+    /// K, the action chunk length.
+    pub chunk_len: usize,
+    pub state_dim: usize,
+    pub action_dim: usize,
+    /// Width of the text encoder's token embeddings.
+    pub text_dim: usize,
+    /// Instructions are padded or cut to this many tokens.
+    pub max_text_tokens: usize,
+}
+
+impl SuperTinyConfig {
+    /// The paper's SuperTiny: full ResNet-18 (shared across cameras), T5-small width text,
+    /// a 2-layer d_model-256 decoder, K = 30: about 48M parameters with the frozen t5-small
+    /// encoder, as in the paper's efficiency table.
+    pub fn paper(cameras: usize, state_dim: usize, action_dim: usize) -> Self {
+        SuperTinyConfig {
+            preset: "paper".into(),
+            image_size: 224,
+            cameras,
+            shared_backbone: true,
+            stem_kernel: 7,
+            stem_stride: 2,
+            stem_max_pool: true,
+            widths: vec![64, 64, 128, 256, 512],
+            blocks: vec![2, 2, 2, 2],
+            d_model: 256,
+            heads: 8,
+            decoder_layers: 2,
+            d_ff: 1024,
+            dropout: 0.1,
+            chunk_len: 30,
+            state_dim,
+            action_dim,
+            text_dim: 512,
+            max_text_tokens: 24,
+        }
+    }
+
+    /// Sized so that a training run on seeds plus a few hundred rollouts takes minutes on 2 CPU
+    /// cores: 96x96 input, a quarter-width one-block-per-stage ResNet, d_model 128.
+    pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> Self {
+        SuperTinyConfig {
+            preset: "cpu".into(),
+            image_size: 96,
+            cameras,
+            shared_backbone: true,
+            stem_kernel: 5,
+            stem_stride: 2,
+            stem_max_pool: true,
+            widths: vec![16, 16, 32, 64, 128],
+            blocks: vec![1, 1, 1, 1],
+            d_model: 128,
+            heads: 4,
+            decoder_layers: 2,
+            d_ff: 256,
+            dropout: 0.1,
+            chunk_len: 30,
+            state_dim,
+            action_dim,
+            text_dim: 512,
+            max_text_tokens: 24,
+        }
+    }
+
+    pub fn preset(name: &str, cameras: usize, state_dim: usize, action_dim: usize) -> Option<Self> {
+        match name {
+            "paper" => Some(Self::paper(cameras, state_dim, action_dim)),
+            "cpu" => Some(Self::cpu(cameras, state_dim, action_dim)),
+            _ => None,
+        }
+    }
+
+    /// Side of the backbone's output feature map.
+    pub fn feature_side(&self) -> usize {
+        let mut side = (self.image_size + 2 * (self.stem_kernel / 2) - self.stem_kernel) / self.stem_stride + 1;
+        if self.stem_max_pool {
+            side = (side + 2 - 3) / 2 + 1;
+        }
+        for _ in 1..self.blocks.len() {
+            side = (side + 2 - 3) / 2 + 1;
+        }
+        side
+    }
+
+    /// Memory tokens: image tokens of every camera, text tokens, one state token.
+    pub fn memory_tokens(&self) -> usize {
+        self.cameras * self.feature_side().pow(2) + self.max_text_tokens + 1
+    }
+
+    pub fn init(&self, device: &Device) -> SuperTiny {
+        let backbones = if self.shared_backbone { 1 } else { self.cameras };
+        let d = self.d_model;
+        let feature_tokens = self.feature_side().pow(2);
+        let embedding = |rows: usize| Param::from_tensor(Tensor::random([rows, d], burn::tensor::Distribution::Normal(0.0, 0.02), device));
+        SuperTiny {
+            backbones: (0..backbones).map(|_| ResNet::new(self, device)).collect(),
+            projection: Conv2dConfig::new([*self.widths.last().expect("widths"), d], [1, 1]).init(device),
+            image_position: embedding(feature_tokens),
+            camera_embedding: embedding(self.cameras),
+            text_projection: LinearConfig::new(self.text_dim, d).init(device),
+            text_position: embedding(self.max_text_tokens),
+            state_in: LinearConfig::new(self.state_dim, d).init(device),
+            state_out: LinearConfig::new(d, d).init(device),
+            state_position: embedding(1),
+            queries: embedding(self.chunk_len),
+            decoder: TransformerDecoderConfig::new(d, self.d_ff, self.heads, self.decoder_layers)
+                .with_dropout(self.dropout)
+                .with_norm_first(true)
+                .init(device),
+            head: LinearConfig::new(d, self.action_dim).with_initializer(Initializer::Normal { mean: 0.0, std: 0.01 }).init(device),
+            chunk_len: self.chunk_len,
+            action_dim: self.action_dim,
+            cameras: self.cameras,
+        }
+    }
+}
+
+/// A ResNet basic block: two 3x3 convolutions with batch norm, and a projected shortcut when
+/// the shape changes.
+#[derive(Module, Debug)]
+pub struct BasicBlock {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+    downsample: Option<(Conv2d, BatchNorm)>,
+}
+
+impl BasicBlock {
+    fn new(in_channels: usize, out_channels: usize, stride: usize, device: &Device) -> Self {
+        let conv3 = |cin: usize, cout: usize, s: usize| {
+            Conv2dConfig::new([cin, cout], [3, 3])
+                .with_stride([s, s])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .with_bias(false)
+                .init(device)
+        };
+        let downsample = (stride != 1 || in_channels != out_channels).then(|| {
+            (
+                Conv2dConfig::new([in_channels, out_channels], [1, 1]).with_stride([stride, stride]).with_bias(false).init(device),
+                BatchNormConfig::new(out_channels).init(device),
+            )
+        });
+        BasicBlock {
+            conv1: conv3(in_channels, out_channels, stride),
+            bn1: BatchNormConfig::new(out_channels).init(device),
+            conv2: conv3(out_channels, out_channels, 1),
+            bn2: BatchNormConfig::new(out_channels).init(device),
+            downsample,
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let out = relu(self.bn1.forward(self.conv1.forward(x.clone())));
+        let out = self.bn2.forward(self.conv2.forward(out));
+        let shortcut = match &self.downsample {
+            Some((conv, bn)) => bn.forward(conv.forward(x)),
+            None => x,
+        };
+        relu(out + shortcut)
+    }
+}
+
+/// ResNet trunk (no classifier): stem, then stages of basic blocks, stride 2 from stage 2 on.
+#[derive(Module, Debug)]
+pub struct ResNet {
+    stem: Conv2d,
+    stem_bn: BatchNorm,
+    pool: Option<MaxPool2d>,
+    stages: Vec<Vec<BasicBlock>>,
+}
+
+impl ResNet {
+    fn new(config: &SuperTinyConfig, device: &Device) -> Self {
+        let k = config.stem_kernel;
+        let pad = k / 2;
+        let stem = Conv2dConfig::new([3, config.widths[0]], [k, k])
+            .with_stride([config.stem_stride, config.stem_stride])
+            .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+            .with_bias(false)
+            .init(device);
+        let pool = config
+            .stem_max_pool
+            .then(|| MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init());
+        let mut stages = Vec::new();
+        let mut channels = config.widths[0];
+        for (stage, &count) in config.blocks.iter().enumerate() {
+            let out = config.widths[stage + 1];
+            let blocks = (0..count)
+                .map(|i| {
+                    let stride = if stage > 0 && i == 0 { 2 } else { 1 };
+                    let block = BasicBlock::new(channels, out, stride, device);
+                    channels = out;
+                    block
+                })
+                .collect();
+            stages.push(blocks);
+        }
+        ResNet { stem, stem_bn: BatchNormConfig::new(config.widths[0]).init(device), pool, stages }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let mut x = relu(self.stem_bn.forward(self.stem.forward(x)));
+        if let Some(pool) = &self.pool {
+            x = pool.forward(x);
+        }
+        for stage in &self.stages {
+            for block in stage {
+                x = block.forward(x);
+            }
+        }
+        x
+    }
+}
+
+/// The SuperTiny collector network.
+#[derive(Module, Debug)]
+pub struct SuperTiny {
+    backbones: Vec<ResNet>,
+    projection: Conv2d,
+    image_position: Param<Tensor<2>>,
+    camera_embedding: Param<Tensor<2>>,
+    text_projection: Linear,
+    text_position: Param<Tensor<2>>,
+    state_in: Linear,
+    state_out: Linear,
+    state_position: Param<Tensor<2>>,
+    queries: Param<Tensor<2>>,
+    decoder: TransformerDecoder,
+    head: Linear,
+    chunk_len: usize,
+    action_dim: usize,
+    cameras: usize,
+}
+
+/// One batch of inputs, already on the model's device.
+pub struct SuperTinyInput {
+    /// `[B, cameras, 3, H, W]`, values in [-1, 1].
+    pub images: Tensor<5>,
+    /// `[B, state_dim]`, normalised.
+    pub state: Tensor<2>,
+    /// `[B, max_text_tokens, text_dim]`.
+    pub text: Tensor<3>,
+    /// `[B, max_text_tokens]`, true where a text token is padding.
+    pub text_pad: Tensor<2, Bool>,
+}
+
+impl SuperTiny {
+    /// Predicts `[B, K, action_dim]` normalised actions.
+    pub fn forward(&self, input: SuperTinyInput) -> Tensor<3> {
+        let [batch, cameras, channels, height, width] = input.images.dims();
+        let d = self.image_position.val().dims()[1];
+        let mut memory = Vec::with_capacity(cameras + 2);
+        for camera in 0..cameras {
+            let images = input.images.clone().narrow(1, camera, 1).reshape([batch, channels, height, width]);
+            let backbone = &self.backbones[camera.min(self.backbones.len() - 1)];
+            let features = self.projection.forward(backbone.forward(images));
+            let [_, _, fh, fw] = features.dims();
+            let tokens = features.reshape([batch, d, fh * fw]).swap_dims(1, 2);
+            let camera_code = self.camera_embedding.val().narrow(0, camera, 1).unsqueeze_dim::<3>(0);
+            memory.push(tokens + self.image_position.val().unsqueeze_dim::<3>(0) + camera_code);
+        }
+        let text = self.text_projection.forward(input.text) + self.text_position.val().unsqueeze_dim::<3>(0);
+        memory.push(text);
+        let state = self.state_out.forward(relu(self.state_in.forward(input.state))).unsqueeze_dim::<3>(1)
+            + self.state_position.val().unsqueeze_dim::<3>(0);
+        memory.push(state);
+        let memory = Tensor::cat(memory, 1);
+        let image_tokens = memory.dims()[1] - input.text_pad.dims()[1] - 1;
+        let device = memory.device();
+        let pad = Tensor::cat(
+            vec![
+                Tensor::<2, Bool>::from_data(TensorData::new(vec![false; batch * image_tokens], [batch, image_tokens]), &device),
+                input.text_pad,
+                Tensor::<2, Bool>::from_data(TensorData::new(vec![false; batch], [batch, 1]), &device),
+            ],
+            1,
+        );
+        let queries = self.queries.val().unsqueeze_dim::<3>(0).repeat_dim(0, batch);
+        let decoded = self.decoder.forward(TransformerDecoderInput::new(queries, memory).memory_mask_pad(pad));
+        self.head.forward(decoded)
+    }
+
+    pub fn chunk_len(&self) -> usize {
+        self.chunk_len
+    }
+
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    pub fn cameras(&self) -> usize {
+        self.cameras
+    }
+}

@@ -1,0 +1,279 @@
+//! Training SuperTiny: masked L1 on the action chunk (ACT-style padding at episode ends), AdamW,
+//! linear warm-up then cosine decay, gradient clipping, random-shift image augmentation,
+//! deterministic under a seed.
+
+use std::time::Instant;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::lr_scheduler::cosine::CosineAnnealingLrSchedulerConfig;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use s2s_data::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::PolicyError;
+use crate::checkpoint::{Checkpoint, CheckpointMeta, TrainingSummary};
+use crate::model::{SuperTinyConfig, SuperTinyInput};
+use crate::samples::TrainingSet;
+use crate::text::TextEncoder;
+
+/// Optimisation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct TrainConfig {
+    pub steps: u64,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub weight_decay: f64,
+    /// Linear warm-up steps before the cosine decay.
+    pub warmup_steps: u64,
+    /// Per-parameter gradient norm clip.
+    pub grad_clip_norm: f32,
+    /// Images shift by up to this many pixels (replicate padding), per sample and camera.
+    pub shift_pixels: usize,
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 1500,
+            batch_size: 32,
+            learning_rate: 1e-3,
+            weight_decay: 1e-4,
+            warmup_steps: 100,
+            grad_clip_norm: 1.0,
+            shift_pixels: 4,
+            seed: 0,
+        }
+    }
+}
+
+/// One sample's inputs before batching.
+pub struct SampleInput<'a> {
+    /// One RGB HWC image per camera, `source_size` pixels square.
+    pub images: Vec<&'a [u8]>,
+    pub source_size: usize,
+    /// Normalised state.
+    pub state: Vec<f32>,
+    pub text: &'a [Vec<f32>],
+}
+
+/// Builds a batch on `device`; with `augment`, shifts each image by a random offset.
+pub fn build_input(samples: &[SampleInput], config: &SuperTinyConfig, device: &Device, mut augment: Option<(&mut Rng, usize)>) -> SuperTinyInput {
+    let batch = samples.len();
+    let size = config.image_size;
+    let mut pixels = Vec::with_capacity(batch * config.cameras * 3 * size * size);
+    for sample in samples {
+        for camera in 0..config.cameras {
+            let (dx, dy) = match augment.as_mut() {
+                Some((rng, shift)) if *shift > 0 => {
+                    let span = (2 * *shift + 1) as f64;
+                    ((rng.uniform() * span) as i64 - *shift as i64, (rng.uniform() * span) as i64 - *shift as i64)
+                }
+                _ => (0, 0),
+            };
+            write_chw(sample.images[camera], sample.source_size, size, dx, dy, &mut pixels);
+        }
+    }
+    let images = Tensor::<5>::from_data(TensorData::new(pixels, [batch, config.cameras, 3, size, size]), device);
+    let state: Vec<f32> = samples.iter().flat_map(|s| s.state.iter().copied()).collect();
+    let state = Tensor::<2>::from_data(TensorData::new(state, [batch, config.state_dim]), device);
+    let tokens = config.max_text_tokens;
+    let mut text = vec![0.0f32; batch * tokens * config.text_dim];
+    let mut pad = vec![true; batch * tokens];
+    for (b, sample) in samples.iter().enumerate() {
+        for (t, token) in sample.text.iter().take(tokens).enumerate() {
+            let start = (b * tokens + t) * config.text_dim;
+            let width = token.len().min(config.text_dim);
+            text[start..start + width].copy_from_slice(&token[..width]);
+            pad[b * tokens + t] = false;
+        }
+    }
+    SuperTinyInput {
+        images,
+        state,
+        text: Tensor::<3>::from_data(TensorData::new(text, [batch, tokens, config.text_dim]), device),
+        text_pad: Tensor::<2, Bool>::from_data(TensorData::new(pad, [batch, tokens]), device),
+    }
+}
+
+/// Appends an HWC u8 image as CHW f32 in [-1, 1], resized (nearest) from `source` to `target`
+/// pixels and shifted by (dx, dy) with replicated borders.
+fn write_chw(rgb: &[u8], source: usize, target: usize, dx: i64, dy: i64, out: &mut Vec<f32>) {
+    let map = |v: usize, shift: i64| -> usize {
+        let shifted = (v as i64 + shift).clamp(0, target as i64 - 1) as usize;
+        (shifted * source / target).min(source - 1)
+    };
+    let columns: Vec<usize> = (0..target).map(|x| map(x, dx)).collect();
+    for channel in 0..3 {
+        for y in 0..target {
+            let row = map(y, dy) * source;
+            for &column in &columns {
+                out.push(f32::from(rgb[(row + column) * 3 + channel]) / 127.5 - 1.0);
+            }
+        }
+    }
+}
+
+/// The training device: the CPU (flex) backend, or CUDA with the `cuda` feature.
+pub fn device() -> Device {
+    #[cfg(feature = "cuda")]
+    {
+        Device::cuda(0)
+    }
+    #[cfg(not(feature = "cuda"))]
+    {
+        Device::flex()
+    }
+}
+
+/// What `train` reports per logged step.
+#[derive(Debug, Clone, Copy)]
+pub struct TrainProgress {
+    pub step: u64,
+    pub loss: f32,
+    pub learning_rate: f64,
+}
+
+/// Trains a collector on `set` (from scratch, or continuing `warm_start`).
+pub fn train(
+    set: &TrainingSet,
+    model_config: &SuperTinyConfig,
+    text_encoder: &TextEncoder,
+    config: &TrainConfig,
+    warm_start: Option<Checkpoint>,
+    mut progress: impl FnMut(TrainProgress),
+) -> Result<Checkpoint, PolicyError> {
+    if set.features.state_names.len() != model_config.state_dim || set.features.action_names.len() != model_config.action_dim {
+        return Err(PolicyError::Data(format!(
+            "the data has state/action dimensions {}/{}, the model {}/{}",
+            set.features.state_names.len(),
+            set.features.action_names.len(),
+            model_config.state_dim,
+            model_config.action_dim
+        )));
+    }
+    if set.features.cameras.len() != model_config.cameras {
+        return Err(PolicyError::Data(format!("the data has {} cameras, the model {}", set.features.cameras.len(), model_config.cameras)));
+    }
+    if text_encoder.dim() != model_config.text_dim {
+        return Err(PolicyError::Data(format!("the text encoder gives {} values per token, the model takes {}", text_encoder.dim(), model_config.text_dim)));
+    }
+    let started = Instant::now();
+    let device = device().autodiff();
+    device.seed(config.seed);
+    let mut model = match warm_start {
+        Some(checkpoint) => {
+            if &checkpoint.meta.model != model_config {
+                return Err(PolicyError::Checkpoint {
+                    path: Default::default(),
+                    message: format!("warm start from a '{}' checkpoint with another config", checkpoint.meta.model.preset),
+                });
+            }
+            checkpoint.model.to_device(&device).train()
+        }
+        None => model_config.init(&device),
+    };
+    let instructions = Checkpoint::embed_instructions(text_encoder, &set.instructions());
+    let mut optimizer = AdamWConfig::new()
+        .with_weight_decay(config.weight_decay as f32)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
+        .init();
+    let warmup = config.warmup_steps.min(config.steps.saturating_sub(1));
+    let mut cosine = CosineAnnealingLrSchedulerConfig::new(config.learning_rate, (config.steps - warmup).max(1) as usize)
+        .with_min_lr(config.learning_rate * 0.05)
+        .init()
+        .map_err(PolicyError::Data)?;
+    let mut rng = Rng::new(config.seed ^ 0xA11CE);
+    let index = set.sample_index();
+    let source_size = set.features.image_width as usize;
+    let chunk_len = model_config.chunk_len;
+    let action_dim = model_config.action_dim;
+    let mut last_loss = f32::NAN;
+    for step in 0..config.steps {
+        let picks: Vec<(usize, usize)> = (0..config.batch_size).map(|_| index[(rng.uniform() * index.len() as f64) as usize % index.len()]).collect();
+        let samples: Vec<SampleInput> = picks
+            .iter()
+            .map(|&(e, t)| {
+                let episode = &set.episodes[e];
+                SampleInput {
+                    images: episode.images[t].iter().map(Vec::as_slice).collect(),
+                    source_size,
+                    state: set.state_norm.normalize(&episode.states[t]),
+                    text: &instructions[&episode.instruction],
+                }
+            })
+            .collect();
+        let input = build_input(&samples, model_config, &device, Some((&mut rng, config.shift_pixels)));
+        let mut targets = Vec::with_capacity(config.batch_size * chunk_len * action_dim);
+        let mut mask = Vec::with_capacity(config.batch_size * chunk_len);
+        for &(e, t) in &picks {
+            let (values, valid) = set.chunk(e, t, chunk_len);
+            targets.extend(values);
+            mask.extend(valid);
+        }
+        let valid_values = mask.iter().sum::<f32>().max(1.0) * action_dim as f32;
+        let targets = Tensor::<3>::from_data(TensorData::new(targets, [config.batch_size, chunk_len, action_dim]), &device);
+        let mask = Tensor::<3>::from_data(TensorData::new(mask, [config.batch_size, chunk_len, 1]), &device);
+        let prediction = model.forward(input);
+        let loss = ((prediction - targets).abs() * mask).sum().div_scalar(valid_values);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let learning_rate = if step < warmup {
+            config.learning_rate * (step + 1) as f64 / (warmup + 1) as f64
+        } else {
+            cosine.step().base()
+        };
+        model = optimizer.step(learning_rate, model, grads);
+        let log = step % 25 == 0 || step + 1 == config.steps;
+        if log {
+            last_loss = loss.into_scalar::<f32>();
+            if !last_loss.is_finite() {
+                return Err(PolicyError::Data(format!("the loss diverged at step {step} ({last_loss})")));
+            }
+        }
+        progress(TrainProgress { step, loss: last_loss, learning_rate });
+    }
+    let meta = CheckpointMeta {
+        format: Checkpoint::format().into(),
+        model: model_config.clone(),
+        state_norm: set.state_norm.clone(),
+        action_norm: set.action_norm.clone(),
+        text_encoder: match text_encoder {
+            TextEncoder::T5 { .. } => "t5".into(),
+            TextEncoder::Hashed { .. } => "hashed".into(),
+        },
+        instructions,
+        camera_names: set.features.cameras.clone(),
+        source_image_size: set.features.image_width,
+        training: TrainingSummary {
+            steps: config.steps,
+            batch_size: config.batch_size,
+            episodes: set.episodes.len(),
+            frames: set.frames(),
+            final_loss: last_loss,
+            seed: config.seed,
+            secs: started.elapsed().as_secs_f64(),
+        },
+    };
+    Ok(Checkpoint::new(meta, model.valid()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::write_chw;
+
+    #[test]
+    fn shift_replicates_borders_and_resize_is_nearest() {
+        // A 2x2 image: pixel values 0, 1, 2, 3 in the red channel.
+        let rgb = [0u8, 0, 0, 51, 0, 0, 102, 0, 0, 153, 0, 0];
+        let mut out = Vec::new();
+        write_chw(&rgb, 2, 4, 0, 0, &mut out);
+        let red: Vec<i32> = out[..16].iter().map(|v| ((v + 1.0) * 127.5).round() as i32).collect();
+        assert_eq!(red, vec![0, 0, 51, 51, 0, 0, 51, 51, 102, 102, 153, 153, 102, 102, 153, 153]);
+        let mut shifted = Vec::new();
+        write_chw(&rgb, 2, 2, 1, 0, &mut shifted);
+        let red: Vec<i32> = shifted[..4].iter().map(|v| ((v + 1.0) * 127.5).round() as i32).collect();
+        assert_eq!(red, vec![51, 51, 153, 153]);
+    }
+}

@@ -1,0 +1,262 @@
+//! seed2scale's verification layer: a [`Verifier`] scores a rollout 0-10 against a reference
+//! seed episode of the same task; rollouts scoring at least gamma are admitted, and anything
+//! unscored is never admitted (fail closed).
+//!
+//! Must not know about burn or MuJoCo: the oracle reads the outcome the simulator recorded in
+//! the episode, exactly as a VLM would see only the episode.
+
+use std::time::Instant;
+
+use s2s_data::{Episode, TrajectoryMetrics};
+use serde::{Deserialize, Serialize};
+
+/// A scored judgement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// Quality 0-10.
+    pub score: f32,
+    pub success: bool,
+    pub rationale: String,
+    /// The verifier's raw answer (a VLM's text; the oracle's measured properties).
+    pub raw_response: String,
+    pub latency_secs: f64,
+}
+
+/// What a verifier says of one rollout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Judgement {
+    Scored(Verdict),
+    /// No score could be obtained; never admitted.
+    Unscored { reason: String },
+}
+
+impl Judgement {
+    pub fn score(&self) -> Option<f32> {
+        match self {
+            Judgement::Scored(verdict) => Some(verdict.score),
+            Judgement::Unscored { .. } => None,
+        }
+    }
+
+    pub fn success(&self) -> Option<bool> {
+        match self {
+            Judgement::Scored(verdict) => Some(verdict.success),
+            Judgement::Unscored { .. } => None,
+        }
+    }
+
+    /// Admitted when scored at least `gamma`; unscored rollouts never are.
+    pub fn admitted(&self, gamma: f32) -> bool {
+        self.score().is_some_and(|score| score >= gamma)
+    }
+}
+
+/// Scores rollouts.
+pub trait Verifier: Send + Sync {
+    fn name(&self) -> &str;
+    /// Judges `rollout` given a successful `reference` seed episode of the same task.
+    fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement;
+}
+
+/// The built-in verifier kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VerifierKind {
+    /// The simulator's success predicate plus a graded quality score (the default).
+    Oracle,
+    /// Every success scores 10, every failure 0 (the paper's SuperTiny-minus ablation).
+    SuccessOnly,
+    /// Every rollout scores 10 (admit all, failures included).
+    None,
+}
+
+impl VerifierKind {
+    pub fn parse(text: &str) -> Option<VerifierKind> {
+        match text {
+            "oracle" => Some(VerifierKind::Oracle),
+            "success-only" => Some(VerifierKind::SuccessOnly),
+            "none" => Some(VerifierKind::None),
+            _ => None,
+        }
+    }
+
+    pub fn build(self) -> Box<dyn Verifier> {
+        match self {
+            VerifierKind::Oracle => Box::new(OracleVerifier),
+            VerifierKind::SuccessOnly => Box::new(SuccessOnlyVerifier),
+            VerifierKind::None => Box::new(AdmitAllVerifier),
+        }
+    }
+}
+
+fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
+    (rollout.instruction != reference.instruction).then(|| Judgement::Unscored {
+        reason: format!("the reference episode is of another task ('{}', the rollout '{}')", reference.instruction, rollout.instruction),
+    })
+}
+
+/// The simulator oracle. Success is the task predicate recorded at the episode's end. A failure
+/// scores 0. A success starts at 10 and loses, each capped:
+///
+/// - jerk: 2 per unit of (mean abs jerk / reference's - 1), at most 3;
+/// - high-frequency power: 1 per unit of (HF ratio / reference's - 1), at most 2;
+/// - time: 2 per unit of (steps to success / reference length - 1), at most 2;
+/// - table contacts by the arm: 0.2 per control step, at most 2;
+/// - a drop on the way: 1.
+///
+/// and never goes below 1, so every success outranks every failure.
+pub struct OracleVerifier;
+
+impl OracleVerifier {
+    fn score(rollout: &Episode, reference: &Episode) -> Result<(f32, bool, String, String), String> {
+        let outcome = rollout.outcome.as_ref().ok_or("the rollout has no recorded outcome (not from the simulator)")?;
+        if !outcome.success {
+            let rationale = if outcome.dropped { "failed: the object was dropped" } else { "failed: the object is not at the target at the end" };
+            let raw = serde_json::json!({"success": false, "dropped": outcome.dropped, "final_object_pos_m": outcome.final_object_pos_m}).to_string();
+            return Ok((0.0, false, rationale.into(), raw));
+        }
+        let metrics = TrajectoryMetrics::of(&rollout.actions());
+        let reference_metrics = TrajectoryMetrics::of(&reference.actions());
+        let ratio = |value: f64, reference: f64| if reference > 1e-12 { value / reference } else { 1.0 };
+        let jerk_ratio = ratio(metrics.mean_abs_jerk, reference_metrics.mean_abs_jerk);
+        let hf_ratio = ratio(metrics.hf_power_ratio, reference_metrics.hf_power_ratio);
+        let steps_to_success = f64::from(outcome.success_step.unwrap_or(rollout.len() as u32));
+        let time_ratio = steps_to_success / reference.len().max(1) as f64;
+        let penalties = [
+            ("jerk", (2.0 * (jerk_ratio - 1.0)).clamp(0.0, 3.0)),
+            ("high-frequency power", (hf_ratio - 1.0).clamp(0.0, 2.0)),
+            ("time", (2.0 * (time_ratio - 1.0)).clamp(0.0, 2.0)),
+            ("table contacts", (0.2 * f64::from(outcome.table_contact_steps)).min(2.0)),
+            ("drop", if outcome.dropped { 1.0 } else { 0.0 }),
+        ];
+        let score = (10.0 - penalties.iter().map(|(_, p)| p).sum::<f64>()).max(1.0);
+        let notes: Vec<String> = penalties.iter().filter(|(_, p)| *p > 0.0).map(|(name, p)| format!("{name} -{p:.1}")).collect();
+        let rationale = if notes.is_empty() { "success, as smooth and fast as the reference".to_string() } else { format!("success; {}", notes.join(", ")) };
+        let raw = serde_json::json!({
+            "success": true, "jerk_ratio": jerk_ratio, "hf_ratio": hf_ratio, "time_ratio": time_ratio,
+            "table_contact_steps": outcome.table_contact_steps, "dropped": outcome.dropped,
+        })
+        .to_string();
+        Ok((score as f32, true, rationale, raw))
+    }
+}
+
+impl Verifier for OracleVerifier {
+    fn name(&self) -> &str {
+        "oracle"
+    }
+
+    fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement {
+        if let Some(unscored) = same_task(rollout, reference) {
+            return unscored;
+        }
+        let started = Instant::now();
+        match Self::score(rollout, reference) {
+            Ok((score, success, rationale, raw_response)) => {
+                Judgement::Scored(Verdict { score, success, rationale, raw_response, latency_secs: started.elapsed().as_secs_f64() })
+            }
+            Err(reason) => Judgement::Unscored { reason },
+        }
+    }
+}
+
+/// See [`VerifierKind::SuccessOnly`].
+pub struct SuccessOnlyVerifier;
+
+impl Verifier for SuccessOnlyVerifier {
+    fn name(&self) -> &str {
+        "success-only"
+    }
+
+    fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement {
+        if let Some(unscored) = same_task(rollout, reference) {
+            return unscored;
+        }
+        match &rollout.outcome {
+            Some(outcome) => Judgement::Scored(Verdict {
+                score: if outcome.success { 10.0 } else { 0.0 },
+                success: outcome.success,
+                rationale: if outcome.success { "success".into() } else { "failure".into() },
+                raw_response: serde_json::json!({"success": outcome.success}).to_string(),
+                latency_secs: 0.0,
+            }),
+            None => Judgement::Unscored { reason: "the rollout has no recorded outcome".into() },
+        }
+    }
+}
+
+/// See [`VerifierKind::None`].
+pub struct AdmitAllVerifier;
+
+impl Verifier for AdmitAllVerifier {
+    fn name(&self) -> &str {
+        "none"
+    }
+
+    fn verify(&self, rollout: &Episode, _reference: &Episode) -> Judgement {
+        let success = rollout.success().unwrap_or(false);
+        Judgement::Scored(Verdict { score: 10.0, success, rationale: "admit all".into(), raw_response: String::new(), latency_secs: 0.0 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2s_data::{Frame, Origin, Outcome, Provenance};
+
+    fn episode(instruction: &str, success: Option<bool>, wiggle: f32, len: usize) -> Episode {
+        Episode {
+            task: "t".into(),
+            instruction: instruction.into(),
+            fps: 15,
+            cameras: vec![],
+            frames: (0..len)
+                .map(|t| {
+                    let x = t as f32 / len as f32;
+                    let noise = if t % 2 == 0 { wiggle } else { -wiggle };
+                    Frame { images: vec![], state: vec![x], action: vec![x * x + noise], timestamp_secs: t as f32 / 15.0 }
+                })
+                .collect(),
+            provenance: Provenance { origin: Origin::Collector, iteration: Some(0), rollout_seed: 0, start_xy_m: [0.0, 0.0], verdict_score: None, verdict_admitted: None },
+            outcome: success.map(|success| Outcome {
+                success,
+                final_object_pos_m: [0.0; 3],
+                target_pos_m: [0.0; 3],
+                dropped: false,
+                table_contact_steps: 0,
+                success_step: success.then_some(len as u32 - 10),
+            }),
+        }
+    }
+
+    #[test]
+    fn oracle_matches_the_predicate_and_grades_successes() {
+        let reference = episode("place", Some(true), 0.0, 100);
+        let oracle = OracleVerifier;
+        let smooth = oracle.verify(&episode("place", Some(true), 0.0, 100), &reference);
+        let jittery = oracle.verify(&episode("place", Some(true), 0.01, 100), &reference);
+        let slow = oracle.verify(&episode("place", Some(true), 0.0, 200), &reference);
+        let failed = oracle.verify(&episode("place", Some(false), 0.0, 100), &reference);
+        assert_eq!(smooth.success(), Some(true));
+        assert_eq!(failed.success(), Some(false));
+        assert_eq!(failed.score(), Some(0.0));
+        assert!(smooth.score().unwrap() > 9.5, "{smooth:?}");
+        assert!(jittery.score().unwrap() < smooth.score().unwrap());
+        assert!(slow.score().unwrap() < smooth.score().unwrap());
+        assert!(jittery.score().unwrap() >= 1.0);
+        assert!(smooth.admitted(8.0) && !failed.admitted(0.5));
+    }
+
+    #[test]
+    fn unscored_is_never_admitted() {
+        let reference = episode("place", Some(true), 0.0, 50);
+        let other_task = OracleVerifier.verify(&episode("stack", Some(true), 0.0, 50), &reference);
+        assert!(matches!(other_task, Judgement::Unscored { .. }));
+        assert!(!other_task.admitted(0.0));
+        let no_outcome = SuccessOnlyVerifier.verify(&episode("place", None, 0.0, 50), &reference);
+        assert!(matches!(no_outcome, Judgement::Unscored { .. }));
+        assert!(!no_outcome.admitted(0.0));
+        assert!(AdmitAllVerifier.verify(&episode("place", Some(false), 0.0, 50), &reference).admitted(10.0));
+    }
+}

@@ -1,0 +1,90 @@
+use std::path::PathBuf;
+
+use anyhow::Context;
+use s2s_data::video::VideoEncoder;
+use s2s_data::Image;
+use s2s_policy::CollectorPolicy;
+use s2s_sim::{SimModel, Task};
+
+use s2s_engine::collector::EnsembleSettings;
+use s2s_engine::evaluation::evaluate;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A collector checkpoint directory.
+    #[arg(long)]
+    policy: PathBuf,
+    /// A built-in task name or a path to a task.toml.
+    #[arg(long)]
+    task: String,
+    /// Print one JSON object (task, episodes, successes, success_rate, ...).
+    #[arg(long)]
+    json: bool,
+    /// Write one MP4 per episode here (front and wrist side by side).
+    #[arg(long)]
+    videos: Option<PathBuf>,
+    /// Environments run at once (one batched forward for all).
+    #[arg(long, default_value_t = 8)]
+    envs: usize,
+    /// Predict a new chunk every this many steps (1: every step, ensembling all overlaps).
+    #[arg(long, default_value_t = EnsembleSettings::default().query_every)]
+    query_every: u32,
+    /// Temporal-ensembling decay lambda (weights exp(-lambda * age)).
+    #[arg(long, default_value_t = EnsembleSettings::default().lambda)]
+    lambda: f64,
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let task = Task::load(&args.task)?;
+    let sim = SimModel::load(task)?;
+    let policy = CollectorPolicy::load(&args.policy)?;
+    let bar = super::progress_bar(sim.task.evaluation_grid().len() as u64, "eval", args.quiet || args.json);
+    let settings = EnsembleSettings { query_every: args.query_every, lambda: args.lambda };
+    let result = evaluate(&policy, &sim, args.envs, super::default_threads(), settings, None, |_| bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(dir) = &args.videos {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        for (index, episode) in result.episodes.iter().enumerate() {
+            let first = &episode.frames[0].images[0];
+            let path = dir.join(format!("episode-{index:03}-{}.mp4", if episode.success() == Some(true) { "success" } else { "failure" }));
+            let mut encoder = VideoEncoder::create(&path, first.width * 2, first.height, episode.fps)?;
+            for frame in &episode.frames {
+                let views: Vec<&Image> = frame.images.iter().collect();
+                encoder.push(&Image::side_by_side(&views))?;
+            }
+            encoder.finish()?;
+        }
+    }
+    let successes = result.episodes.iter().filter(|e| e.success() == Some(true)).count();
+    if args.json {
+        let per_episode: Vec<_> = result
+            .episodes
+            .iter()
+            .map(|e| serde_json::json!({"start_xy_m": e.provenance.start_xy_m, "success": e.success(), "steps": e.len()}))
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "task": sim.task.name(),
+                "policy": args.policy,
+                "episodes": result.episodes.len(),
+                "successes": successes,
+                "success_rate": result.success_rate,
+                "secs": result.secs,
+                "forwards": result.forwards,
+                "per_episode": per_episode,
+            })
+        );
+    } else {
+        println!(
+            "{}: collector succeeded on {successes}/{} grid points ({:.1}%) in {:.0} s",
+            sim.task.name(),
+            result.episodes.len(),
+            result.success_rate * 100.0,
+            result.secs
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,51 @@
+use s2s_policy::SuperTinyConfig;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Parameter count and shape of a collector preset.
+    Info(InfoArgs),
+}
+
+#[derive(clap::Args)]
+pub struct InfoArgs {
+    /// `paper` or `cpu`.
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Print one JSON object (preset, parameters, ...).
+    #[arg(long)]
+    json: bool,
+}
+
+/// t5-small's encoder (vocabulary 32128, d_model 512, 6 blocks, d_ff 2048), frozen; counted
+/// analytically since its weights are the user's to supply.
+pub const T5_SMALL_ENCODER_PARAMETERS: usize = 32128 * 512 + 6 * (4 * 512 * 512 + 2 * 512 * 2048 + 2 * 512) + 32 * 8 + 512;
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    let Command::Info(args) = command;
+    // The built-in tasks' shapes: 2 cameras, 8-dim state and action.
+    let config = SuperTinyConfig::preset(&args.preset, 2, 8, 8).ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
+    let trainable = s2s_policy::parameter_count(&config);
+    let total = trainable + T5_SMALL_ENCODER_PARAMETERS;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "preset": args.preset,
+                "parameters": total,
+                "trainable_parameters": trainable,
+                "text_encoder_parameters": T5_SMALL_ENCODER_PARAMETERS,
+                "image_size": config.image_size,
+                "chunk_len": config.chunk_len,
+                "d_model": config.d_model,
+                "memory_tokens": config.memory_tokens(),
+                "config": config,
+            })
+        );
+    } else {
+        println!("preset          {}", args.preset);
+        println!("parameters      {:.2}M ({:.2}M trained + {:.2}M frozen t5-small encoder)", total as f64 / 1e6, trainable as f64 / 1e6, T5_SMALL_ENCODER_PARAMETERS as f64 / 1e6);
+        println!("image           {0}x{0}, {1} cameras, {2} memory tokens", config.image_size, config.cameras, config.memory_tokens());
+        println!("decoder         d_model {}, {} layers, {} heads, K = {}", config.d_model, config.decoder_layers, config.heads, config.chunk_len);
+    }
+    Ok(())
+}

@@ -1,0 +1,116 @@
+use std::path::PathBuf;
+
+use anyhow::Context;
+use s2s_engine::{Event, RunConfig};
+
+/// Runs the self-evolving loop. Without --config it uses the built-in default (every key is
+/// documented in examples/run.toml): task cylinder-to-box, its 4 scripted seeds, the cpu
+/// collector, the oracle verifier, gamma 6, 4 iterations of 64 rollouts, sized for 2 cores.
+#[derive(clap::Args)]
+pub struct Args {
+    /// A TOML file of settings (kebab-case keys; unknown keys are rejected).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The run directory (created; rerunning the same command resumes it).
+    #[arg(long, default_value = "runs/default")]
+    out: PathBuf,
+    /// Continue the run in this directory with its saved settings.
+    #[arg(long, conflicts_with_all = ["config", "out"])]
+    resume: Option<PathBuf>,
+    /// Override `tasks` (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Option<Vec<String>>,
+    /// Override `iterations`.
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// Override `rollouts-per-iteration`.
+    #[arg(long)]
+    rollouts: Option<u32>,
+    /// Override `gamma`.
+    #[arg(long)]
+    gamma: Option<f32>,
+    /// Override `verifier` (oracle, success-only, none).
+    #[arg(long)]
+    verifier: Option<String>,
+    /// Override `train-steps`.
+    #[arg(long)]
+    train_steps: Option<u64>,
+    /// Override `seed`.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// No progress bars or stage lines.
+    #[arg(long)]
+    quiet: bool,
+    /// Print report.json's iterations as one JSON object at the end.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (root, config) = match &args.resume {
+        Some(root) => (root.clone(), s2s_engine::run::saved_config(root)?),
+        None => {
+            let mut config = match &args.config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+                    RunConfig::from_toml(&text, &path.display().to_string())?
+                }
+                None => RunConfig::default(),
+            };
+            if let Some(tasks) = args.tasks.clone() {
+                config.tasks = tasks;
+            }
+            if let Some(v) = args.iterations {
+                config.iterations = v;
+            }
+            if let Some(v) = args.rollouts {
+                config.rollouts_per_iteration = v;
+            }
+            if let Some(v) = args.gamma {
+                config.gamma = v;
+            }
+            if let Some(v) = args.verifier.clone() {
+                config.verifier = v;
+            }
+            if let Some(v) = args.train_steps {
+                config.train_steps = v;
+            }
+            if let Some(v) = args.seed {
+                config.seed = v;
+            }
+            config.validate()?;
+            (args.out.clone(), config)
+        }
+    };
+    let quiet = args.quiet || args.json;
+    let mut bar: Option<indicatif::ProgressBar> = None;
+    let report = s2s_engine::run(&root, &config, super::default_threads(), |event| match event {
+        Event::Stage { iteration, stage, total } => {
+            if let Some(old) = bar.take() {
+                old.finish_and_clear();
+            }
+            let new = super::progress_bar(total, &format!("{iteration}:{stage}"), quiet);
+            bar = Some(new);
+        }
+        Event::Progress { done } => {
+            if let Some(bar) = &bar {
+                bar.set_position(done);
+            }
+        }
+        Event::StageDone { iteration, stage, secs, summary } => {
+            if let Some(old) = bar.take() {
+                old.finish_and_clear();
+            }
+            if !quiet {
+                eprintln!("iteration {iteration} {stage:<8} {secs:>6.0} s  {summary}");
+            }
+        }
+    })?;
+    if args.json {
+        println!("{}", serde_json::json!({ "run_dir": root, "iterations": report.rows() }));
+    } else {
+        println!("{}", report.table());
+        println!("report: {}", root.join("report.md").display());
+    }
+    Ok(())
+}

@@ -1,0 +1,116 @@
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use s2s_policy::{Checkpoint, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train};
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Train the SuperTiny collector on one or more datasets.
+    Collector(CollectorArgs),
+}
+
+#[derive(clap::Args)]
+pub struct CollectorArgs {
+    /// Training datasets (LeRobot v3.0, same cameras and dimensions).
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Output checkpoint directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Model preset: `cpu` (default, minutes on 2 cores) or `paper` (the paper's 48M SuperTiny).
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = TrainConfig::default().steps)]
+    steps: u64,
+    #[arg(long, default_value_t = TrainConfig::default().batch_size)]
+    batch_size: usize,
+    #[arg(long, default_value_t = TrainConfig::default().learning_rate)]
+    lr: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// A Hugging Face T5 directory (config.json, model.safetensors, tokenizer.json); without
+    /// it a deterministic hashed word embedding stands in.
+    #[arg(long)]
+    t5: Option<PathBuf>,
+    /// Continue from this checkpoint (same preset) instead of from scratch.
+    #[arg(long)]
+    warm_start: Option<PathBuf>,
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Collector(args) => collector(args),
+    }
+}
+
+pub fn text_encoder(t5: Option<&std::path::Path>, quiet: bool) -> anyhow::Result<TextEncoder> {
+    let encoder = match t5 {
+        Some(dir) => TextEncoder::t5_from_dir(dir).with_context(|| format!("loading T5 from {}", dir.display()))?,
+        None => TextEncoder::Hashed { dim: 512 },
+    };
+    if !quiet {
+        eprintln!("text encoder: {}", encoder.describe());
+    }
+    Ok(encoder)
+}
+
+fn collector(args: CollectorArgs) -> anyhow::Result<()> {
+    let paths: Vec<&std::path::Path> = args.data.iter().map(PathBuf::as_path).collect();
+    let loading = super::progress_bar(0, "loading", args.quiet);
+    let set = TrainingSet::load(&paths, |done, total| {
+        loading.set_length(total as u64);
+        loading.set_position(done as u64);
+    })?;
+    loading.finish_and_clear();
+    let features = &set.features;
+    let mut model = SuperTinyConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
+        .ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
+    let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
+    model.text_dim = encoder.dim();
+    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
+    let warm_start = match &args.warm_start {
+        Some(dir) => Some(Checkpoint::load(dir, &s2s_policy::train::device(), Some(&args.preset))?),
+        None => None,
+    };
+    if !args.quiet {
+        eprintln!(
+            "training {} collector on {} episodes ({} frames) for {} steps of batch {}",
+            args.preset,
+            set.episodes.len(),
+            set.frames(),
+            config.steps,
+            config.batch_size
+        );
+    }
+    let bar = super::progress_bar(config.steps, "train", args.quiet);
+    let mut log = Vec::new();
+    let checkpoint = train(&set, &model, &encoder, &config, warm_start, |progress| {
+        bar.set_position(progress.step + 1);
+        if progress.step % 25 == 0 {
+            bar.set_message(format!("loss {:.4}", progress.loss));
+            log.push((progress.step, progress.loss, progress.learning_rate));
+        }
+    })?;
+    bar.finish_and_clear();
+    checkpoint.save(&args.out)?;
+    let log_path = args.out.join("train_log.csv");
+    let mut file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
+    writeln!(file, "step,loss,learning_rate")?;
+    for (step, loss, lr) in &log {
+        writeln!(file, "{step},{loss},{lr}")?;
+    }
+    let summary = &checkpoint.meta.training;
+    println!(
+        "wrote {} ({} preset, final loss {:.4}, {:.0} s, {:.1} samples/s)",
+        args.out.display(),
+        args.preset,
+        summary.final_loss,
+        summary.secs,
+        (summary.steps as f64 * summary.batch_size as f64) / summary.secs
+    );
+    Ok(())
+}
