@@ -27,6 +27,17 @@ use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
 use crate::EngineError;
 
+/// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts>` the loop stops in the
+/// middle of that stage (half-way through training, after the first evaluation episode, after
+/// the first rollout batch is stored but before it is admitted), says so on stderr and waits,
+/// so a test can SIGKILL it exactly there.
+fn debug_pause(stage: &str) {
+    if std::env::var("S2S_DEBUG_PAUSE_STAGE").is_ok_and(|s| s == stage) {
+        eprintln!("paused in stage {stage}");
+        std::thread::sleep(std::time::Duration::from_secs(600));
+    }
+}
+
 /// What the loop tells its caller as it goes (for progress bars and logs).
 pub enum Event<'a> {
     Stage { iteration: u32, stage: &'a str, total: u64 },
@@ -188,6 +199,9 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             events(Event::Stage { iteration, stage: "train", total: config.train_steps });
             let checkpoint = train(&set, &model, &text_encoder, &train_config, warm, |p| {
                 events(Event::Progress { done: p.step + 1 });
+                if p.step + 1 == config.train_steps / 2 {
+                    debug_pause("train");
+                }
             })?;
             checkpoint.save(&checkpoint_dir)?;
             let secs = started.elapsed().as_secs_f64();
@@ -215,6 +229,9 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                     let result = evaluate(&policy, &task.sim, config.envs, threads, settings, config.eval_episodes, |_| {
                         done += 1;
                         events(Event::Progress { done });
+                        if done == 1 {
+                            debug_pause("eval");
+                        }
                     })?;
                     rates.push((task.sim.task.name().to_string(), result.success_rate));
                 }
@@ -357,6 +374,7 @@ fn roll_out_task(
             // batch, then the admitted ones.
             append_lines(&dir.verdicts(iteration), &verdict_lines)?;
             rollouts.append(&episodes)?;
+            debug_pause("rollouts");
         } else {
             progress(indices.len() as u64);
         }

@@ -1,0 +1,103 @@
+//! Training, checkpoints and inference on a small synthetic set: determinism under a seed,
+//! a save/load round trip, and clear errors on mismatches.
+
+use s2s_data::{DatasetFeatures, Image};
+use s2s_policy::{Checkpoint, CollectorPolicy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet, train};
+
+const SIZE: u32 = 32;
+
+/// burn's CPU backend seeds one process-wide generator (weights are drawn lazily, dropout
+/// draws too), so trainings in one process are deterministic only one at a time: the engine
+/// trains sequentially, and these tests take turns.
+static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn small_config() -> SuperTinyConfig {
+    SuperTinyConfig { image_size: SIZE as usize, d_model: 32, d_ff: 64, heads: 2, chunk_len: 6, text_dim: 16, ..SuperTinyConfig::cpu(2, 3, 3) }
+}
+
+fn set() -> TrainingSet {
+    let features = DatasetFeatures {
+        fps: 15,
+        robot_type: "t".into(),
+        cameras: vec!["front".into(), "wrist".into()],
+        image_height: SIZE,
+        image_width: SIZE,
+        state_names: vec!["a".into(), "b".into(), "c".into()],
+        action_names: vec!["a".into(), "b".into(), "c".into()],
+    };
+    let episodes = (0..3)
+        .map(|e| TrainingEpisode {
+            instruction: if e == 2 { "stack".into() } else { "place".into() },
+            images: (0..12).map(|t| (0..2).map(|c| vec![((t * 20 + c * 60 + e * 7) % 256) as u8; (SIZE * SIZE * 3) as usize]).collect()).collect(),
+            states: (0..12).map(|t| vec![t as f32 * 0.1, e as f32, 1.0]).collect(),
+            actions: (0..12).map(|t| vec![t as f32 * 0.1 + 0.05, e as f32 * 0.5, -1.0]).collect(),
+        })
+        .collect();
+    TrainingSet::from_episodes(features, episodes).unwrap()
+}
+
+fn train_once(seed: u64) -> Checkpoint {
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, ..TrainConfig::default() };
+    train(&set(), &small_config(), &TextEncoder::Hashed { dim: 16 }, &config, None, |_| {}).unwrap()
+}
+
+fn predict(policy: &CollectorPolicy) -> Vec<Vec<f32>> {
+    let image = Image::new(SIZE, SIZE, vec![90; (SIZE * SIZE * 3) as usize]);
+    let images = vec![image.clone(), image];
+    let state = vec![0.3, 1.0, 1.0];
+    let inputs = vec![
+        PolicyInput { images: &images, state: &state, instruction: "place" },
+        PolicyInput { images: &images, state: &state, instruction: "stack" },
+    ];
+    policy.predict(&inputs).unwrap()
+}
+
+#[test]
+fn training_is_deterministic_under_a_seed_and_checkpoints_round_trip() {
+    let a = CollectorPolicy::from_checkpoint(train_once(7));
+    let b = CollectorPolicy::from_checkpoint(train_once(7));
+    let c = CollectorPolicy::from_checkpoint(train_once(8));
+    let (pa, pb, pc) = (predict(&a), predict(&b), predict(&c));
+    assert_eq!(pa, pb, "same seed, same weights");
+    assert_ne!(pa, pc, "another seed, other weights");
+    assert_eq!(pa.len(), 2);
+    assert_eq!(pa[0].len(), 6 * 3);
+    // Instructions condition the output.
+    assert_ne!(pa[0], pa[1]);
+
+    let dir = tempfile::tempdir().unwrap();
+    a.checkpoint().save(dir.path()).unwrap();
+    let loaded = CollectorPolicy::load(dir.path()).unwrap();
+    assert_eq!(predict(&loaded), pa);
+    assert_eq!(loaded.checkpoint().meta.training.steps, 4);
+
+    // A checkpoint of another preset, a corrupt one, an empty directory: named errors.
+    let device = s2s_policy::train::device();
+    let error = Checkpoint::load(dir.path(), &device, Some("paper")).err().unwrap().to_string();
+    assert!(error.contains("'cpu' checkpoint, expected preset 'paper'"), "{error}");
+    std::fs::write(dir.path().join("model.bpk"), b"not weights").unwrap();
+    let error = Checkpoint::load(dir.path(), &device, None).err().unwrap().to_string();
+    assert!(error.contains("model.bpk"), "{error}");
+    let empty = tempfile::tempdir().unwrap();
+    let error = Checkpoint::load(empty.path(), &device, None).err().unwrap().to_string();
+    assert!(error.contains("not a collector checkpoint"), "{error}");
+}
+
+#[test]
+fn mismatched_dimensions_are_refused() {
+    let config = SuperTinyConfig { state_dim: 5, ..small_config() };
+    let turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let error = train(&set(), &config, &TextEncoder::Hashed { dim: 16 }, &TrainConfig { steps: 1, ..TrainConfig::default() }, None, |_| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(error.contains("state/action dimensions 3/3, the model 5/3"), "{error}");
+    drop(turn);
+    let policy = CollectorPolicy::from_checkpoint(train_once(1));
+    let image = Image::new(SIZE, SIZE, vec![0; (SIZE * SIZE * 3) as usize]);
+    let images = vec![image];
+    let state = vec![0.0; 3];
+    let error = policy.predict(&[PolicyInput { images: &images, state: &state, instruction: "place" }]).err().unwrap().to_string();
+    assert!(error.contains("1 images"), "{error}");
+}
