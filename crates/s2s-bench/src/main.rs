@@ -110,6 +110,19 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Two 8-dim cameras' worth of synthetic features at `size` pixels.
+fn bench_features(size: u32) -> DatasetFeatures {
+    DatasetFeatures {
+        fps: 15,
+        robot_type: "bench".into(),
+        cameras: vec!["front".into(), "wrist".into()],
+        image_height: size,
+        image_width: size,
+        state_names: (0..8).map(|i| format!("s{i}")).collect(),
+        action_names: (0..8).map(|i| format!("a{i}")).collect(),
+    }
+}
+
 fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
     let image = |t: usize, c: usize| {
         let rgb = (0..size * size)
@@ -133,7 +146,7 @@ fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
                 timestamp_secs: t as f32 / 15.0,
             })
             .collect(),
-        provenance: Provenance { origin: Origin::Collector, iteration: Some(0), rollout_seed: index as u64, start_xy_m: [0.5, 0.0], verdict_score: None, verdict_admitted: None },
+        provenance: Provenance::unverified(Origin::Collector, Some(0), index as u64, [0.5, 0.0]),
         outcome: None,
     }
 }
@@ -141,15 +154,7 @@ fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
 fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let root = dir.path().join("ds");
-    let features = DatasetFeatures {
-        fps: 15,
-        robot_type: "bench".into(),
-        cameras: vec!["front".into(), "wrist".into()],
-        image_height: size,
-        image_width: size,
-        state_names: (0..8).map(|i| format!("s{i}")).collect(),
-        action_names: (0..8).map(|i| format!("a{i}")).collect(),
-    };
+    let features = bench_features(size);
     let batch: Vec<Episode> = (0..episodes).map(|i| synthetic_episode(i, frames, size)).collect();
     let mut dataset = LeRobotDataset::create(&root, features)?;
     let start = Instant::now();
@@ -189,15 +194,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
             }
         })
         .collect();
-    let features = DatasetFeatures {
-        fps: 15,
-        robot_type: "bench".into(),
-        cameras: vec!["front".into(), "wrist".into()],
-        image_height: size,
-        image_width: size,
-        state_names: (0..8).map(|i| format!("s{i}")).collect(),
-        action_names: (0..8).map(|i| format!("a{i}")).collect(),
-    };
+    let features = bench_features(size);
     let set = TrainingSet::from_episodes(features, episodes)?;
     let encoder = TextEncoder::Hashed { dim: model.text_dim };
     // Warm-up steps excluded: the first steps allocate.

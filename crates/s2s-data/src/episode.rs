@@ -94,6 +94,13 @@ pub struct Provenance {
     pub verdict_admitted: Option<bool>,
 }
 
+impl Provenance {
+    /// A new, not yet verified episode's provenance.
+    pub fn unverified(origin: Origin, iteration: Option<u32>, rollout_seed: u64, start_xy_m: [f64; 2]) -> Provenance {
+        Provenance { origin, iteration, rollout_seed, start_xy_m, verdict_score: None, verdict_admitted: None }
+    }
+}
+
 /// How an episode ended, measured by the simulator (privileged information), recorded so that
 /// verification and metrics can run offline on a dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -30,7 +30,7 @@ pub struct RunConfig {
     /// Collector preset, `cpu` (default) or `paper`.
     #[serde(default = "default_preset")]
     pub preset: String,
-    /// Optimiser steps per training. Default 600.
+    /// Optimiser steps per training. Default 400.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
     /// Default 16.
@@ -49,7 +49,8 @@ pub struct RunConfig {
     /// Camera images, pixels square. Default 96.
     #[serde(default = "default_image_size")]
     pub image_size: u32,
-    /// Predict a new chunk every this many steps. Default 1.
+    /// Predict a new chunk every this many steps (overlaps are ensembled). Default 2, which
+    /// halves inference cost on a CPU; 1 queries every step.
     #[serde(default = "default_query_every")]
     pub query_every: u32,
     /// Temporal-ensembling decay lambda. Default 0.1.
@@ -85,7 +86,7 @@ fn default_preset() -> String {
     "cpu".into()
 }
 fn default_train_steps() -> u64 {
-    600
+    400
 }
 fn default_batch_size() -> usize {
     16
@@ -103,7 +104,7 @@ fn default_image_size() -> u32 {
     96
 }
 fn default_query_every() -> u32 {
-    1
+    2
 }
 fn default_lambda() -> f64 {
     0.1

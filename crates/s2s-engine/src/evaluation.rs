@@ -39,7 +39,7 @@ pub fn evaluate(
         .map(|(index, start)| EpisodeRequest {
             start_xy_m: *start,
             seed: Rng::derive(&[0xE7A1, index as u64]),
-            provenance: Provenance { origin: Origin::Collector, iteration: None, rollout_seed: index as u64, start_xy_m: *start, verdict_score: None, verdict_admitted: None },
+            provenance: Provenance::unverified(Origin::Collector, None, index as u64, *start),
         })
         .collect();
     let mut controller = PolicyController::new(policy, &sim.task.spec.instruction, settings);

@@ -346,14 +346,7 @@ fn roll_out_task(
                     EpisodeRequest {
                         start_xy_m: start_xy,
                         seed,
-                        provenance: Provenance {
-                            origin: Origin::Collector,
-                            iteration: Some(iteration),
-                            rollout_seed: index as u64,
-                            start_xy_m: start_xy,
-                            verdict_score: None,
-                            verdict_admitted: None,
-                        },
+                        provenance: Provenance::unverified(Origin::Collector, Some(iteration), index as u64, start_xy),
                     }
                 })
                 .collect();

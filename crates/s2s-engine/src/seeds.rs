@@ -14,14 +14,7 @@ pub fn record_seeds(sim: &Arc<SimModel>, image_size: u32, seed: u64, threads: us
         .map(|(index, start)| EpisodeRequest {
             start_xy_m: *start,
             seed: Rng::derive(&[seed, 0x5EED, index as u64]),
-            provenance: Provenance {
-                origin: Origin::Seed,
-                iteration: None,
-                rollout_seed: index as u64,
-                start_xy_m: *start,
-                verdict_score: None,
-                verdict_admitted: None,
-            },
+            provenance: Provenance::unverified(Origin::Seed, None, index as u64, *start),
         })
         .collect();
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: threads, threads, image_size: Some((image_size, image_size)) })?;

@@ -54,14 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|(index, start)| EpisodeRequest {
             start_xy_m: *start,
             seed: Rng::derive(&[args.seed, index as u64]),
-            provenance: Provenance {
-                origin: Origin::Expert,
-                iteration: None,
-                rollout_seed: index as u64,
-                start_xy_m: *start,
-                verdict_score: None,
-                verdict_admitted: None,
-            },
+            provenance: Provenance::unverified(Origin::Expert, None, index as u64, *start),
         })
         .collect();
     let seeds: Vec<u64> = requests.iter().map(|request| request.seed).collect();

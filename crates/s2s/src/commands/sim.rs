@@ -46,7 +46,7 @@ fn record(args: RecordArgs) -> anyhow::Result<()> {
     let request = EpisodeRequest {
         start_xy_m: start,
         seed: args.seed,
-        provenance: Provenance { origin: Origin::Expert, iteration: None, rollout_seed: args.seed, start_xy_m: start, verdict_score: None, verdict_admitted: None },
+        provenance: Provenance::unverified(Origin::Expert, None, args.seed, start),
     };
     let mut controller = ExpertController::new(sim.clone());
     let episode = run_episodes(&mut pool, &mut controller, vec![request], u32::MAX, |_| {})?.remove(0);
