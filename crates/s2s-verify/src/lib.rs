@@ -5,6 +5,8 @@
 //! Must not know about burn or MuJoCo: the oracle reads the outcome the simulator recorded in
 //! the episode, exactly as a VLM would see only the episode.
 
+pub mod calibration;
+
 use std::time::Instant;
 
 use s2s_data::{Episode, TrajectoryMetrics};
