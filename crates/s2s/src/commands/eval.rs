@@ -74,6 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "success_rate": result.success_rate,
                 "secs": result.secs,
                 "forwards": result.forwards,
+                "mean_forward_batch": result.queried_envs as f64 / result.forwards.max(1) as f64,
                 "per_episode": per_episode,
             })
         );
