@@ -80,23 +80,13 @@ impl SuperTinyConfig {
         SuperTinyConfig {
             preset: "cpu".into(),
             image_size: 96,
-            cameras,
-            shared_backbone: true,
             stem_kernel: 5,
-            stem_stride: 2,
-            stem_max_pool: true,
             widths: vec![16, 16, 32, 64, 128],
             blocks: vec![1, 1, 1, 1],
             d_model: 128,
             heads: 4,
-            decoder_layers: 2,
             d_ff: 256,
-            dropout: 0.1,
-            chunk_len: 30,
-            state_dim,
-            action_dim,
-            text_dim: 512,
-            max_text_tokens: 24,
+            ..Self::paper(cameras, state_dim, action_dim)
         }
     }
 
