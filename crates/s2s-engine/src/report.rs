@@ -157,7 +157,6 @@ impl Report {
         }
         let colours = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd"];
         let mut tasks: Vec<String> = self.iterations.iter().flat_map(|i| i.tasks.iter().map(|t| t.task.clone())).collect();
-        tasks.dedup();
         tasks.sort();
         tasks.dedup();
         for (k, task) in tasks.iter().enumerate() {

@@ -334,13 +334,14 @@ impl Env {
 
     /// How the episode stands now (final when called after the last step).
     pub fn outcome(&self) -> Outcome {
+        let success = self.success_now();
         Outcome {
-            success: self.success_now(),
+            success,
             final_object_pos_m: self.object_pos(),
             target_pos_m: self.target_pos(),
             dropped: self.tracker.dropped,
             table_contact_steps: self.tracker.table_contact_steps,
-            success_step: if self.success_now() { self.tracker.success_since } else { None },
+            success_step: if success { self.tracker.success_since } else { None },
         }
     }
 }
