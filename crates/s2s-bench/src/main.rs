@@ -37,6 +37,24 @@ enum Bench {
         #[arg(long, default_value_t = 16)]
         envs: usize,
     },
+    /// The `vlm` verifier client: cost per rollout of frame sampling + JPEG (+ base64) encoding,
+    /// and verdicts/s against a local OpenAI-compatible server that answers after a fixed delay,
+    /// at several concurrency limits.
+    Verifier {
+        /// Server delay per answer, milliseconds.
+        #[arg(long, default_value_t = 200)]
+        delay_ms: u64,
+        /// Rollouts judged per concurrency level.
+        #[arg(long, default_value_t = 64)]
+        rollouts: usize,
+        #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
+        concurrency: Vec<usize>,
+        /// Frames sampled per episode and their size.
+        #[arg(long, default_value_t = 8)]
+        frames: u32,
+        #[arg(long, default_value_t = 224)]
+        image_size: u32,
+    },
     /// Dataset frames/s written (with video encoding) and read back (with decoding).
     Data {
         #[arg(long, default_value_t = 96)]
@@ -57,6 +75,7 @@ fn main() -> anyhow::Result<()> {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
         Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
+        Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size),
     }
 }
 
@@ -236,5 +255,46 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
             "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
         })
     );
+    Ok(())
+}
+
+fn bench_verifier(delay_ms: u64, rollouts: usize, levels: &[usize], frames: u32, image_size: u32) -> anyhow::Result<()> {
+    use s2s_verify::local_server::{LocalServer, Reply};
+    use s2s_verify::{Verifier, VlmConfig, VlmVerifier};
+    let delay = std::time::Duration::from_millis(delay_ms);
+    let server = LocalServer::start(move |_| Reply::chat(r#"{"score": 8, "success": true, "reason": "ok"}"#).after(delay))?;
+    // Rollouts as the engine holds them: 180 frames of two 96x96 cameras.
+    let reference = synthetic_episode(0, 180, 96);
+    let episodes: Vec<Episode> = (0..rollouts).map(|i| synthetic_episode(i + 1, 180, 96)).collect();
+    let config = VlmConfig { endpoint: server.url(), model: "bench".into(), frames, image_size, cache: false, ..VlmConfig::default() };
+    // Client-side cost: building one request (sampling, resizing, JPEG, base64, JSON), the
+    // reference's parts already built.
+    let verifier = VlmVerifier::new(config.clone(), None).map_err(anyhow::Error::msg)?;
+    verifier.request_body(&episodes[0], &reference).map_err(anyhow::Error::msg)?;
+    let started = Instant::now();
+    let mut bytes = 0;
+    for episode in &episodes {
+        bytes += serde_json::to_vec(&verifier.request_body(episode, &reference).map_err(anyhow::Error::msg)?)?.len();
+    }
+    let per_rollout = started.elapsed().as_secs_f64() / episodes.len() as f64;
+    println!(
+        "{}",
+        serde_json::json!({"bench": "verifier-client", "frames": frames, "image_size": image_size,
+            "ms_per_rollout": per_rollout * 1e3, "request_kib": bytes as f64 / episodes.len() as f64 / 1024.0})
+    );
+    for &concurrency in levels {
+        let verifier = VlmVerifier::new(VlmConfig { concurrency, ..config.clone() }, None).map_err(anyhow::Error::msg)?;
+        let items: Vec<(&Episode, &Episode)> = episodes.iter().map(|e| (e, &reference)).collect();
+        let started = Instant::now();
+        let judgements = verifier.verify_batch(&items);
+        let secs = started.elapsed().as_secs_f64();
+        let scored = judgements.iter().filter(|j| j.score().is_some()).count();
+        println!(
+            "{}",
+            serde_json::json!({"bench": "verifier-throughput", "server_delay_ms": delay_ms, "concurrency": concurrency,
+                "rollouts": rollouts, "scored": scored, "secs": secs, "verdicts_per_sec": rollouts as f64 / secs,
+                "max_in_flight": server.max_in_flight()})
+        );
+    }
     Ok(())
 }

@@ -24,7 +24,8 @@ pub struct RunConfig {
     /// Admission threshold: rollouts scoring at least gamma (0-10) join the dataset. Default 6.
     #[serde(default = "default_gamma")]
     pub gamma: f32,
-    /// `oracle` (default), `success-only` (every success scores 10), `none` (admit all).
+    /// `oracle` (default), `success-only` (every success scores 10), `none` (admit all), `vlm`
+    /// (a vision-language model over OpenAI-compatible HTTP, set up in `[vlm]`).
     #[serde(default = "default_verifier")]
     pub verifier: String,
     /// Collector preset, `cpu` (default) or `paper`.
@@ -65,6 +66,9 @@ pub struct RunConfig {
     /// A Hugging Face T5 directory for the instruction encoder (default: hashed embedding).
     #[serde(default)]
     pub t5: Option<PathBuf>,
+    /// The `vlm` verifier's endpoint, model and client settings (used when verifier = "vlm").
+    #[serde(default)]
+    pub vlm: s2s_verify::VlmConfig,
 }
 
 fn default_tasks() -> Vec<String> {
@@ -148,8 +152,10 @@ impl RunConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
             return bad(format!("learning-rate must be in (0, 1], got {}", self.learning_rate));
         }
-        if s2s_verify::VerifierKind::parse(&self.verifier).is_none() {
-            return bad(format!("verifier '{}' is not one of oracle, success-only, none", self.verifier));
+        match s2s_verify::VerifierKind::parse(&self.verifier) {
+            None => return bad(format!("verifier '{}' is not one of {}", self.verifier, s2s_verify::VerifierKind::NAMES)),
+            Some(s2s_verify::VerifierKind::Vlm) => self.vlm.validate().map_err(EngineError::Config)?,
+            Some(_) => {}
         }
         if !["cpu", "paper"].contains(&self.preset.as_str()) {
             return bad(format!("preset '{}' is not one of cpu, paper", self.preset));
@@ -173,6 +179,12 @@ mod tests {
         assert!(gamma.contains("gamma"), "{gamma}");
         assert!(RunConfig::from_toml("rollouts-per-iteration = 0", "run.toml").is_err());
         assert!(RunConfig::from_toml("verifier = \"vibes\"", "run.toml").is_err());
+        let vlm = RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"http://gpu-box:8000/v1\"\nframes = 6", "run.toml").unwrap();
+        assert_eq!((vlm.vlm.endpoint.as_str(), vlm.vlm.frames), ("http://gpu-box:8000/v1", 6));
+        assert_eq!(RunConfig::from_toml(&vlm.to_toml(), "x").unwrap(), vlm);
+        let typo = RunConfig::from_toml("[vlm]\nendpiont = \"x\"", "run.toml").unwrap_err().to_string();
+        assert!(typo.contains("endpiont"), "{typo}");
+        assert!(RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"gpu-box\"", "run.toml").is_err());
     }
 
     #[test]

@@ -28,6 +28,8 @@ pub enum EngineError {
     Data(#[from] s2s_data::DataError),
     #[error(transparent)]
     Policy(#[from] s2s_policy::PolicyError),
+    #[error("verifier: {0}")]
+    Verifier(String),
     #[error(transparent)]
     Other(#[from] anyhow::Error),
 }

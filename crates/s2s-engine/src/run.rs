@@ -17,7 +17,7 @@ use s2s_data::lerobot::write_atomic;
 use s2s_data::{Episode, LeRobotDataset, Origin, Provenance, TrajectoryMetrics};
 use s2s_policy::{Checkpoint, CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train};
 use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, Task, run_episodes};
-use s2s_verify::VerifierKind;
+use s2s_verify::{Judgement, VerifierKind};
 use serde::{Deserialize, Serialize};
 
 use crate::collector::{EnsembleSettings, PolicyController};
@@ -81,6 +81,10 @@ impl RunDir {
     pub fn stage_times(&self, i: u32) -> PathBuf {
         self.iteration(i).join("stages.json")
     }
+    /// The `vlm` verifier's answers by request hash (what makes a resumed run free).
+    pub fn verifier_cache(&self) -> PathBuf {
+        self.root.join("verifier-cache")
+    }
 }
 
 /// Opens RUN_DIR for `config`: a new directory gets the config; an existing one must hold the
@@ -133,7 +137,10 @@ struct TaskContext {
 pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
     config.validate()?;
     let dir = prepare(root, config)?;
-    let verifier = VerifierKind::parse(&config.verifier).expect("validated").build();
+    let verifier = VerifierKind::parse(&config.verifier)
+        .expect("validated")
+        .build(Some(&config.vlm), Some(&dir.verifier_cache()))
+        .map_err(EngineError::Config)?;
     let text_encoder = match &config.t5 {
         Some(path) => TextEncoder::t5_from_dir(path)?,
         None => TextEncoder::Hashed { dim: 512 },
@@ -162,7 +169,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             .iter()
             .find(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed))
             .ok_or_else(|| EngineError::Config(format!("no seed episode of {} in {}", sim.task.name(), dir.dataset().display())))?;
-        let reference = dataset.read_episode(reference_meta.episode_index, false)?;
+        let reference = dataset.read_episode(reference_meta.episode_index, verifier.needs_images())?;
         tasks.push(TaskContext { sim: sim.clone(), reference });
     }
 
@@ -352,9 +359,21 @@ fn roll_out_task(
                 .collect();
             let mut controller = PolicyController::new(policy, &spec.instruction, settings);
             let mut episodes = run_episodes(pool, &mut controller, requests, spec.max_steps, |_| progress(1))?;
+            let judgements = verifier.verify_batch(&episodes.iter().map(|e| (e, &task.reference)).collect::<Vec<_>>());
+            if let Some(Judgement::Unscored { reason }) = judgements.first()
+                && judgements.iter().all(|j| j.score().is_none())
+            {
+                // Nothing of this batch is stored, so a rerun after the verifier is fixed redoes it.
+                return Err(EngineError::Verifier(format!(
+                    "the {} verifier scored none of the {} rollouts of a batch (iteration {iteration}, {}): {reason}; the run stopped \
+                     with everything admitted so far kept; fix the verifier and rerun the same command to resume",
+                    verifier.name(),
+                    judgements.len(),
+                    spec.name,
+                )));
+            }
             let mut verdict_lines = String::new();
-            for episode in &mut episodes {
-                let judgement = verifier.verify(episode, &task.reference);
+            for (episode, judgement) in episodes.iter_mut().zip(judgements) {
                 episode.provenance.verdict_score = judgement.score();
                 episode.provenance.verdict_admitted = Some(judgement.admitted(config.gamma));
                 verdict_lines.push_str(&serde_json::json!({

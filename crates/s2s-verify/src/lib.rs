@@ -6,11 +6,18 @@
 //! the episode, exactly as a VLM would see only the episode.
 
 pub mod calibration;
+pub mod frames;
+pub mod local_server;
+pub mod parse;
+pub mod vlm;
 
+use std::path::Path;
 use std::time::Instant;
 
 use s2s_data::{Episode, TrajectoryMetrics};
 use serde::{Deserialize, Serialize};
+
+pub use vlm::{VlmConfig, VlmVerifier};
 
 /// A scored judgement.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,6 +66,15 @@ pub trait Verifier: Send + Sync {
     fn name(&self) -> &str;
     /// Judges `rollout` given a successful `reference` seed episode of the same task.
     fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement;
+    /// Judges many (rollout, reference) pairs; verdicts in the same order. Verifiers that wait
+    /// on a server overlap the requests.
+    fn verify_batch(&self, items: &[(&Episode, &Episode)]) -> Vec<Judgement> {
+        items.iter().map(|(rollout, reference)| self.verify(rollout, reference)).collect()
+    }
+    /// Whether episodes must carry their camera images (read with their videos).
+    fn needs_images(&self) -> bool {
+        false
+    }
 }
 
 /// The built-in verifier kinds.
@@ -71,6 +87,8 @@ pub enum VerifierKind {
     SuccessOnly,
     /// Every rollout scores 10 (admit all, failures included).
     None,
+    /// A vision-language model over OpenAI-compatible HTTP (see [`vlm`]).
+    Vlm,
 }
 
 impl VerifierKind {
@@ -79,16 +97,23 @@ impl VerifierKind {
             "oracle" => Some(VerifierKind::Oracle),
             "success-only" => Some(VerifierKind::SuccessOnly),
             "none" => Some(VerifierKind::None),
+            "vlm" => Some(VerifierKind::Vlm),
             _ => None,
         }
     }
 
-    pub fn build(self) -> Box<dyn Verifier> {
-        match self {
+    /// The names [`VerifierKind::parse`] accepts, for messages.
+    pub const NAMES: &'static str = "oracle, success-only, none, vlm";
+
+    /// Builds the verifier; `vlm` uses `vlm` (or the defaults) and keeps its answers in
+    /// `cache_dir` when given.
+    pub fn build(self, vlm: Option<&VlmConfig>, cache_dir: Option<&Path>) -> Result<Box<dyn Verifier>, String> {
+        Ok(match self {
             VerifierKind::Oracle => Box::new(OracleVerifier),
             VerifierKind::SuccessOnly => Box::new(SuccessOnlyVerifier),
             VerifierKind::None => Box::new(AdmitAllVerifier),
-        }
+            VerifierKind::Vlm => Box::new(VlmVerifier::new(vlm.cloned().unwrap_or_default(), cache_dir)?),
+        })
     }
 }
 

@@ -29,9 +29,15 @@ pub struct Args {
     /// Override `gamma`.
     #[arg(long)]
     gamma: Option<f32>,
-    /// Override `verifier` (oracle, success-only, none).
+    /// Override `verifier` (oracle, success-only, none, vlm).
     #[arg(long)]
     verifier: Option<String>,
+    /// Override `vlm.endpoint` (an OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1).
+    #[arg(long)]
+    vlm_endpoint: Option<String>,
+    /// Override `vlm.model`.
+    #[arg(long)]
+    vlm_model: Option<String>,
     /// Override `train-steps`.
     #[arg(long)]
     train_steps: Option<u64>,
@@ -71,6 +77,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             if let Some(v) = args.verifier.clone() {
                 config.verifier = v;
+            }
+            if let Some(v) = args.vlm_endpoint.clone() {
+                config.vlm.endpoint = v;
+            }
+            if let Some(v) = args.vlm_model.clone() {
+                config.vlm.model = v;
             }
             if let Some(v) = args.train_steps {
                 config.train_steps = v;

@@ -1,9 +1,10 @@
+use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use s2s_data::{Episode, LeRobotDataset, Origin};
-use s2s_verify::{Judgement, VerifierKind};
+use s2s_verify::{Judgement, Verifier, VerifierKind, VlmConfig};
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -13,7 +14,7 @@ pub struct Args {
     /// The dataset whose episodes to score.
     #[arg(long, required = true)]
     data: Option<PathBuf>,
-    /// `oracle` (default), `success-only` or `none`.
+    /// `oracle` (default), `success-only`, `none` or `vlm`.
     #[arg(long, default_value = "oracle")]
     verifier: String,
     /// Where the reference seed episodes are (default: the seeds in --data itself).
@@ -28,6 +29,89 @@ pub struct Args {
     /// Print one JSON object (episodes, scored, unscored, admitted, verdicts).
     #[arg(long)]
     json: bool,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+    #[command(flatten)]
+    vlm: VlmArgs,
+}
+
+/// Settings of the `vlm` verifier: a TOML file with the keys of a run config's `[vlm]` table,
+/// and flags that override it.
+#[derive(clap::Args, Clone)]
+pub struct VlmArgs {
+    /// A TOML file of `[vlm]` keys (endpoint, model, api-key-env, frames, image-size, camera,
+    /// video, jpeg-quality, timeout-secs, retries, backoff-secs, concurrency, prompt, max-tokens,
+    /// temperature, cache).
+    #[arg(long, value_name = "FILE")]
+    vlm_config: Option<PathBuf>,
+    /// OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1 (vLLM), http://127.0.0.1:11434/v1 (Ollama).
+    #[arg(long)]
+    endpoint: Option<String>,
+    /// The served model's name.
+    #[arg(long)]
+    model: Option<String>,
+    /// The environment variable holding the API key (default S2S_VLM_API_KEY).
+    #[arg(long)]
+    api_key_env: Option<String>,
+    /// Frames sampled from each of the reference and the rollout.
+    #[arg(long)]
+    frames: Option<u32>,
+    /// Send `video_url` parts (vLLM, SGLang) instead of images.
+    #[arg(long)]
+    video: bool,
+    /// Requests in flight at once.
+    #[arg(long)]
+    concurrency: Option<usize>,
+    /// A prompt file replacing the built-in prompt ({instruction} and {frames} are substituted).
+    #[arg(long)]
+    prompt: Option<PathBuf>,
+    /// Keep the model's answers here, keyed by request hash, so a rerun does not pay twice.
+    #[arg(long, value_name = "DIR")]
+    cache: Option<PathBuf>,
+}
+
+impl VlmArgs {
+    fn resolve(&self) -> anyhow::Result<VlmConfig> {
+        let mut config = match &self.vlm_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+                toml::from_str::<VlmConfig>(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?
+            }
+            None => VlmConfig::default(),
+        };
+        if let Some(endpoint) = &self.endpoint {
+            config.endpoint = endpoint.clone();
+        }
+        if let Some(model) = &self.model {
+            config.model = model.clone();
+        }
+        if let Some(name) = &self.api_key_env {
+            config.api_key_env = name.clone();
+        }
+        if let Some(frames) = self.frames {
+            config.frames = frames;
+        }
+        config.video |= self.video;
+        if let Some(concurrency) = self.concurrency {
+            config.concurrency = concurrency;
+        }
+        if self.prompt.is_some() {
+            config.prompt = self.prompt.clone();
+        }
+        config.cache = config.cache && self.cache.is_some();
+        Ok(config)
+    }
+
+    fn build(&self, name: &str) -> anyhow::Result<Box<dyn Verifier>> {
+        let kind = VerifierKind::parse(name).ok_or_else(|| bad(format!("unknown verifier '{name}' ({})", VerifierKind::NAMES)))?;
+        let config = self.resolve()?;
+        kind.build(Some(&config), self.cache.as_deref()).map_err(bad)
+    }
+}
+
+fn bad(message: String) -> anyhow::Error {
+    s2s_policy::PolicyError::Data(message).into()
 }
 
 #[derive(clap::Subcommand)]
@@ -41,7 +125,7 @@ pub struct CalibrateArgs {
     /// Episodes with simulator outcomes (e.g. an iteration's rollouts).
     #[arg(long)]
     data: PathBuf,
-    /// The verifier to calibrate: success-only or none (the oracle is the reference).
+    /// The verifier to calibrate: success-only, none or vlm (the oracle is the reference).
     #[arg(long)]
     verifier: String,
     #[arg(long)]
@@ -54,32 +138,72 @@ pub struct CalibrateArgs {
     recall: f64,
     #[arg(long)]
     json: bool,
+    #[arg(long)]
+    quiet: bool,
+    #[command(flatten)]
+    vlm: VlmArgs,
+}
+
+/// Every episode of `data` with its index, judged by `verifier` (in batches, so a server sees
+/// concurrent requests), with a progress bar. Images are dropped once judged.
+fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, quiet: bool) -> anyhow::Result<Vec<(u64, Episode, Judgement)>> {
+    let dataset = LeRobotDataset::open(data)?;
+    let images = verifier.needs_images();
+    let references = match reference {
+        Some(dir) => reference_seeds(&LeRobotDataset::open(dir)?, images)?,
+        None => reference_seeds(&dataset, images)?,
+    };
+    let indices: Vec<u64> = dataset.episodes().iter().map(|m| m.episode_index).collect();
+    let bar = super::progress_bar(indices.len() as u64, "verify", quiet);
+    let mut judged = Vec::new();
+    for chunk in indices.chunks(32) {
+        let episodes: Vec<Episode> = chunk.iter().map(|&i| dataset.read_episode(i, images)).collect::<Result<_, _>>()?;
+        let mut items = Vec::new();
+        let mut positions = Vec::new();
+        let mut judgements: Vec<Option<Judgement>> = vec![None; episodes.len()];
+        for (position, episode) in episodes.iter().enumerate() {
+            match references.iter().find(|r| r.instruction == episode.instruction) {
+                Some(reference) => {
+                    items.push((episode, reference));
+                    positions.push(position);
+                }
+                None => {
+                    judgements[position] = Some(Judgement::Unscored { reason: format!("no reference seed episode for '{}'", episode.instruction) })
+                }
+            }
+        }
+        for (position, judgement) in positions.into_iter().zip(verifier.verify_batch(&items)) {
+            judgements[position] = Some(judgement);
+        }
+        bar.inc(episodes.len() as u64);
+        for ((&index, mut episode), judgement) in chunk.iter().zip(episodes).zip(judgements) {
+            episode.frames.iter_mut().for_each(|frame| frame.images.clear());
+            judged.push((index, episode, judgement.expect("every episode judged")));
+        }
+    }
+    bar.finish_and_clear();
+    Ok(judged)
 }
 
 fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
-    let kind = VerifierKind::parse(&args.verifier)
-        .ok_or_else(|| s2s_policy::PolicyError::Data(format!("unknown verifier '{}' (oracle, success-only, none)", args.verifier)))?;
-    let verifier = kind.build();
-    let oracle = VerifierKind::Oracle.build();
-    let dataset = LeRobotDataset::open(&args.data)?;
-    let references = match &args.reference {
-        Some(dir) => reference_seeds(&LeRobotDataset::open(dir)?)?,
-        None => reference_seeds(&dataset)?,
-    };
+    let verifier = args.vlm.build(&args.verifier)?;
+    let oracle = VerifierKind::Oracle.build(None, None).map_err(bad)?;
+    let judged = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
+    let dataset = LeRobotDataset::open(args.reference.as_deref().unwrap_or(&args.data))?;
+    let references = reference_seeds(&dataset, false)?;
     let mut pairs = Vec::new();
-    for meta in dataset.episodes() {
-        let episode = dataset.read_episode(meta.episode_index, false)?;
-        let Some(score) = judge(verifier.as_ref(), &episode, &references).score() else { continue };
-        let oracle_judgement = judge(oracle.as_ref(), &episode, &references);
+    for (_, episode, judgement) in &judged {
+        let Some(score) = judgement.score() else { continue };
+        let oracle_judgement = judge(oracle.as_ref(), episode, &references);
         let (Some(oracle_score), Some(oracle_success)) = (oracle_judgement.score(), oracle_judgement.success()) else { continue };
         pairs.push(s2s_verify::calibration::Paired { score, oracle_score, oracle_success });
     }
     if pairs.is_empty() {
-        anyhow::bail!("no episode of {} could be scored by both verifiers", args.data.display());
+        anyhow::bail!("no episode of {} could be scored by both verifiers{}", args.data.display(), unscored_summary(&judged));
     }
     let c = s2s_verify::calibration::calibrate(&pairs, args.gamma, args.recall);
     if args.json {
-        println!("{}", serde_json::json!({"verifier": verifier.name(), "reference": "oracle", "calibration": c}));
+        println!("{}", serde_json::json!({"verifier": verifier.name(), "reference": "oracle", "unscored": judged.len() - pairs.len(), "calibration": c}));
         return Ok(());
     }
     let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
@@ -95,28 +219,48 @@ fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
         Some(g) => println!("best gamma at recall >= {}: {g} (precision {})", c.target_recall, show(c.best_gamma_precision)),
         None => println!("no gamma reaches recall {}", c.target_recall),
     }
+    let summary = unscored_summary(&judged);
+    if !summary.is_empty() {
+        println!("{}", summary.trim_start_matches("; "));
+    }
     Ok(())
 }
 
 /// The first successful seed episode per instruction: the reference a rollout is judged against.
-pub fn reference_seeds(dataset: &LeRobotDataset) -> anyhow::Result<Vec<Episode>> {
+pub fn reference_seeds(dataset: &LeRobotDataset, with_images: bool) -> anyhow::Result<Vec<Episode>> {
     let mut references: Vec<Episode> = Vec::new();
     for meta in dataset.episodes() {
         let is_seed = meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed);
         let success = meta.outcome.as_ref().is_none_or(|o| o.success);
         let task = meta.tasks.first().cloned().unwrap_or_default();
         if is_seed && success && !references.iter().any(|r| r.instruction == task) {
-            references.push(dataset.read_episode(meta.episode_index, false)?);
+            references.push(dataset.read_episode(meta.episode_index, with_images)?);
         }
     }
     Ok(references)
 }
 
-pub fn judge(verifier: &dyn s2s_verify::Verifier, episode: &Episode, references: &[Episode]) -> Judgement {
+pub fn judge(verifier: &dyn Verifier, episode: &Episode, references: &[Episode]) -> Judgement {
     match references.iter().find(|r| r.instruction == episode.instruction) {
         Some(reference) => verifier.verify(episode, reference),
         None => Judgement::Unscored { reason: format!("no reference seed episode for '{}'", episode.instruction) },
     }
+}
+
+/// "; N unscored: reason (count), ..." or nothing.
+fn unscored_summary(judged: &[(u64, Episode, Judgement)]) -> String {
+    let mut reasons: BTreeMap<&str, usize> = BTreeMap::new();
+    for (_, _, judgement) in judged {
+        if let Judgement::Unscored { reason } = judgement {
+            *reasons.entry(reason.as_str()).or_default() += 1;
+        }
+    }
+    if reasons.is_empty() {
+        return String::new();
+    }
+    let total: usize = reasons.values().sum();
+    let listed: Vec<String> = reasons.iter().map(|(reason, n)| format!("{reason} ({n}x)")).collect();
+    format!("; {total} unscored: {}", listed.join("; "))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -125,22 +269,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let data = args.data.clone().expect("clap requires --data without a subcommand");
     if !(0.0..=10.0).contains(&args.gamma) {
-        anyhow::bail!(s2s_policy::PolicyError::Data(format!("gamma must be within 0-10, got {}", args.gamma)));
+        anyhow::bail!(bad(format!("gamma must be within 0-10, got {}", args.gamma)));
     }
-    let kind = VerifierKind::parse(&args.verifier)
-        .ok_or_else(|| s2s_policy::PolicyError::Data(format!("unknown verifier '{}' (oracle, success-only, none)", args.verifier)))?;
-    let verifier = kind.build();
-    let dataset = LeRobotDataset::open(&data)?;
-    let references = match &args.reference {
-        Some(dir) => reference_seeds(&LeRobotDataset::open(dir)?)?,
-        None => reference_seeds(&dataset)?,
-    };
+    let verifier = args.vlm.build(&args.verifier)?;
+    let judged = judge_all(verifier.as_ref(), &data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut verdicts = Vec::new();
-    for meta in dataset.episodes() {
-        let episode = dataset.read_episode(meta.episode_index, false)?;
-        let judgement = judge(verifier.as_ref(), &episode, &references);
+    for (index, episode, judgement) in &judged {
         verdicts.push(serde_json::json!({
-            "episode_index": meta.episode_index,
+            "episode_index": index,
             "score": judgement.score(),
             "success": judgement.success(),
             "predicate_success": episode.success(),
@@ -156,6 +292,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             writeln!(file, "{verdict}")?;
         }
     }
+    let summary = format!(
+        "{}: {} episodes, {scored} scored, {} unscored, {admitted} admitted at gamma {}{}",
+        verifier.name(),
+        verdicts.len(),
+        verdicts.len() - scored,
+        args.gamma,
+        unscored_summary(&judged)
+    );
     if args.json {
         println!(
             "{}",
@@ -164,6 +308,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "unscored": verdicts.len() - scored, "admitted": admitted, "verdicts": verdicts,
             })
         );
+        eprintln!("{summary}");
     } else {
         for verdict in &verdicts {
             println!(
@@ -174,10 +319,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 verdict["admitted"]
             );
         }
-        println!("{}: {} episodes, {scored} scored, {} unscored, {admitted} admitted at gamma {}", verifier.name(), verdicts.len(), verdicts.len() - scored, args.gamma);
+        println!("{summary}");
     }
     if scored == 0 && !verdicts.is_empty() {
-        anyhow::bail!("nothing could be scored");
+        anyhow::bail!("nothing could be scored{}", unscored_summary(&judged));
     }
     Ok(())
 }
