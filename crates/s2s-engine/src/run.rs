@@ -94,12 +94,24 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
     if config_path.is_file() {
         let text = std::fs::read_to_string(&config_path).map_err(|e| EngineError::io(&config_path, e))?;
         let saved = RunConfig::from_toml(&text, &config_path.display().to_string())?;
-        if &saved != config {
+        // How to reach the VLM server may change between sessions (a new host, more
+        // concurrency); what it is asked, and everything else, may not.
+        let mut comparable = saved.clone();
+        comparable.vlm.endpoint.clone_from(&config.vlm.endpoint);
+        comparable.vlm.api_key_env.clone_from(&config.vlm.api_key_env);
+        comparable.vlm.timeout_secs = config.vlm.timeout_secs;
+        comparable.vlm.retries = config.vlm.retries;
+        comparable.vlm.backoff_secs = config.vlm.backoff_secs;
+        comparable.vlm.concurrency = config.vlm.concurrency;
+        if &comparable != config {
             return Err(EngineError::Config(format!(
                 "{} was started with other settings; resume it with `s2s run --resume {}` or choose a new --out",
                 root.display(),
                 root.display()
             )));
+        }
+        if &saved != config {
+            write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
     } else {
         std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;

@@ -55,6 +55,8 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     assert!(md.contains("| 0 | cylinder-to-box |") && md.contains("plots/success.svg"));
     assert!(std::fs::read_to_string(reference.join("plots/success.svg")).unwrap().starts_with("<svg"));
 
+    verify_the_curated_dataset(&reference.join("dataset"));
+
     for stage in ["train", "eval", "rollouts"] {
         let out = dir.path().join(format!("killed-in-{stage}"));
         let mut child = s2s()
@@ -95,4 +97,93 @@ fn bad_run_configs_are_refused_naming_the_key() {
         assert!(String::from_utf8_lossy(&output.stderr).contains(key), "{}", String::from_utf8_lossy(&output.stderr));
         assert!(!dir.path().join("never").exists());
     }
+}
+
+#[test]
+fn the_vlm_verifier_judges_through_the_server_and_a_dead_server_stops_the_run_losing_nothing() {
+    use s2s_verify::local_server::{LocalServer, Reply};
+    let server = LocalServer::start(|request| {
+        let images = request.json().map_or(0, |body| {
+            body["messages"][0]["content"].as_array().map_or(0, |parts| parts.iter().filter(|p| p["type"] == "image_url").count())
+        });
+        // 2 reference frames + 2 rollout frames, or the request is refused.
+        if images == 4 { Reply::chat(r#"{"score": 8, "success": true, "reason": "fine"}"#) } else { Reply::error(400, &format!("{images} images")) }
+    })
+    .unwrap();
+    let dead_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("vlm.toml");
+    let tiny_vlm = |endpoint: &str| {
+        TINY.replace("verifier = \"none\"", "verifier = \"vlm\"")
+            + &format!("[vlm]\nendpoint = \"{endpoint}\"\nmodel = \"local\"\nframes = 2\nimage-size = 32\nretries = 0\n")
+    };
+    std::fs::write(&config, tiny_vlm(&format!("http://127.0.0.1:{dead_port}/v1"))).unwrap();
+    let out = dir.path().join("run");
+    let failed = s2s().args(["run", "--quiet", "--config"]).arg(&config).arg("--out").arg(&out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert_eq!(failed.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("scored none of the 2 rollouts") && stderr.contains("cannot reach"), "{stderr}");
+    // The seeds are intact and nothing of the failed batch was stored.
+    let info = json(&["data", "info", out.join("dataset").to_str().unwrap(), "--json"]);
+    assert_eq!(info["origins"], serde_json::json!({"seed": 4}));
+
+    // The server is back (at another address): the same run resumes and finishes.
+    std::fs::write(&config, tiny_vlm(&server.url())).unwrap();
+    run_to_end(&config, &out);
+    let info = json(&["data", "info", out.join("dataset").to_str().unwrap(), "--json"]);
+    assert_eq!(info["origins"], serde_json::json!({"collector": 4, "seed": 4}));
+    assert_eq!(server.requests(), 4);
+    assert_eq!(std::fs::read_dir(out.join("verifier-cache")).unwrap().count(), 4);
+}
+
+/// `s2s verify` on a dataset of successes (the seeds) and failures (the tiny collector's
+/// rollouts): the oracle matches the predicate exactly and grades the successes; calibration of
+/// success-only against it prints its table; the vlm verifier reports unscored episodes with
+/// their reasons and fails only when nothing could be scored.
+fn verify_the_curated_dataset(dataset: &Path) {
+    let data = dataset.to_str().unwrap();
+    let oracle = json(&["verify", "--data", data, "--verifier", "oracle", "--json", "--quiet"]);
+    assert_eq!(oracle["episodes"], 8);
+    assert_eq!(oracle["unscored"], 0);
+    let verdicts = oracle["verdicts"].as_array().unwrap();
+    let successes = verdicts.iter().filter(|v| v["predicate_success"] == true).count();
+    assert!(successes >= 4 && successes < 8, "{oracle}");
+    for verdict in verdicts {
+        assert_eq!(verdict["success"], verdict["predicate_success"], "{verdict}");
+        let score = verdict["score"].as_f64().unwrap();
+        if verdict["predicate_success"] == true { assert!((1.0..=10.0).contains(&score), "{verdict}") } else { assert_eq!(score, 0.0) }
+    }
+    let table = s2s().args(["verify", "calibrate", "--data", data, "--verifier", "success-only", "--quiet"]).output().unwrap();
+    let table = String::from_utf8_lossy(&table.stdout).to_string();
+    assert!(table.contains("| admitted        |") && table.contains("AUROC 1.000"), "{table}");
+
+    // A VLM that scores the first 3 requests and then answers garbage.
+    let answered = std::sync::atomic::AtomicUsize::new(0);
+    let server = s2s_verify::local_server::LocalServer::start(move |_| {
+        if answered.fetch_add(1, std::sync::atomic::Ordering::SeqCst) < 3 {
+            s2s_verify::local_server::Reply::chat(r#"{"score": 7, "success": true}"#)
+        } else {
+            s2s_verify::local_server::Reply::chat("cannot tell")
+        }
+    })
+    .unwrap();
+    let vlm = |endpoint: &str| {
+        s2s().args(["verify", "--data", data, "--verifier", "vlm", "--endpoint", endpoint, "--model", "m", "--frames", "2", "--json", "--quiet"]).output().unwrap()
+    };
+    let partly = vlm(&server.url());
+    let summary = String::from_utf8_lossy(&partly.stderr).to_string();
+    assert_eq!(partly.status.code(), Some(0), "{summary}");
+    assert!(summary.contains("5 unscored: no score in the answer: 'cannot tell' (5x)"), "{summary}");
+    let partly = stdout_of(&partly);
+    assert_eq!((partly["scored"].as_u64(), partly["unscored"].as_u64(), partly["admitted"].as_u64()), (Some(3), Some(5), Some(3)));
+    // Nothing listens there: nothing scored, exit 1, the reason in the summary.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let dead = vlm(&format!("http://127.0.0.1:{port}/v1"));
+    let summary = String::from_utf8_lossy(&dead.stderr).to_string();
+    assert_eq!(dead.status.code(), Some(1), "{summary}");
+    assert!(summary.contains("8 unscored: cannot reach") && summary.contains("nothing could be scored"), "{summary}");
+}
+
+fn stdout_of(output: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&output.stdout).unwrap()
 }
