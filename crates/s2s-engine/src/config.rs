@@ -15,7 +15,7 @@ pub struct RunConfig {
     /// ["cylinder-to-box"].
     #[serde(default = "default_tasks")]
     pub tasks: Vec<String>,
-    /// Collector trainings; rollouts follow each but the last. Default 4.
+    /// Collector trainings; rollouts follow each but the last. Default 5.
     #[serde(default = "default_iterations")]
     pub iterations: u32,
     /// Rollouts per task per iteration, from random starts in the start area. Default 64.
@@ -31,7 +31,7 @@ pub struct RunConfig {
     /// Collector preset, `cpu` (default) or `paper`.
     #[serde(default = "default_preset")]
     pub preset: String,
-    /// Optimiser steps per training. Default 400.
+    /// Optimiser steps per training. Default 800.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
     /// Default 16.
@@ -50,8 +50,8 @@ pub struct RunConfig {
     /// Camera images, pixels square. Default 96.
     #[serde(default = "default_image_size")]
     pub image_size: u32,
-    /// Predict a new chunk every this many steps (overlaps are ensembled). Default 2, which
-    /// halves inference cost on a CPU; 1 queries every step.
+    /// Predict a new chunk every this many steps (overlaps are ensembled). Default 1 (every
+    /// step, as the paper); 2 halves the inference cost.
     #[serde(default = "default_query_every")]
     pub query_every: u32,
     /// Temporal-ensembling decay lambda. Default 0.1.
@@ -75,7 +75,7 @@ fn default_tasks() -> Vec<String> {
     vec!["cylinder-to-box".into()]
 }
 fn default_iterations() -> u32 {
-    4
+    5
 }
 fn default_rollouts() -> u32 {
     64
@@ -90,7 +90,7 @@ fn default_preset() -> String {
     "cpu".into()
 }
 fn default_train_steps() -> u64 {
-    400
+    800
 }
 fn default_batch_size() -> usize {
     16
@@ -108,7 +108,7 @@ fn default_image_size() -> u32 {
     96
 }
 fn default_query_every() -> u32 {
-    2
+    1
 }
 fn default_lambda() -> f64 {
     0.1

@@ -128,7 +128,8 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
 ///
 /// - jerk: 2 per unit of (mean abs jerk / reference's - 1), at most 3;
 /// - high-frequency power: 1 per unit of (HF ratio / reference's - 1), at most 2;
-/// - time: 2 per unit of (steps to success / reference length - 1), at most 2;
+/// - time: 2 per unit of (steps to success / the reference's steps to success - 1), at most 2
+///   (the reference's length when it has no recorded success step);
 /// - table contacts by the arm: 0.2 per control step, at most 2;
 /// - a drop on the way: 1.
 ///
@@ -149,7 +150,8 @@ impl OracleVerifier {
         let jerk_ratio = ratio(metrics.mean_abs_jerk, reference_metrics.mean_abs_jerk);
         let hf_ratio = ratio(metrics.hf_power_ratio, reference_metrics.hf_power_ratio);
         let steps_to_success = f64::from(outcome.success_step.unwrap_or(rollout.len() as u32));
-        let time_ratio = steps_to_success / reference.len().max(1) as f64;
+        let reference_steps = reference.outcome.as_ref().and_then(|o| o.success_step).map_or(reference.len(), |s| s as usize);
+        let time_ratio = steps_to_success / reference_steps.max(1) as f64;
         let penalties = [
             ("jerk", (2.0 * (jerk_ratio - 1.0)).clamp(0.0, 3.0)),
             ("high-frequency power", (hf_ratio - 1.0).clamp(0.0, 2.0)),

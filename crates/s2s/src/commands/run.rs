@@ -5,7 +5,7 @@ use s2s_engine::{Event, RunConfig};
 
 /// Runs the self-evolving loop. Without --config it uses the built-in default (every key is
 /// documented in examples/run.toml): task cylinder-to-box, its 4 scripted seeds, the cpu
-/// collector, the oracle verifier, gamma 6, 4 iterations of 64 rollouts, sized for 2 cores.
+/// collector, the oracle verifier, gamma 6, 5 iterations of 64 rollouts, sized for 2 cores.
 #[derive(clap::Args)]
 pub struct Args {
     /// A TOML file of settings (kebab-case keys; unknown keys are rejected).
