@@ -44,6 +44,11 @@ pub struct RunConfig {
     /// Default true.
     #[serde(default = "default_true")]
     pub warm_start: bool,
+    /// Admitted successes end as long after their success step as the reference seed does
+    /// after its own (the rest of the time limit, the collector idling, is dropped). Every
+    /// rollout is kept whole in iterations/iter-i/rollouts either way. Default true.
+    #[serde(default = "default_true")]
+    pub trim_after_success: bool,
     /// Environments stepped at once (one batched forward for all). Default 8.
     #[serde(default = "default_envs")]
     pub envs: usize,

@@ -420,6 +420,9 @@ fn roll_out_task(
         admitted.sort_by_key(|e| e.provenance.rollout_seed);
         for episode in &mut admitted {
             episode.task = spec.name.clone();
+            if config.trim_after_success {
+                trim_after_success(episode, &task.reference);
+            }
         }
         dataset.append(&admitted)?;
     }
@@ -459,6 +462,18 @@ fn roll_out_task(
         stats.admitted_metrics = Some(TrajectoryMetrics { total_variation: sums[0] / n, mean_abs_jerk: sums[1] / n, hf_power_ratio: sums[2] / n });
     }
     Ok(stats)
+}
+
+/// Cuts an admitted success so that it ends as long after its success step as the reference
+/// seed does after its own. A rollout runs the task's full time limit; what the collector does
+/// after the object is placed (hovering, drifting, states no demonstration ever showed) is not
+/// worth imitating, and with most of D made of rollouts it would be most of what is learned
+/// about the end of the task.
+pub fn trim_after_success(episode: &mut Episode, reference: &Episode) {
+    let success_step = |e: &Episode| e.outcome.as_ref().and_then(|o| o.success_step).map(|s| s as usize);
+    let (Some(step), Some(reference_step)) = (success_step(episode), success_step(reference)) else { return };
+    let keep = (step + reference.len().saturating_sub(reference_step)).min(episode.len());
+    episode.frames.truncate(keep.max(1));
 }
 
 /// Rollout ids of `iteration` and `instruction` present in `dataset`.
@@ -502,4 +517,46 @@ fn compact_verdicts(path: &Path, rollouts: &LeRobotDataset, iteration: u32) -> R
     let body: String = kept.into_iter().map(|(_, _, line)| line + "\n").collect();
     write_atomic(path, body.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use s2s_data::{Frame, Outcome};
+
+    fn episode(len: usize, success_step: Option<u32>) -> Episode {
+        Episode {
+            task: "t".into(),
+            instruction: "i".into(),
+            fps: 15,
+            cameras: vec![],
+            frames: (0..len).map(|t| Frame { images: vec![], state: vec![t as f32], action: vec![t as f32], timestamp_secs: t as f32 / 15.0 }).collect(),
+            provenance: Provenance::unverified(Origin::Collector, Some(0), 0, [0.0, 0.0]),
+            outcome: Some(Outcome {
+                success: success_step.is_some(),
+                final_object_pos_m: [0.0; 3],
+                target_pos_m: [0.0; 3],
+                dropped: false,
+                table_contact_steps: 0,
+                success_step,
+            }),
+        }
+    }
+
+    #[test]
+    fn admitted_successes_end_like_the_reference() {
+        // The reference succeeds at step 100 of 150: a 50-step tail.
+        let reference = episode(150, Some(100));
+        let mut rollout = episode(190, Some(110));
+        trim_after_success(&mut rollout, &reference);
+        assert_eq!(rollout.len(), 160);
+        assert_eq!(rollout.frames.last().unwrap().action, vec![159.0]);
+        // A late success keeps everything; a failure is never cut.
+        let mut late = episode(190, Some(170));
+        trim_after_success(&mut late, &reference);
+        assert_eq!(late.len(), 190);
+        let mut failure = episode(190, None);
+        trim_after_success(&mut failure, &reference);
+        assert_eq!(failure.len(), 190);
+    }
 }
