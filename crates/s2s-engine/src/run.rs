@@ -96,13 +96,7 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
         let saved = RunConfig::from_toml(&text, &config_path.display().to_string())?;
         // How to reach the VLM server may change between sessions (a new host, more
         // concurrency); what it is asked, and everything else, may not.
-        let mut comparable = saved.clone();
-        comparable.vlm.endpoint.clone_from(&config.vlm.endpoint);
-        comparable.vlm.api_key_env.clone_from(&config.vlm.api_key_env);
-        comparable.vlm.timeout_secs = config.vlm.timeout_secs;
-        comparable.vlm.retries = config.vlm.retries;
-        comparable.vlm.backoff_secs = config.vlm.backoff_secs;
-        comparable.vlm.concurrency = config.vlm.concurrency;
+        let comparable = RunConfig { vlm: saved.vlm.with_transport_of(&config.vlm), ..saved.clone() };
         if &comparable != config {
             return Err(EngineError::Config(format!(
                 "{} was started with other settings; resume it with `s2s run --resume {}` or choose a new --out",

@@ -162,6 +162,21 @@ impl VlmConfig {
         Ok(())
     }
 
+    /// These settings with `other`'s way of reaching the server (endpoint, key variable,
+    /// timeout, retries, backoff, concurrency): what may change when a run resumes, since it
+    /// changes no answer.
+    pub fn with_transport_of(&self, other: &VlmConfig) -> VlmConfig {
+        VlmConfig {
+            endpoint: other.endpoint.clone(),
+            api_key_env: other.api_key_env.clone(),
+            timeout_secs: other.timeout_secs,
+            retries: other.retries,
+            backoff_secs: other.backoff_secs,
+            concurrency: other.concurrency,
+            ..self.clone()
+        }
+    }
+
     fn url(&self) -> String {
         let base = self.endpoint.trim_end_matches('/');
         if base.ends_with("/chat/completions") { base.to_string() } else { format!("{base}/chat/completions") }

@@ -146,7 +146,8 @@ pub struct CalibrateArgs {
 
 /// Every episode of `data` with its index, judged by `verifier` (in batches, so a server sees
 /// concurrent requests), with a progress bar. Images are dropped once judged.
-fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, quiet: bool) -> anyhow::Result<Vec<(u64, Episode, Judgement)>> {
+/// Also returns the reference seeds it judged against.
+fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, quiet: bool) -> anyhow::Result<(Vec<(u64, Episode, Judgement)>, Vec<Episode>)> {
     let dataset = LeRobotDataset::open(data)?;
     let images = verifier.needs_images();
     let references = match reference {
@@ -162,14 +163,12 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
         let mut positions = Vec::new();
         let mut judgements: Vec<Option<Judgement>> = vec![None; episodes.len()];
         for (position, episode) in episodes.iter().enumerate() {
-            match references.iter().find(|r| r.instruction == episode.instruction) {
-                Some(reference) => {
+            match reference_for(episode, &references) {
+                Ok(reference) => {
                     items.push((episode, reference));
                     positions.push(position);
                 }
-                None => {
-                    judgements[position] = Some(Judgement::Unscored { reason: format!("no reference seed episode for '{}'", episode.instruction) })
-                }
+                Err(unscored) => judgements[position] = Some(unscored),
             }
         }
         for (position, judgement) in positions.into_iter().zip(verifier.verify_batch(&items)) {
@@ -182,15 +181,13 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
         }
     }
     bar.finish_and_clear();
-    Ok(judged)
+    Ok((judged, references))
 }
 
 fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     let verifier = args.vlm.build(&args.verifier)?;
     let oracle = VerifierKind::Oracle.build(None, None).map_err(bad)?;
-    let judged = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
-    let dataset = LeRobotDataset::open(args.reference.as_deref().unwrap_or(&args.data))?;
-    let references = reference_seeds(&dataset, false)?;
+    let (judged, references) = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut pairs = Vec::new();
     for (_, episode, judgement) in &judged {
         let Some(score) = judgement.score() else { continue };
@@ -241,10 +238,18 @@ pub fn reference_seeds(dataset: &LeRobotDataset, with_images: bool) -> anyhow::R
 }
 
 pub fn judge(verifier: &dyn Verifier, episode: &Episode, references: &[Episode]) -> Judgement {
-    match references.iter().find(|r| r.instruction == episode.instruction) {
-        Some(reference) => verifier.verify(episode, reference),
-        None => Judgement::Unscored { reason: format!("no reference seed episode for '{}'", episode.instruction) },
+    match reference_for(episode, references) {
+        Ok(reference) => verifier.verify(episode, reference),
+        Err(unscored) => unscored,
     }
+}
+
+/// The reference seed of `episode`'s task, or the unscored judgement saying there is none.
+fn reference_for<'a>(episode: &Episode, references: &'a [Episode]) -> Result<&'a Episode, Judgement> {
+    references
+        .iter()
+        .find(|r| r.instruction == episode.instruction)
+        .ok_or_else(|| Judgement::Unscored { reason: format!("no reference seed episode for '{}'", episode.instruction) })
 }
 
 /// "; N unscored: reason (count), ..." or nothing.
@@ -272,7 +277,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!(bad(format!("gamma must be within 0-10, got {}", args.gamma)));
     }
     let verifier = args.vlm.build(&args.verifier)?;
-    let judged = judge_all(verifier.as_ref(), &data, args.reference.as_deref(), args.quiet || args.json)?;
+    let (judged, _) = judge_all(verifier.as_ref(), &data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut verdicts = Vec::new();
     for (index, episode, judgement) in &judged {
         verdicts.push(serde_json::json!({
