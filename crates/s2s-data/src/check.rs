@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use crate::lerobot::{DatasetFeatures, LeRobotDataset, TIMESTAMP_TOLERANCE_SECS};
-use crate::video::probe_frames;
+use crate::video::probe;
 use crate::DataError;
 
 /// What `check` found: counts, and every problem (empty when the dataset is sound).
@@ -35,11 +35,11 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
     // Episode rows: contiguous global indices, lengths, tasks.
     let mut expected_from = 0;
     for episode in episodes {
-        let label = format!("episode {}", episode.episode_index);
+        let label = format!("meta/episodes: episode {}", episode.episode_index);
         if episode.dataset_from_index != expected_from {
             problems.push(format!("{label}: dataset_from_index {} != {expected_from}", episode.dataset_from_index));
         }
-        if episode.dataset_to_index - episode.dataset_from_index != episode.length {
+        if episode.dataset_to_index.checked_sub(episode.dataset_from_index) != Some(episode.length) {
             problems.push(format!("{label}: index range does not match length {}", episode.length));
         }
         expected_from = episode.dataset_to_index;
@@ -79,7 +79,7 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
         for index in episode_indices {
             let Some(episode_frames) = frames.get(index) else { continue };
             let meta = &episodes[*index as usize];
-            let label = format!("episode {index}");
+            let label = format!("data/chunk-{chunk:03}/file-{file:03}.parquet: episode {index}");
             if episode_frames.state.len() as u64 != meta.length {
                 problems.push(format!("{label}: {} data rows, length {}", episode_frames.state.len(), meta.length));
             }
@@ -110,15 +110,29 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
             *by_file.entry((location.chunk_index, location.file_index)).or_default() += episode.length;
             let span = location.to_timestamp - location.from_timestamp;
             if (span - episode.length as f64 / fps).abs() > 1e-6 {
-                problems.push(format!("episode {} camera {name}: video span {span:.4} s for {} frames", episode.episode_index, episode.length));
+                problems.push(format!("meta/episodes: episode {} camera {name}: video span {span:.4} s for {} frames", episode.episode_index, episode.length));
             }
         }
         for ((chunk, file), expected_frames) in by_file {
             video_files += 1;
             let path = dataset.video_path(&key, chunk, file);
-            match probe_frames(&path) {
-                Ok((frames, _)) if frames == expected_frames => {}
-                Ok((frames, _)) => problems.push(format!("{}: {frames} frames, episodes need {expected_frames}", path.display())),
+            match probe(&path) {
+                Ok(video) => {
+                    if video.frames != expected_frames {
+                        problems.push(format!("{}: {} frames, episodes need {expected_frames}", path.display(), video.frames));
+                    }
+                    let features = dataset.features();
+                    if (video.width, video.height) != (features.image_width, features.image_height) {
+                        problems.push(format!(
+                            "{}: {}x{} video, info.json declares {}x{}",
+                            path.display(),
+                            video.width,
+                            video.height,
+                            features.image_width,
+                            features.image_height
+                        ));
+                    }
+                }
                 Err(error) => problems.push(error.to_string()),
             }
         }

@@ -13,6 +13,11 @@ pub enum DataError {
     UnsupportedVersion { path: PathBuf, found: String },
     #[error("corrupt dataset file {path}: {message}")]
     Corrupt { path: PathBuf, message: String },
+    #[error(
+        "{path} has an unfinished append (meta/.s2s-journal); run `s2s data recover {path}` to finish or roll it back \
+         (reading never changes a dataset)"
+    )]
+    PendingAppend { path: PathBuf },
     #[error("datasets do not match: {0}")]
     Mismatch(String),
     #[error("{0}")]

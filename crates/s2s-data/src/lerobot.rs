@@ -8,12 +8,16 @@
 //! ```
 //!
 //! Crash safety: an append only ever creates new files. Before it starts it writes a journal
-//! (`meta/.s2s-journal/journal.json`, atomically) naming the files it will create and holding
-//! copies of the three metadata files it will replace; it replaces tasks and stats, then commits
-//! by renaming the new `info.json` into place, then deletes the journal. Opening a dataset that
-//! has a journal finishes a committed append or rolls an uncommitted one back.
+//! (`meta/.s2s-journal/journal.json`, atomically) naming the files it will create; it replaces
+//! tasks and stats, then commits by renaming the new `info.json` into place, then deletes the
+//! journal. A journal is untrusted input like the rest of a dataset: [`LeRobotDataset::open`]
+//! (what read-only commands use) never acts on one and reports it instead;
+//! [`LeRobotDataset::open_for_append`] and [`LeRobotDataset::recover`] validate it first (it may
+//! name only files under `data/`, `videos/` and `meta/episodes/` that no committed episode
+//! refers to) and then finish a committed append or roll an uncommitted one back. The rollback
+//! rebuilds tasks and stats from the committed metadata, never from copies in the journal.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -32,7 +36,6 @@ pub const CODEBASE_VERSION: &str = "v3.0";
 pub const CHUNKS_SIZE: u64 = 1000;
 const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 const VIDEO_PATH: &str = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
-const JOURNAL_DIR: &str = "meta/.s2s-journal";
 /// Timestamps must agree with frame_index / fps to this many seconds (lerobot's tolerance).
 pub const TIMESTAMP_TOLERANCE_SECS: f64 = 1e-4;
 
@@ -53,6 +56,19 @@ pub struct DatasetFeatures {
 }
 
 impl DatasetFeatures {
+    /// One line: cameras, image size, state and action widths, rate.
+    pub fn describe(&self) -> String {
+        format!(
+            "cameras [{}] at {}x{}, state/action {}/{}, {} fps",
+            self.cameras.join(", "),
+            self.image_width,
+            self.image_height,
+            self.state_names.len(),
+            self.action_names.len(),
+            self.fps
+        )
+    }
+
     pub fn camera_key(camera: &str) -> String {
         format!("observation.images.{camera}")
     }
@@ -96,22 +112,45 @@ impl DatasetFeatures {
     fn from_info(info: &Info, path: &Path) -> Result<DatasetFeatures, DataError> {
         let corrupt = |message: String| DataError::Corrupt { path: path.to_path_buf(), message };
         let mut cameras = Vec::new();
-        let (mut height, mut width) = (0, 0);
+        let mut size: Option<(u32, u32)> = None;
         for (key, feature) in &info.features {
             if feature["dtype"] == "video" || feature["dtype"] == "image" {
+                // The key names a directory under videos/: it must stay one plain path component.
                 let name = key.strip_prefix("observation.images.").unwrap_or(key);
+                let plain = |s: &str| !s.is_empty() && !s.starts_with('.') && s.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
+                if !plain(key) || !plain(name) {
+                    return Err(corrupt(format!("camera feature '{}' is not a plain name (letters, digits, '.', '_', '-')", key.chars().take(80).collect::<String>())));
+                }
+                let shape = feature["shape"].as_array().map(|s| s.iter().map(Value::as_u64).collect::<Vec<_>>()).unwrap_or_default();
+                let (height, width) = match shape.as_slice() {
+                    [Some(h), Some(w), Some(3)] if (1..=MAX_IMAGE_SIDE).contains(h) && (1..=MAX_IMAGE_SIDE).contains(w) => (*h as u32, *w as u32),
+                    _ => {
+                        return Err(corrupt(format!(
+                            "features.{key}.shape {} is not [height, width, 3] with sides 1-{MAX_IMAGE_SIDE}",
+                            feature["shape"]
+                        )));
+                    }
+                };
+                if size.is_some_and(|s| s != (height, width)) {
+                    return Err(corrupt(format!("camera '{key}' is {height}x{width}, another camera a different size; cameras of different sizes are not supported")));
+                }
+                size = Some((height, width));
                 cameras.push(name.to_string());
-                height = feature["shape"][0].as_u64().unwrap_or(0) as u32;
-                width = feature["shape"][1].as_u64().unwrap_or(0) as u32;
             }
         }
+        let (height, width) = size.unwrap_or((0, 0));
         let names = |key: &str| -> Result<Vec<String>, DataError> {
             let feature = info.features.get(key).ok_or_else(|| corrupt(format!("features lack '{key}'")))?;
-            let dims = feature["shape"][0].as_u64().ok_or_else(|| corrupt(format!("feature '{key}' has no shape")))? as usize;
-            Ok(match feature["names"].as_array() {
-                Some(names) => names.iter().map(|n| n.as_str().unwrap_or("").to_string()).collect(),
-                None => (0..dims).map(|i| format!("{key}_{i}")).collect(),
-            })
+            let dims = match feature["shape"].as_array().map(Vec::as_slice) {
+                Some([dims]) => dims.as_u64().filter(|d| (1..=MAX_VECTOR_DIMS).contains(d)),
+                _ => None,
+            }
+            .ok_or_else(|| corrupt(format!("features.{key}.shape {} is not [n] with n 1-{MAX_VECTOR_DIMS}", feature["shape"])))? as usize;
+            let given: Option<Vec<String>> = feature["names"]
+                .as_array()
+                .filter(|names| names.len() == dims)
+                .and_then(|names| names.iter().map(|n| n.as_str().map(str::to_string)).collect());
+            Ok(given.unwrap_or_else(|| (0..dims).map(|i| format!("{key}_{i}")).collect()))
         };
         Ok(DatasetFeatures {
             fps: info.fps,
@@ -153,6 +192,9 @@ impl DatasetFeatures {
 
     fn check_episode(&self, episode: &Episode) -> Result<(), DataError> {
         let mismatch = |what: String| DataError::Mismatch(format!("episode of task '{}' {what}", episode.task));
+        if self.image_width % 2 != 0 || self.image_height % 2 != 0 {
+            return Err(mismatch(format!("is to be stored as {}x{} video; H.264 (yuv420p) needs even sides", self.image_width, self.image_height)));
+        }
         if episode.fps != self.fps {
             return Err(mismatch(format!("is at {} fps, the dataset at {}", episode.fps, self.fps)));
         }
@@ -188,7 +230,7 @@ pub(crate) struct Info {
     codebase_version: String,
     fps: u32,
     features: Map<String, Value>,
-    total_episodes: u64,
+    pub(crate) total_episodes: u64,
     total_frames: u64,
     total_tasks: u64,
     #[serde(default = "default_chunks_size")]
@@ -203,6 +245,35 @@ pub(crate) struct Info {
     splits: Map<String, Value>,
     #[serde(flatten)]
     other: Map<String, Value>,
+}
+
+/// Largest image side, feature width and rate a dataset may declare.
+pub const MAX_IMAGE_SIDE: u64 = 4096;
+pub const MAX_VECTOR_DIMS: u64 = 4096;
+pub const MAX_FPS: u32 = 1000;
+
+impl Info {
+    /// Rejects values that would divide by zero, overflow or make no sense, naming the key.
+    fn validate(&self, path: &Path) -> Result<(), DataError> {
+        let bad = |message: String| Err(DataError::Corrupt { path: path.to_path_buf(), message });
+        if self.fps == 0 || self.fps > MAX_FPS {
+            return bad(format!("fps {} is not within 1-{MAX_FPS}", self.fps));
+        }
+        if self.chunks_size == 0 || self.chunks_size > 1_000_000 {
+            return bad(format!("chunks_size {} is not within 1-1000000", self.chunks_size));
+        }
+        if self.total_episodes > 100_000_000 || self.total_frames > 1 << 40 || self.total_tasks > 1_000_000 {
+            return bad("total_episodes, total_frames or total_tasks is implausibly large".into());
+        }
+        if self.data_path != DATA_PATH {
+            return bad(format!("data_path '{}' is not lerobot v3.0's '{DATA_PATH}'", self.data_path.chars().take(120).collect::<String>()));
+        }
+        let has_video = self.features.values().any(|f| f["dtype"] == "video");
+        if has_video && self.video_path.as_deref() != Some(VIDEO_PATH) {
+            return bad(format!("video_path {:?} is not lerobot v3.0's '{VIDEO_PATH}'", self.video_path));
+        }
+        Ok(())
+    }
 }
 
 fn default_chunks_size() -> u64 {
@@ -255,13 +326,6 @@ pub struct EpisodeFrames {
     pub task_index: Vec<i64>,
 }
 
-/// Files one append will create and the metadata it will replace.
-#[derive(Debug, Serialize, Deserialize)]
-struct Journal {
-    new_files: Vec<PathBuf>,
-    total_episodes_after: u64,
-}
-
 /// A LeRobotDataset v3.0 directory, open for reading and appending.
 #[derive(Debug)]
 pub struct LeRobotDataset {
@@ -305,44 +369,105 @@ impl LeRobotDataset {
         Ok(dataset)
     }
 
-    /// Opens the dataset at `root`, first finishing or rolling back an interrupted append.
+    /// Opens the dataset at `root` for reading. Never changes anything on disk: a dataset with an
+    /// unfinished append (a journal) is an error that says how to finish or roll it back.
     pub fn open(root: &Path) -> Result<LeRobotDataset, DataError> {
-        let info_path = root.join("meta/info.json");
-        if !info_path.is_file() {
-            return Err(DataError::NotADataset { path: root.to_path_buf(), message: "meta/info.json not found".into() });
+        Self::require_info(root)?;
+        if crate::journal::pending(root) {
+            return Err(DataError::PendingAppend { path: root.to_path_buf() });
         }
-        recover(root)?;
-        let text = std::fs::read_to_string(&info_path).map_err(DataError::io(&info_path))?;
-        let raw: Value = serde_json::from_str(&text)
+        let dataset = Self::open_committed(root, &BTreeSet::new())?;
+        if dataset.tasks.len() as u64 != dataset.info.total_tasks {
+            return Err(DataError::Corrupt {
+                path: root.join("meta/tasks.parquet"),
+                message: format!("{} tasks, info.json says total_tasks {}", dataset.tasks.len(), dataset.info.total_tasks),
+            });
+        }
+        Ok(dataset)
+    }
+
+    /// Opens the dataset at `root` to write to it: first validates and acts on a journal left by
+    /// an interrupted append ([`recover`](Self::recover)).
+    pub fn open_for_append(root: &Path) -> Result<LeRobotDataset, DataError> {
+        Self::require_info(root)?;
+        Self::recover(root)?;
+        Self::open(root)
+    }
+
+    fn require_info(root: &Path) -> Result<(), DataError> {
+        if root.join("meta/info.json").is_file() {
+            Ok(())
+        } else {
+            Err(DataError::NotADataset { path: root.to_path_buf(), message: "meta/info.json not found".into() })
+        }
+    }
+
+    /// The committed dataset: info.json, the first `total_tasks` tasks, and the episode rows of
+    /// every episodes file but those in `exclude` (relative paths an unfinished append created).
+    pub(crate) fn open_committed(root: &Path, exclude: &BTreeSet<PathBuf>) -> Result<LeRobotDataset, DataError> {
+        let info_path = root.join("meta/info.json");
+        let bytes = read_limited(&info_path, 16 << 20)?;
+        let raw: Value = serde_json::from_slice(&bytes)
             .map_err(|error| DataError::Corrupt { path: info_path.clone(), message: format!("not JSON: {error}") })?;
         let version = raw["codebase_version"].as_str().unwrap_or("");
         if version != CODEBASE_VERSION {
-            return Err(DataError::UnsupportedVersion { path: info_path, found: version.to_string() });
+            return Err(DataError::UnsupportedVersion { path: info_path, found: version.chars().take(40).collect() });
         }
         let info: Info = serde_json::from_value(raw).map_err(|error| DataError::Corrupt { path: info_path.clone(), message: error.to_string() })?;
+        info.validate(&info_path)?;
         let features = DatasetFeatures::from_info(&info, &info_path)?;
-        let tasks = read_tasks(&root.join("meta/tasks.parquet"))?;
+        let tasks_path = root.join("meta/tasks.parquet");
+        let mut tasks = read_tasks(&tasks_path)?;
+        if (tasks.len() as u64) < info.total_tasks {
+            return Err(DataError::Corrupt {
+                path: tasks_path,
+                message: format!("{} tasks, info.json says total_tasks {}", tasks.len(), info.total_tasks),
+            });
+        }
+        tasks.truncate(info.total_tasks as usize);
         let mut dataset = LeRobotDataset { root: root.to_path_buf(), info, features, tasks, episodes: Vec::new() };
-        dataset.episodes = dataset.read_episode_meta()?;
+        dataset.episodes = dataset.read_episode_meta(exclude)?;
         if dataset.episodes.len() as u64 != dataset.info.total_episodes {
             return Err(DataError::Corrupt {
                 path: dataset.root.join("meta/episodes"),
                 message: format!("{} episode rows, info.json says {}", dataset.episodes.len(), dataset.info.total_episodes),
             });
         }
+        for episode in &dataset.episodes {
+            if episode.tasks.iter().any(|t| !dataset.tasks.contains(t)) {
+                return Err(DataError::Corrupt {
+                    path: dataset.root.join("meta/episodes"),
+                    message: format!("episode {} has a task that meta/tasks.parquet does not list", episode.episode_index),
+                });
+            }
+        }
         Ok(dataset)
+    }
+
+    /// Every file the episodes refer to, relative to the root.
+    pub(crate) fn referenced_files(&self) -> BTreeSet<PathBuf> {
+        let relative = |path: PathBuf| path.strip_prefix(&self.root).map(Path::to_path_buf).unwrap_or(path);
+        let mut files = BTreeSet::new();
+        for episode in &self.episodes {
+            files.insert(relative(self.data_path(episode.data_chunk_index, episode.data_file_index)));
+            files.insert(relative(self.meta_path(episode.meta_chunk_index, episode.meta_file_index)));
+            for (key, video) in self.features.camera_keys().iter().zip(&episode.videos) {
+                files.insert(relative(self.video_path(key, video.chunk_index, video.file_index)));
+            }
+        }
+        files
     }
 
     /// Opens the dataset at `root`, or creates it with `features` if there is none.
     pub fn open_or_create(root: &Path, features: DatasetFeatures) -> Result<LeRobotDataset, DataError> {
         if root.join("meta/info.json").is_file() {
-            let dataset = Self::open(root)?;
+            let dataset = Self::open_for_append(root)?;
             if dataset.features != features {
                 return Err(DataError::Mismatch(format!(
-                    "{} holds {:?}, expected {:?}",
+                    "{} holds {}, expected {}",
                     root.display(),
-                    dataset.features,
-                    features
+                    dataset.features.describe(),
+                    features.describe()
                 )));
             }
             Ok(dataset)
@@ -365,6 +490,15 @@ impl LeRobotDataset {
 
     pub fn episodes(&self) -> &[EpisodeMeta] {
         &self.episodes
+    }
+
+    /// Every feature of info.json as `{name, dtype, shape}`, in its order.
+    pub fn feature_list(&self) -> Vec<Value> {
+        self.info
+            .features
+            .iter()
+            .map(|(name, feature)| json!({"name": name, "dtype": feature["dtype"], "shape": feature["shape"]}))
+            .collect()
     }
 
     pub fn total_frames(&self) -> u64 {
@@ -443,19 +577,11 @@ impl LeRobotDataset {
         }
 
         // Journal first: from here on, a crash leaves something `recover` can undo.
-        let journal_dir = self.root.join(JOURNAL_DIR);
-        std::fs::create_dir_all(&journal_dir).map_err(DataError::io(&journal_dir))?;
-        for name in ["info.json", "stats.json", "tasks.parquet"] {
-            let from = self.root.join("meta").join(name);
-            let to = journal_dir.join(name);
-            std::fs::copy(&from, &to).map_err(DataError::io(&from))?;
-        }
-        sync_dir(&journal_dir)?;
-        let journal = Journal {
-            new_files: new_files.iter().map(|p| p.strip_prefix(&self.root).unwrap_or(p).to_path_buf()).collect(),
-            total_episodes_after: self.info.total_episodes + episodes.len() as u64,
-        };
-        write_atomic(&journal_dir.join("journal.json"), &serde_json::to_vec_pretty(&journal).expect("journal serialises"))?;
+        crate::journal::begin(
+            &self.root,
+            new_files.iter().map(|p| p.strip_prefix(&self.root).unwrap_or(p).to_path_buf()).collect(),
+            self.info.total_episodes + episodes.len() as u64,
+        )?;
 
         // New tasks get the next indices.
         let mut tasks = self.tasks.clone();
@@ -543,7 +669,7 @@ impl LeRobotDataset {
         write_atomic(&self.root.join("meta/stats.json"), &serde_json::to_vec_pretty(&next.dataset_stats_json()).expect("stats serialise"))?;
         hook("meta");
         write_atomic(&self.root.join("meta/info.json"), &serde_json::to_vec_pretty(&next.info).expect("info serialises"))?;
-        std::fs::remove_dir_all(&journal_dir).map_err(DataError::io(&journal_dir))?;
+        crate::journal::end(&self.root)?;
         let indices = (self.info.total_episodes..next.info.total_episodes).collect();
         *self = next;
         Ok(indices)
@@ -635,13 +761,14 @@ impl LeRobotDataset {
         Value::Object(self.dataset_stats().into_iter().map(|(name, stats)| (name, stats.to_json())).collect())
     }
 
-    fn read_episode_meta(&self) -> Result<Vec<EpisodeMeta>, DataError> {
+    fn read_episode_meta(&self, exclude: &BTreeSet<PathBuf>) -> Result<Vec<EpisodeMeta>, DataError> {
         let mut files = Vec::new();
         let dir = self.root.join("meta/episodes");
         if dir.is_dir() {
             collect_files(&dir, "parquet", &mut files)?;
         }
         files.sort();
+        files.retain(|path| path.strip_prefix(&self.root).is_ok_and(|relative| !exclude.contains(relative)));
         let mut episodes = Vec::new();
         for path in files {
             for batch in table::read_parquet(&path)? {
@@ -668,6 +795,13 @@ impl LeRobotDataset {
             let to_f32 = |rows: Vec<Vec<f64>>| rows.into_iter().map(|r| r.into_iter().map(|v| v as f32).collect()).collect::<Vec<Vec<f32>>>();
             let state = to_f32(table::nested_f64_rows(&batch, "observation.state", &path)?);
             let action = to_f32(table::nested_f64_rows(&batch, "action", &path)?);
+            let widths = (self.features.state_names.len(), self.features.action_names.len());
+            if let Some(row) = (0..batch.num_rows()).find(|&r| (state[r].len(), action[r].len()) != widths) {
+                return Err(DataError::Corrupt {
+                    path: path.clone(),
+                    message: format!("row {row} has state/action of {}/{} values, info.json says {}/{}", state[row].len(), action[row].len(), widths.0, widths.1),
+                });
+            }
             let timestamp = table::f64_values(&batch, "timestamp", &path)?;
             let frame_index = table::i64_values(&batch, "frame_index", &path)?;
             let episode_index = table::i64_values(&batch, "episode_index", &path)?;
@@ -710,6 +844,12 @@ impl LeRobotDataset {
     pub fn read_episode(&self, episode_index: u64, with_images: bool) -> Result<Episode, DataError> {
         let meta = self.episode(episode_index)?.clone();
         let frames = self.read_frames(episode_index)?;
+        if frames.state.len() as u64 != meta.length {
+            return Err(DataError::Corrupt {
+                path: self.data_path(meta.data_chunk_index, meta.data_file_index),
+                message: format!("episode {episode_index} has {} rows, its metadata says length {}", frames.state.len(), meta.length),
+            });
+        }
         let mut images: Vec<Vec<Image>> = Vec::new();
         if with_images {
             for (camera, location) in self.features.camera_keys().iter().zip(&meta.videos) {
@@ -856,7 +996,14 @@ pub(crate) fn episodes_batch(metas: &[EpisodeMeta], features: &DatasetFeatures) 
 }
 
 fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatures) -> Result<Vec<EpisodeMeta>, DataError> {
-    let ints = |name: &str| table::i64_values(batch, name, path);
+    // Indices and counts: non-negative and small enough that sums and file names cannot overflow.
+    let ints = |name: &str| -> Result<Vec<i64>, DataError> {
+        let values = table::i64_values(batch, name, path)?;
+        if let Some(bad) = values.iter().find(|v| !(0..=1 << 40).contains(*v)) {
+            return Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("column '{name}' holds {bad}, not an index 0-2^40") });
+        }
+        Ok(values)
+    };
     let episode_index = ints("episode_index")?;
     let tasks = table::str_list_rows(batch, "tasks", path)?;
     let length = ints("length")?;
@@ -932,6 +1079,19 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
             target_pos.push(table::f64_values(batch, &format!("s2s/target_pos_m/{axis}"), path)?);
         }
     }
+    for (from, to) in videos_per_camera.iter().flat_map(|(_, _, from, to)| from.iter().zip(to)) {
+        if !(from.is_finite() && to.is_finite() && *from >= 0.0 && to >= from) {
+            return Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("video timestamps {from}..{to} are not a span of time") });
+        }
+    }
+    for r in 0..batch.num_rows() {
+        if to_index[r] - from_index[r] != length[r] || length[r] == 0 {
+            return Err(DataError::Corrupt {
+                path: path.to_path_buf(),
+                message: format!("episode {}: length {} does not match dataset_from_index..dataset_to_index {}..{}", episode_index[r], length[r], from_index[r], to_index[r]),
+            });
+        }
+    }
     let mut metas = Vec::with_capacity(batch.num_rows());
     for r in 0..batch.num_rows() {
         let provenance = if has_s2s {
@@ -1004,51 +1164,17 @@ fn read_tasks(path: &Path) -> Result<Vec<String>, DataError> {
     Ok(tasks.into_iter().map(|(_, text)| text).collect())
 }
 
-/// Finishes a committed append or rolls back an uncommitted one.
-fn recover(root: &Path) -> Result<(), DataError> {
-    let journal_dir = root.join(JOURNAL_DIR);
-    if !journal_dir.is_dir() {
-        return Ok(());
-    }
-    let journal_path = journal_dir.join("journal.json");
-    let journal: Option<Journal> = std::fs::read(&journal_path).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok());
-    if let Some(journal) = journal {
-        let info_path = root.join("meta/info.json");
-        let committed = std::fs::read(&info_path)
-            .ok()
-            .and_then(|bytes| serde_json::from_slice::<Value>(&bytes).ok())
-            .and_then(|info| info["total_episodes"].as_u64())
-            == Some(journal.total_episodes_after);
-        if !committed {
-            for file in &journal.new_files {
-                let path = root.join(file);
-                if path.exists() {
-                    std::fs::remove_file(&path).map_err(DataError::io(&path))?;
-                }
-            }
-            for name in ["info.json", "stats.json", "tasks.parquet"] {
-                let backup = journal_dir.join(name);
-                if backup.is_file() {
-                    let target = root.join("meta").join(name);
-                    let tmp = root.join("meta").join(format!("{name}.restore"));
-                    std::fs::copy(&backup, &tmp).map_err(DataError::io(&backup))?;
-                    rename_synced(&tmp, &target)?;
-                }
-            }
-        }
-    }
-    // No journal file means the append stopped before writing anything but the backups.
-    std::fs::remove_dir_all(&journal_dir).map_err(DataError::io(&journal_dir))?;
-    for stale in ["tasks.parquet.tmp", "stats.json.tmp", "info.json.tmp"] {
-        let _ = std::fs::remove_file(root.join("meta").join(stale));
-    }
-    Ok(())
-}
-
+/// Files of `extension` below `dir`; symbolic links to directories are not followed (a dataset
+/// is read within its own directory, and a link loop must not hang the reader).
 fn collect_files(dir: &Path, extension: &str, out: &mut Vec<PathBuf>) -> Result<(), DataError> {
     for entry in std::fs::read_dir(dir).map_err(DataError::io(dir))? {
-        let path = entry.map_err(DataError::io(dir))?.path();
-        if path.is_dir() {
+        let entry = entry.map_err(DataError::io(dir))?;
+        let path = entry.path();
+        let file_type = entry.file_type().map_err(DataError::io(&path))?;
+        if file_type.is_symlink() {
+            continue;
+        }
+        if file_type.is_dir() {
             collect_files(&path, extension, out)?;
         } else if path.extension().is_some_and(|e| e == extension) {
             out.push(path);
@@ -1084,6 +1210,16 @@ pub(crate) fn rename_synced(from: &Path, to: &Path) -> Result<(), DataError> {
     sync_file(from)?;
     std::fs::rename(from, to).map_err(DataError::io(to))?;
     sync_dir(to.parent().expect("dataset files have parents"))
+}
+
+/// Reads `path`, refusing files larger than `limit` bytes (metadata files are small; a huge one
+/// is not ours to load into memory).
+pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>, DataError> {
+    let meta = std::fs::metadata(path).map_err(DataError::io(path))?;
+    if meta.len() > limit {
+        return Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("{} bytes, more than the {limit} a metadata file may have", meta.len()) });
+    }
+    std::fs::read(path).map_err(DataError::io(path))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file, fsync, rename, fsync the directory.

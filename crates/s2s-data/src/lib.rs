@@ -7,6 +7,7 @@
 pub mod check;
 pub mod episode;
 mod error;
+pub mod journal;
 pub mod lerobot;
 pub mod merge;
 pub mod metrics;

@@ -25,6 +25,8 @@ impl VideoEncoder {
         if width % 2 != 0 || height % 2 != 0 {
             return Err(DataError::Video { path: path.to_path_buf(), message: format!("yuv420p needs even sizes, got {width}x{height}") });
         }
+        // Open the file ourselves first, so an unwritable path is reported as what it is.
+        std::fs::File::create(path).map_err(DataError::io(path))?;
         let mut child = Command::new("ffmpeg")
             .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
             .args(["-s", &format!("{width}x{height}"), "-r", &fps.to_string(), "-i", "-"])
@@ -50,8 +52,19 @@ impl VideoEncoder {
                 message: format!("frame is {}x{}, the video {}x{}", image.width, image.height, self.width, self.height),
             });
         }
-        let stdin = self.stdin.as_mut().expect("encoder is open");
-        stdin.write_all(&image.rgb).map_err(|error| DataError::Video { path: self.path.clone(), message: format!("ffmpeg stopped: {error}") })?;
+        let Some(stdin) = self.stdin.as_mut() else {
+            return Err(DataError::Video { path: self.path.clone(), message: "the encoder has stopped".into() });
+        };
+        if let Err(error) = stdin.write_all(&image.rgb) {
+            // ffmpeg exited: its own message says why (a full disk, a bad path).
+            drop(self.stdin.take());
+            let reason = self.child.take().and_then(|child| child.wait_with_output().ok()).map(|output| first_line(&output.stderr));
+            let message = match reason {
+                Some(reason) if !reason.starts_with("ffmpeg failed") => reason,
+                _ => format!("ffmpeg stopped: {error}"),
+            };
+            return Err(DataError::Video { path: self.path.clone(), message });
+        }
         self.frames += 1;
         Ok(())
     }
@@ -63,34 +76,57 @@ impl VideoEncoder {
     /// Closes the stream and waits for ffmpeg to write the file.
     pub fn finish(mut self) -> Result<u64, DataError> {
         drop(self.stdin.take());
-        let child = self.child.take().expect("encoder is open");
+        let Some(child) = self.child.take() else {
+            return Err(DataError::Video { path: self.path.clone(), message: "the encoder has stopped".into() });
+        };
         let output = child
             .wait_with_output()
             .map_err(|error| DataError::Video { path: self.path.clone(), message: error.to_string() })?;
         if !output.status.success() {
-            return Err(DataError::Video { path: self.path.clone(), message: String::from_utf8_lossy(&output.stderr).trim().to_string() });
+            return Err(DataError::Video { path: self.path.clone(), message: first_line(&output.stderr) });
         }
         Ok(self.frames)
     }
 }
 
-/// Number of video frames in an MP4 and its duration (s), by ffprobe.
-pub fn probe_frames(path: &Path) -> Result<(u64, f64), DataError> {
+/// What ffprobe says of a video's first stream.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VideoProbe {
+    pub frames: u64,
+    pub duration_secs: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Frame count, duration and size of an MP4's first video stream, by ffprobe.
+pub fn probe(path: &Path) -> Result<VideoProbe, DataError> {
     let output = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "v:0", "-count_packets"])
-        .args(["-show_entries", "stream=nb_read_packets,duration", "-of", "csv=p=0"])
+        .args(["-show_entries", "stream=width,height,nb_read_packets,duration", "-of", "default=noprint_wrappers=1"])
         .arg(path)
         .output()
         .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffprobe: {error}") })?;
     let text = String::from_utf8_lossy(&output.stdout);
-    let fields: Vec<&str> = text.trim().split(',').collect();
-    let bad = || DataError::Video { path: path.to_path_buf(), message: format!("not a readable video ({})", String::from_utf8_lossy(&output.stderr).trim()) };
-    if !output.status.success() || fields.len() < 2 {
+    let field = |key: &str| text.lines().find_map(|line| line.strip_prefix(key).and_then(|rest| rest.strip_prefix('=')).map(str::trim));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    let bad = || DataError::Video {
+        path: path.to_path_buf(),
+        message: format!("not a readable video ({})", stderr.lines().next().unwrap_or("no video stream").trim()),
+    };
+    if !output.status.success() {
         return Err(bad());
     }
-    let duration = fields[0].parse::<f64>().map_err(|_| bad())?;
-    let frames = fields[1].parse::<u64>().map_err(|_| bad())?;
-    Ok((frames, duration))
+    Ok(VideoProbe {
+        frames: field("nb_read_packets").and_then(|v| v.parse().ok()).ok_or_else(bad)?,
+        duration_secs: field("duration").and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
+        width: field("width").and_then(|v| v.parse().ok()).ok_or_else(bad)?,
+        height: field("height").and_then(|v| v.parse().ok()).ok_or_else(bad)?,
+    })
+}
+
+/// Number of video frames in an MP4 and its duration (s), by ffprobe.
+pub fn probe_frames(path: &Path) -> Result<(u64, f64), DataError> {
+    probe(path).map(|p| (p.frames, p.duration_secs))
 }
 
 /// Decodes `frames` RGB frames of `width` x `height` starting at `from_secs`.
@@ -102,7 +138,7 @@ pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, heigh
         .output()
         .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
     if !output.status.success() {
-        return Err(DataError::Video { path: path.to_path_buf(), message: String::from_utf8_lossy(&output.stderr).trim().to_string() });
+        return Err(DataError::Video { path: path.to_path_buf(), message: first_line(&output.stderr) });
     }
     let frame_bytes = (width * height * 3) as usize;
     let decoded = output.stdout.len() / frame_bytes;
@@ -110,4 +146,11 @@ pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, heigh
         return Err(DataError::Video { path: path.to_path_buf(), message: format!("expected {frames} frames from {from_secs:.3} s, decoded {decoded}") });
     }
     Ok(output.stdout.chunks_exact(frame_bytes).map(|rgb| Image::new(width, height, rgb.to_vec())).collect())
+}
+
+/// The first non-empty line of a tool's stderr (the rest is for `--verbose` users to rerun).
+fn first_line(stderr: &[u8]) -> String {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text.lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("ffmpeg failed without a message");
+    line.chars().take(300).collect()
 }

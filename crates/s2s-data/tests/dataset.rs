@@ -65,6 +65,23 @@ fn episode(seed: u32, frames: usize, size: u32, instruction: &str) -> Episode {
     }
 }
 
+/// Every file below `root` with its bytes.
+fn snapshot(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.insert(path.clone(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
 fn assert_sound(root: &Path, episodes: u64) {
     let report = check(root).expect("opens");
     assert!(report.ok(), "{:?}", report.problems);
@@ -119,8 +136,14 @@ fn an_interrupted_append_is_rolled_back_on_open() {
             });
         }));
         assert!(result.is_err());
-        // Reopening rolls back: one episode, one task, no orphan files.
-        let reopened = LeRobotDataset::open(&root).unwrap();
+        // Reading never acts on the journal: it says how to finish, and changes nothing.
+        let before = snapshot(&root);
+        let pending = LeRobotDataset::open(&root).unwrap_err().to_string();
+        assert!(pending.contains("s2s data recover"), "{pending}");
+        assert!(check(&root).is_err());
+        assert_eq!(snapshot(&root), before, "stage {stage}");
+        // Opening to write rolls back: one episode, one task, no orphan files.
+        let reopened = LeRobotDataset::open_for_append(&root).unwrap();
         assert_eq!(reopened.episodes().len(), 1, "stage {stage}");
         assert_eq!(reopened.tasks(), ["pick"]);
         assert_sound(&root, 1);

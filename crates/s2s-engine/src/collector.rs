@@ -15,10 +15,36 @@ pub struct EnsembleSettings {
     pub lambda: f64,
 }
 
+impl EnsembleSettings {
+    /// Rejects settings that would end episodes early or weigh chunks by nonsense, naming them.
+    pub fn validate(&self, chunk_len: usize) -> Result<(), String> {
+        if self.query_every == 0 || self.query_every as usize > chunk_len {
+            return Err(format!(
+                "query-every must be 1-{chunk_len} (the chunk length): a larger value runs out of actions, got {}",
+                self.query_every
+            ));
+        }
+        if !(self.lambda.is_finite() && (0.0..=10.0).contains(&self.lambda)) {
+            return Err(format!("lambda must be a number within 0-10, got {}", self.lambda));
+        }
+        Ok(())
+    }
+}
+
 impl Default for EnsembleSettings {
     fn default() -> Self {
         EnsembleSettings { query_every: 1, lambda: 0.1 }
     }
+}
+
+/// Refuses a collector that does not fit `sim`'s cameras, state and action (before any
+/// environment starts, so the message names the checkpoint and the task, not a failed step).
+pub fn check_policy_fits(policy: &CollectorPolicy, sim: &s2s_sim::SimModel) -> Result<(), s2s_policy::PolicyError> {
+    policy.check_compatible(&s2s_sim::CAMERAS, s2s_sim::STATE_DIM, s2s_sim::ACTION_DIM)
+        .map_err(|error| match error {
+            s2s_policy::PolicyError::Checkpoint { path, message } => s2s_policy::PolicyError::Checkpoint { path, message: format!("{message} ({})", sim.task.name()) },
+            other => other,
+        })
 }
 
 pub struct PolicyController<'a> {

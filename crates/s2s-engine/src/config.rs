@@ -127,8 +127,11 @@ impl Default for RunConfig {
 
 impl RunConfig {
     pub fn from_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
-        let config: RunConfig = toml::from_str(text).map_err(|error| EngineError::Config(format!("{origin}: {error}")))?;
-        config.validate()?;
+        let config: RunConfig = toml::from_str(text).map_err(|error| EngineError::Config(format!("{origin}: {}", s2s_sim::task::one_line_toml(&error, text))))?;
+        config.validate().map_err(|error| match error {
+            EngineError::Config(message) => EngineError::Config(format!("{origin}: {message}")),
+            other => other,
+        })?;
         Ok(config)
     }
 
@@ -157,14 +160,32 @@ impl RunConfig {
         if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
             return bad(format!("learning-rate must be in (0, 1], got {}", self.learning_rate));
         }
+        if self.iterations > 1000 || self.rollouts_per_iteration > 1_000_000 || self.train_steps > 100_000_000 {
+            return bad("iterations (at most 1000), rollouts-per-iteration (1000000) or train-steps (100000000) is too large".into());
+        }
+        if self.batch_size > 4096 || self.envs > 256 {
+            return bad(format!("batch-size must be 1-4096 and envs 1-256, got {} and {}", self.batch_size, self.envs));
+        }
+        if !(16..=480).contains(&self.image_size) || self.image_size % 2 != 0 {
+            return bad(format!("image-size must be even and 16-480 (the scenes' offscreen buffer is 640x480), got {}", self.image_size));
+        }
+        if self.eval_episodes == Some(0) {
+            return bad("eval-episodes must be at least 1 (leave it out for the whole grid)".into());
+        }
+        if self.tasks.iter().any(|t| t.trim().is_empty()) {
+            return bad("tasks must not hold an empty name".into());
+        }
         match s2s_verify::VerifierKind::parse(&self.verifier) {
             None => return bad(format!("verifier '{}' is not one of {}", self.verifier, s2s_verify::VerifierKind::NAMES)),
             Some(s2s_verify::VerifierKind::Vlm) => self.vlm.validate().map_err(EngineError::Config)?,
             Some(_) => {}
         }
-        if !["cpu", "paper"].contains(&self.preset.as_str()) {
+        let Some(model) = s2s_policy::SuperTinyConfig::preset(&self.preset, 1, 1, 1) else {
             return bad(format!("preset '{}' is not one of cpu, paper", self.preset));
-        }
+        };
+        crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda }
+            .validate(model.chunk_len)
+            .map_err(EngineError::Config)?;
         Ok(())
     }
 }

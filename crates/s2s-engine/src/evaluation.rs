@@ -27,8 +27,9 @@ pub fn evaluate(
     limit: Option<u32>,
     mut on_done: impl FnMut(&s2s_data::Episode),
 ) -> anyhow::Result<EvalResult> {
-    let size = policy.checkpoint().meta.source_image_size;
-    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) })?;
+    crate::collector::check_policy_fits(policy, sim)?;
+    let size = policy.checkpoint().meta.source_size();
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some(size) })?;
     let grid = sim.task.evaluation_grid();
     // An evenly spread subset when limited (the same points every time).
     let keep = limit.map_or(grid.len(), |n| (n as usize).clamp(1, grid.len()));

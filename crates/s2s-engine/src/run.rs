@@ -108,6 +108,12 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
             write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
     } else {
+        if std::fs::read_dir(root).is_ok_and(|mut entries| entries.next().is_some()) {
+            return Err(EngineError::Config(format!(
+                "{} exists and is not a run directory (no config.toml); choose a new or empty --out",
+                root.display()
+            )));
+        }
         std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;
         write_atomic(&config_path, config.to_toml().as_bytes())?;
     }
@@ -141,18 +147,22 @@ struct TaskContext {
 
 /// Runs (or resumes) the loop to completion; returns the report.
 pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
+    // Everything the config names is loaded and checked before the run directory is touched, so
+    // a mistake leaves nothing behind that would block the corrected rerun.
     config.validate()?;
-    let dir = prepare(root, config)?;
-    let verifier = VerifierKind::parse(&config.verifier)
-        .expect("validated")
-        .build(Some(&config.vlm), Some(&dir.verifier_cache()))
-        .map_err(EngineError::Config)?;
+    let kind = VerifierKind::parse(&config.verifier).ok_or_else(|| EngineError::Config(format!("unknown verifier '{}'", config.verifier)))?;
+    kind.build(Some(&config.vlm), None).map_err(EngineError::Config)?;
     let text_encoder = match &config.t5 {
         Some(path) => TextEncoder::t5_from_dir(path)?,
         None => TextEncoder::Hashed { dim: 512 },
     };
     let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
+    for sim in &sims {
+        sim.check_image_size(config.image_size, config.image_size)?;
+    }
     let features = sims[0].dataset_features(config.image_size, config.image_size);
+    let dir = prepare(root, config)?;
+    let verifier = kind.build(Some(&config.vlm), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
     // D(0): the 4 corner seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;

@@ -27,8 +27,11 @@ pub struct CheckpointMeta {
     /// Token embeddings of every instruction seen in training, `[tokens][text_dim]`.
     pub instructions: BTreeMap<String, Vec<Vec<f32>>>,
     pub camera_names: Vec<String>,
-    /// Size of the camera images the collector was trained on (what environments render).
+    /// Size of the camera images the collector was trained on (what environments render): the
+    /// width, and the height where it differs (absent in square and older checkpoints).
     pub source_image_size: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_image_height: Option<u32>,
     pub training: TrainingSummary,
 }
 
@@ -48,6 +51,44 @@ pub struct TrainingSummary {
 pub struct Checkpoint {
     pub meta: CheckpointMeta,
     pub model: SuperTiny,
+}
+
+impl CheckpointMeta {
+    /// (width, height) of the images the collector was trained on.
+    pub fn source_size(&self) -> (u32, u32) {
+        (self.source_image_size, self.source_image_height.unwrap_or(self.source_image_size))
+    }
+
+    /// Checks what checkpoint.json says before anything is built from it (it may come from
+    /// anyone): the model's sizes, and that the normalisers and embeddings fit them.
+    pub fn validate(&self) -> Result<(), String> {
+        self.model.validate()?;
+        let model = &self.model;
+        for (name, norm, dims) in [("state-norm", &self.state_norm, model.state_dim), ("action-norm", &self.action_norm, model.action_dim)] {
+            if norm.mean.len() != dims || norm.std.len() != dims {
+                return Err(format!("{name} has {}/{} values, the model {dims}", norm.mean.len(), norm.std.len()));
+            }
+            if norm.mean.iter().any(|v| !v.is_finite()) || norm.std.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(format!("{name} holds a non-finite mean or a std that is not positive"));
+            }
+        }
+        if !["hashed", "t5"].contains(&self.text_encoder.as_str()) {
+            return Err(format!("text-encoder '{}' is not hashed or t5", self.text_encoder.chars().take(40).collect::<String>()));
+        }
+        for (instruction, tokens) in &self.instructions {
+            if tokens.is_empty() || tokens.iter().any(|t| t.len() != model.text_dim || t.iter().any(|v| !v.is_finite())) {
+                return Err(format!("the embedding of '{}' is not tokens of {} finite values", instruction.chars().take(60).collect::<String>(), model.text_dim));
+            }
+        }
+        if self.camera_names.len() != model.cameras {
+            return Err(format!("{} camera names for a model of {} cameras", self.camera_names.len(), model.cameras));
+        }
+        let (width, height) = self.source_size();
+        if !(1..=4096).contains(&width) || !(1..=4096).contains(&height) {
+            return Err(format!("source image size {width}x{height} is not within 1-4096"));
+        }
+        Ok(())
+    }
 }
 
 impl Checkpoint {
@@ -74,15 +115,25 @@ impl Checkpoint {
         })
     }
 
+    /// Writes the weights, then `checkpoint.json` (the completion marker). burn writes
+    /// `model.bpk` to a scratch file, fsyncs it and renames it into place; `checkpoint.json`
+    /// goes the same way here, and the directory is fsynced last, so a crash leaves the old
+    /// checkpoint or the new one, never a torn file.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
         std::fs::create_dir_all(dir).map_err(|e| PolicyError::io(dir, e))?;
         let weights = dir.join("model.bpk");
-        self.model.clone().save_file(&weights).map_err(|error| PolicyError::Checkpoint { path: weights.clone(), message: format!("{error:?}") })?;
+        self.model
+            .clone()
+            .save_file(&weights)
+            .map_err(|error| PolicyError::Checkpoint { path: weights.clone(), message: format!("cannot write the weights: {error}") })?;
+        let synced = |path: &Path| std::fs::File::open(path).and_then(|f| f.sync_all()).map_err(|e| PolicyError::io(path, e));
         let json = serde_json::to_vec_pretty(&self.meta).expect("checkpoint meta serialises");
         let meta_path = dir.join("checkpoint.json");
         let tmp = dir.join("checkpoint.json.tmp");
         std::fs::write(&tmp, json).map_err(|e| PolicyError::io(&tmp, e))?;
+        synced(&tmp)?;
         std::fs::rename(&tmp, &meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
+        synced(dir)?;
         Ok(())
     }
 
@@ -90,11 +141,16 @@ impl Checkpoint {
     pub fn load(dir: &Path, device: &Device, expected_preset: Option<&str>) -> Result<Checkpoint, PolicyError> {
         let meta_path = dir.join("checkpoint.json");
         let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
-        let bytes = std::fs::read(&meta_path).map_err(|_| bad("no checkpoint.json: not a collector checkpoint".into()))?;
+        let size = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a collector checkpoint".into()))?.len();
+        if size > 256 << 20 {
+            return Err(bad(format!("checkpoint.json is {size} bytes, too large to be one")));
+        }
+        let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
         let meta: CheckpointMeta = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
         if meta.format != FORMAT {
-            return Err(bad(format!("format '{}' is not {FORMAT}", meta.format)));
+            return Err(bad(format!("format '{}' is not {FORMAT}", meta.format.chars().take(60).collect::<String>())));
         }
+        meta.validate().map_err(|message| bad(format!("checkpoint.json: {message}")))?;
         if let Some(preset) = expected_preset {
             if meta.model.preset != preset {
                 return Err(bad(format!("it is a '{}' checkpoint, expected preset '{preset}'", meta.model.preset)));
@@ -105,11 +161,17 @@ impl Checkpoint {
             .model
             .init(device)
             .try_load_file(&weights)
-            .map_err(|error| bad(format!("model.bpk does not match its config ({error:?})")))?;
+            .map_err(|error| bad(format!("model.bpk does not match its config ({})", first_line(&error.to_string()))))?;
         Ok(Checkpoint { meta, model })
     }
 
     pub fn format() -> &'static str {
         FORMAT
     }
+}
+
+/// The first line of a (possibly very long) backend message, cut to a readable length.
+fn first_line(text: &str) -> String {
+    let line = text.lines().next().unwrap_or("");
+    if line.chars().count() > 200 { format!("{}...", line.chars().take(200).collect::<String>()) } else { line.to_string() }
 }

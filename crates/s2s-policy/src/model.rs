@@ -98,6 +98,71 @@ impl SuperTinyConfig {
         }
     }
 
+    /// Rejects sizes that cannot build a model (a checkpoint.json may come from anyone), naming
+    /// the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let range = |name: &str, value: usize, low: usize, high: usize| {
+            if (low..=high).contains(&value) { Ok(()) } else { Err(format!("{name} = {value} is not within {low}-{high}")) }
+        };
+        range("image-size", self.image_size, 16, 1024)?;
+        range("cameras", self.cameras, 1, 16)?;
+        range("stem-kernel", self.stem_kernel, 1, 15)?;
+        range("stem-stride", self.stem_stride, 1, 8)?;
+        range("d-model", self.d_model, 1, 4096)?;
+        range("heads", self.heads, 1, 64)?;
+        if self.d_model % self.heads != 0 {
+            return Err(format!("heads = {} does not divide d-model = {}", self.heads, self.d_model));
+        }
+        range("decoder-layers", self.decoder_layers, 1, 64)?;
+        range("d-ff", self.d_ff, 1, 65536)?;
+        range("chunk-len", self.chunk_len, 1, 1000)?;
+        range("state-dim", self.state_dim, 1, 4096)?;
+        range("action-dim", self.action_dim, 1, 4096)?;
+        range("text-dim", self.text_dim, 1, 4096)?;
+        range("max-text-tokens", self.max_text_tokens, 1, 512)?;
+        if !(self.dropout.is_finite() && (0.0..1.0).contains(&self.dropout)) {
+            return Err(format!("dropout = {} is not within [0, 1)", self.dropout));
+        }
+        if self.blocks.is_empty() || self.widths.len() != self.blocks.len() + 1 {
+            return Err(format!("widths ({}) must be one more than blocks ({}), and blocks non-empty", self.widths.len(), self.blocks.len()));
+        }
+        for &width in &self.widths {
+            range("widths[i]", width, 1, 4096)?;
+        }
+        for &blocks in &self.blocks {
+            range("blocks[i]", blocks, 1, 64)?;
+        }
+        let parameters = self.approx_parameters();
+        if parameters > 500_000_000 {
+            return Err(format!("the model would have about {parameters} parameters, more than the 500M this engine builds"));
+        }
+        if self.stem_kernel > self.image_size + 2 * (self.stem_kernel / 2) || self.feature_side() == 0 {
+            return Err(format!("image-size {} leaves no feature map after the stem and {} stages", self.image_size, self.blocks.len()));
+        }
+        Ok(())
+    }
+
+    /// An upper bound on the parameter count, computed without building the model (so a
+    /// checkpoint.json asking for a huge one is refused before any memory is taken).
+    pub fn approx_parameters(&self) -> usize {
+        let mut backbone = self.stem_kernel.saturating_pow(2).saturating_mul(3).saturating_mul(*self.widths.first().unwrap_or(&0));
+        for (i, blocks) in self.blocks.iter().enumerate() {
+            let (w_in, w_out) = (*self.widths.get(i).unwrap_or(&0), *self.widths.get(i + 1).unwrap_or(&0));
+            backbone = backbone
+                .saturating_add(blocks.saturating_mul(18).saturating_mul(w_out.saturating_pow(2)))
+                .saturating_add(9usize.saturating_mul(w_in).saturating_mul(w_out))
+                .saturating_add(4 * w_out);
+        }
+        let backbones = if self.shared_backbone { 1 } else { self.cameras };
+        let d = self.d_model;
+        let decoder = self.decoder_layers.saturating_mul(8usize.saturating_mul(d.saturating_pow(2)).saturating_add(2usize.saturating_mul(d).saturating_mul(self.d_ff)));
+        let heads_and_inputs = d.saturating_mul(
+            self.chunk_len.saturating_mul(self.action_dim).saturating_add(self.chunk_len).saturating_add(self.text_dim).saturating_add(self.state_dim)
+                .saturating_add(*self.widths.last().unwrap_or(&0)),
+        );
+        backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs)
+    }
+
     /// Side of the backbone's output feature map.
     pub fn feature_side(&self) -> usize {
         let mut side = (self.image_size + 2 * (self.stem_kernel / 2) - self.stem_kernel) / self.stem_stride + 1;

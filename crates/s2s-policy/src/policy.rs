@@ -23,6 +23,8 @@ pub struct PolicyInput<'a> {
 pub struct CollectorPolicy {
     checkpoint: Checkpoint,
     device: Device,
+    /// Where it was loaded from (empty when built in memory), for messages.
+    dir: std::path::PathBuf,
 }
 
 impl CollectorPolicy {
@@ -30,13 +32,33 @@ impl CollectorPolicy {
         let device = device();
         let mut checkpoint = Checkpoint::load(dir, &device, None)?;
         checkpoint.model = checkpoint.model.valid();
-        Ok(CollectorPolicy { checkpoint, device })
+        Ok(CollectorPolicy { checkpoint, device, dir: dir.to_path_buf() })
     }
 
     pub fn from_checkpoint(checkpoint: Checkpoint) -> CollectorPolicy {
         let device = device();
         let model = checkpoint.model.valid().to_device(&device);
-        CollectorPolicy { checkpoint: Checkpoint::new(checkpoint.meta, model), device }
+        CollectorPolicy { checkpoint: Checkpoint::new(checkpoint.meta, model), device, dir: Default::default() }
+    }
+
+    /// Whether this collector can act in an environment with `cameras` (in order), `state_dim`
+    /// and `action_dim`: a clear error naming both sides if not.
+    pub fn check_compatible(&self, cameras: &[&str], state_dim: usize, action_dim: usize) -> Result<(), PolicyError> {
+        let meta = &self.checkpoint.meta;
+        let ours: Vec<&str> = meta.camera_names.iter().map(String::as_str).collect();
+        if ours != cameras || meta.model.state_dim != state_dim || meta.model.action_dim != action_dim {
+            return Err(PolicyError::Checkpoint {
+                path: self.dir.clone(),
+                message: format!(
+                    "it was trained on cameras [{}] with state/action {}/{}; this task has cameras [{}] with {state_dim}/{action_dim}",
+                    ours.join(", "),
+                    meta.model.state_dim,
+                    meta.model.action_dim,
+                    cameras.join(", ")
+                ),
+            });
+        }
+        Ok(())
     }
 
     pub fn config(&self) -> &SuperTinyConfig {
@@ -66,16 +88,21 @@ impl CollectorPolicy {
                     config.state_dim
                 )));
             }
+            let (width, height) = (input.images[0].width, input.images[0].height);
+            if input.images.iter().any(|i| i.width != width || i.height != height || i.rgb.len() != (width * height * 3) as usize || width == 0 || height == 0) {
+                return Err(PolicyError::Data(format!("an observation's images are not all {width}x{height} RGB")));
+            }
             samples.push(SampleInput {
                 images: input.images.iter().map(|i| i.rgb.as_slice()).collect(),
-                source_size: input.images[0].width as usize,
+                source_width: width as usize,
+                source_height: height as usize,
                 state: meta.state_norm.normalize(input.state),
                 text,
             });
         }
         let batch = build_input(&samples, config, &self.device, None);
         let output = self.checkpoint.model.forward(batch);
-        let values: Vec<f32> = output.into_data().try_into_vec::<f32>().map_err(|e| PolicyError::Data(format!("{e:?}")))?;
+        let values: Vec<f32> = output.into_data().try_into_vec::<f32>().map_err(|e| PolicyError::Inference(format!("{e:?}")))?;
         let per_chunk = config.chunk_len * config.action_dim;
         Ok(values
             .chunks(per_chunk)

@@ -114,6 +114,15 @@ impl TrainingSet {
         if episodes.is_empty() {
             return Err(PolicyError::Data("the training data has no episodes".into()));
         }
+        if features.cameras.is_empty() {
+            return Err(PolicyError::Data("the training data has no camera; the collector needs at least one".into()));
+        }
+        for (index, episode) in episodes.iter().enumerate() {
+            let finite = |rows: &[Vec<f32>]| rows.iter().flatten().all(|v| v.is_finite());
+            if episode.states.is_empty() || !finite(&episode.states) || !finite(&episode.actions) {
+                return Err(PolicyError::Data(format!("episode {index} ('{}') has no frames or a non-finite state or action", episode.instruction)));
+            }
+        }
         let state_norm = Normalizer::fit(episodes.iter().flat_map(|e| e.states.iter()));
         let action_norm = Normalizer::fit(episodes.iter().flat_map(|e| e.actions.iter()));
         Ok(TrainingSet { features, episodes, state_norm, action_norm })

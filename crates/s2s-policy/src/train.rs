@@ -34,6 +34,32 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+impl TrainConfig {
+    /// Rejects settings that cannot train, naming the setting.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        let bad = |message: String| Err(PolicyError::Config(message));
+        if self.steps == 0 {
+            return bad("steps must be at least 1 (0 would write an untrained checkpoint)".into());
+        }
+        if !(1..=4096).contains(&self.batch_size) {
+            return bad(format!("batch size must be 1-4096, got {}", self.batch_size));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
+            return bad(format!("learning rate must be in (0, 1], got {}", self.learning_rate));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!("weight decay must be finite and non-negative, got {}", self.weight_decay));
+        }
+        if !(self.grad_clip_norm.is_finite() && self.grad_clip_norm > 0.0) {
+            return bad(format!("gradient clip norm must be positive, got {}", self.grad_clip_norm));
+        }
+        if self.shift_pixels > 64 {
+            return bad(format!("shift must be at most 64 pixels, got {}", self.shift_pixels));
+        }
+        Ok(())
+    }
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -51,9 +77,11 @@ impl Default for TrainConfig {
 
 /// One sample's inputs before batching.
 pub struct SampleInput<'a> {
-    /// One RGB HWC image per camera, `source_size` pixels square.
+    /// One RGB HWC image per camera, `source_width` x `source_height` pixels (any aspect: it is
+    /// resized to the model's square input).
     pub images: Vec<&'a [u8]>,
-    pub source_size: usize,
+    pub source_width: usize,
+    pub source_height: usize,
     /// Normalised state.
     pub state: Vec<f32>,
     pub text: &'a [Vec<f32>],
@@ -73,7 +101,7 @@ pub fn build_input(samples: &[SampleInput], config: &SuperTinyConfig, device: &D
                 }
                 _ => (0, 0),
             };
-            write_chw(sample.images[camera], sample.source_size, size, dx, dy, &mut pixels);
+            write_chw(sample.images[camera], (sample.source_width, sample.source_height), size, dx, dy, &mut pixels);
         }
     }
     let images = Tensor::<5>::from_data(TensorData::new(pixels, [batch, config.cameras, 3, size, size]), device);
@@ -98,17 +126,18 @@ pub fn build_input(samples: &[SampleInput], config: &SuperTinyConfig, device: &D
     }
 }
 
-/// Appends an HWC u8 image as CHW f32 in [-1, 1], resized (nearest) from `source` to `target`
-/// pixels and shifted by (dx, dy) with replicated borders.
-fn write_chw(rgb: &[u8], source: usize, target: usize, dx: i64, dy: i64, out: &mut Vec<f32>) {
-    let map = |v: usize, shift: i64| -> usize {
+/// Appends an HWC u8 image as CHW f32 in [-1, 1], resized (nearest) from `(width, height)` to
+/// `target` pixels square and shifted by (dx, dy) with replicated borders. The caller checks
+/// that `rgb` holds width x height x 3 bytes.
+fn write_chw(rgb: &[u8], (width, height): (usize, usize), target: usize, dx: i64, dy: i64, out: &mut Vec<f32>) {
+    let map = |v: usize, shift: i64, source: usize| -> usize {
         let shifted = (v as i64 + shift).clamp(0, target as i64 - 1) as usize;
         (shifted * source / target).min(source - 1)
     };
-    let columns: Vec<usize> = (0..target).map(|x| map(x, dx)).collect();
+    let columns: Vec<usize> = (0..target).map(|x| map(x, dx, width)).collect();
     for channel in 0..3 {
         for y in 0..target {
-            let row = map(y, dy) * source;
+            let row = map(y, dy, height) * width;
             for &column in &columns {
                 out.push(f32::from(rgb[(row + column) * 3 + channel]) / 127.5 - 1.0);
             }
@@ -157,6 +186,8 @@ pub fn train(
     if set.features.cameras.len() != model_config.cameras {
         return Err(PolicyError::Data(format!("the data has {} cameras, the model {}", set.features.cameras.len(), model_config.cameras)));
     }
+    config.validate()?;
+    model_config.validate().map_err(PolicyError::Config)?;
     if text_encoder.dim() != model_config.text_dim {
         return Err(PolicyError::Data(format!("the text encoder gives {} values per token, the model takes {}", text_encoder.dim(), model_config.text_dim)));
     }
@@ -184,10 +215,10 @@ pub fn train(
     let mut cosine = CosineAnnealingLrSchedulerConfig::new(config.learning_rate, (config.steps - warmup).max(1) as usize)
         .with_min_lr(config.learning_rate * 0.05)
         .init()
-        .map_err(PolicyError::Data)?;
+        .map_err(PolicyError::Config)?;
     let mut rng = Rng::new(config.seed ^ 0xA11CE);
     let index = set.sample_index();
-    let source_size = set.features.image_width as usize;
+    let (source_width, source_height) = (set.features.image_width as usize, set.features.image_height as usize);
     let chunk_len = model_config.chunk_len;
     let action_dim = model_config.action_dim;
     let mut last_loss = f32::NAN;
@@ -199,7 +230,8 @@ pub fn train(
                 let episode = &set.episodes[e];
                 SampleInput {
                     images: episode.images[t].iter().map(Vec::as_slice).collect(),
-                    source_size,
+                    source_width,
+                    source_height,
                     state: set.state_norm.normalize(&episode.states[t]),
                     text: &instructions[&episode.instruction],
                 }
@@ -229,7 +261,7 @@ pub fn train(
         if log {
             last_loss = loss.into_scalar::<f32>();
             if !last_loss.is_finite() {
-                return Err(PolicyError::Data(format!("the loss diverged at step {step} ({last_loss})")));
+                return Err(PolicyError::Diverged { step, loss: last_loss });
             }
         }
         progress(TrainProgress { step, loss: last_loss, learning_rate });
@@ -246,6 +278,7 @@ pub fn train(
         instructions,
         camera_names: set.features.cameras.clone(),
         source_image_size: set.features.image_width,
+        source_image_height: (set.features.image_height != set.features.image_width).then_some(set.features.image_height),
         training: TrainingSummary {
             steps: config.steps,
             batch_size: config.batch_size,
@@ -268,11 +301,11 @@ mod tests {
         // A 2x2 image: pixel values 0, 1, 2, 3 in the red channel.
         let rgb = [0u8, 0, 0, 51, 0, 0, 102, 0, 0, 153, 0, 0];
         let mut out = Vec::new();
-        write_chw(&rgb, 2, 4, 0, 0, &mut out);
+        write_chw(&rgb, (2, 2), 4, 0, 0, &mut out);
         let red: Vec<i32> = out[..16].iter().map(|v| ((v + 1.0) * 127.5).round() as i32).collect();
         assert_eq!(red, vec![0, 0, 51, 51, 0, 0, 51, 51, 102, 102, 153, 153, 102, 102, 153, 153]);
         let mut shifted = Vec::new();
-        write_chw(&rgb, 2, 2, 1, 0, &mut shifted);
+        write_chw(&rgb, (2, 2), 2, 1, 0, &mut shifted);
         let red: Vec<i32> = shifted[..4].iter().map(|v| ((v + 1.0) * 127.5).round() as i32).collect();
         assert_eq!(red, vec![51, 51, 153, 153]);
     }

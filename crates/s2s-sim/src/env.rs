@@ -20,6 +20,8 @@ pub const GRIPPER_MAX_OPENING_M: f64 = 0.08;
 pub const CAMERAS: [&str; 2] = ["front", "wrist"];
 /// A start pose with the hand above the table, pointing down (refined by IK at load time).
 const HOME_GUESS_QPOS: [f64; ARM_JOINTS] = [0.0, -0.2, 0.0, -2.3, 0.0, 2.1, 0.785];
+/// Smallest camera image side.
+pub const MIN_IMAGE_SIDE: u32 = 16;
 /// The robot's name in datasets.
 pub const ROBOT_TYPE: &str = "s2s_panda_primitive";
 /// Where the home pose puts the tool centre point (m, world frame).
@@ -76,7 +78,19 @@ impl SimModel {
         let object_joint = joint("object")?;
         let control_hz = f64::from(task.spec.control_hz);
         let timestep = model.ffi().opt.timestep;
-        let substeps = (1.0 / (control_hz * timestep)).round().max(1.0) as u32;
+        let spec_path = match &task.source {
+            crate::task::TaskSource::File(path) => path.clone(),
+            crate::task::TaskSource::Builtin(name) => format!("<built-in>/tasks/{name}/task.toml").into(),
+        };
+        let bad_spec = move |message: String| SimError::BadTaskSpec { path: spec_path.clone(), message };
+        if !(timestep.is_finite() && timestep > 0.0) {
+            return Err(bad_spec(format!("the scene's timestep {timestep} is not positive")));
+        }
+        let physics_hz = 1.0 / timestep;
+        if control_hz > physics_hz {
+            return Err(bad_spec(format!("control-hz {control_hz} is faster than the scene's physics ({physics_hz:.0} Hz, <option timestep>)")));
+        }
+        let substeps = (physics_hz / control_hz).round().max(1.0) as u32;
         let upright_body = match &task.spec.success.upright_body {
             Some(name) => Some(id(MjtObjBase::mjOBJ_BODY, "body", name)?),
             None => None,
@@ -107,6 +121,20 @@ impl SimModel {
             task,
             model: Arc::new(model),
         };
+        // Every start must be within the arm's reach (in the table plane, from its base).
+        let base = sim.base_position();
+        for corner in sim.task.spec.start_area.corners() {
+            let reach = ((corner[0] - base[0]).powi(2) + (corner[1] - base[1]).powi(2)).sqrt();
+            if !(crate::task::MIN_REACH_M..=crate::task::MAX_REACH_M).contains(&reach) {
+                return Err(bad_spec(format!(
+                    "start-area corner ({:.3}, {:.3}) is {reach:.3} m from the arm's base; starts must be {}-{} m away",
+                    corner[0],
+                    corner[1],
+                    crate::task::MIN_REACH_M,
+                    crate::task::MAX_REACH_M
+                )));
+            }
+        }
         let home_qpos = crate::ik::Ik::new(&sim).solve(&sim.home_qpos, HOME_TCP_M, 200);
         Ok(Arc::new(SimModel { home_qpos, ..sim }))
     }
@@ -128,6 +156,32 @@ impl SimModel {
 
     pub fn control_hz(&self) -> u32 {
         self.task.spec.control_hz
+    }
+
+    /// The arm base's position in the world (its body chain's offsets; parents are unrotated in
+    /// the scenes the task format allows).
+    pub fn base_position(&self) -> [f64; 3] {
+        let mut position = [0.0; 3];
+        let mut body = self.robot_body_root;
+        while body != 0 {
+            let offset = self.model.body_pos()[body];
+            for axis in 0..3 {
+                position[axis] += offset[axis];
+            }
+            body = self.model.body_parentid()[body] as usize;
+        }
+        position
+    }
+
+    /// Whether cameras can render (and video can store) `width` x `height`: even sides (H.264
+    /// yuv420p), at least 16 pixels, within the scene's offscreen buffer.
+    pub fn check_image_size(&self, width: u32, height: u32) -> Result<(), SimError> {
+        let global = &self.model.vis().global;
+        let (max_width, max_height) = (global.offwidth.max(0) as u32, global.offheight.max(0) as u32);
+        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE || width % 2 != 0 || height % 2 != 0 || width > max_width || height > max_height {
+            return Err(SimError::BadImageSize { width, height, max_width, max_height });
+        }
+        Ok(())
     }
 
     fn is_robot_geom(&self, geom: usize) -> bool {
@@ -362,11 +416,7 @@ impl Cameras {
     /// Renders `CAMERAS` at `width` x `height` (at most the scene's offscreen buffer, 640x480
     /// in the built-in scenes).
     pub fn new(sim: &SimModel, width: u32, height: u32) -> Result<Cameras, SimError> {
-        let global = &sim.model.vis().global;
-        let (max_width, max_height) = (global.offwidth.max(0) as u32, global.offheight.max(0) as u32);
-        if width == 0 || height == 0 || width > max_width || height > max_height {
-            return Err(SimError::BadImageSize { width, height, max_width, max_height });
-        }
+        sim.check_image_size(width, height)?;
         let renderer = MjRenderer::builder()
             .width(width)
             .height(height)

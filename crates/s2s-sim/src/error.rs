@@ -11,7 +11,10 @@ pub enum SimError {
     BadScene { path: PathBuf, message: String },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("image size {width}x{height} is not supported: the scene's offscreen buffer is {max_width}x{max_height} (<visual><global offwidth/offheight>)")]
+    #[error(
+        "image size {width}x{height} is not supported: sides must be even, at least 16 and within the scene's offscreen buffer \
+         {max_width}x{max_height} (<visual><global offwidth/offheight>)"
+    )]
     BadImageSize { width: u32, height: u32, max_width: u32, max_height: u32 },
     #[error(
         "headless rendering failed ({0}); EGL with Mesa is needed: run scripts/setup.sh \

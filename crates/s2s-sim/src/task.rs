@@ -119,6 +119,79 @@ pub struct TaskSpec {
     pub expert: ExpertSpec,
 }
 
+/// Longest episode a task may ask for, in simulated seconds (10 minutes).
+pub const MAX_EPISODE_SECS: f64 = 600.0;
+/// Fastest control rate a task may ask for.
+pub const MAX_CONTROL_HZ: u32 = 240;
+/// How far from the arm's base (in the table plane) an object may start: the Panda reaches
+/// about 0.85 m, and it grasps from above.
+pub const MAX_REACH_M: f64 = 0.8;
+pub const MIN_REACH_M: f64 = 0.15;
+
+impl TaskSpec {
+    /// Rejects values no episode could use, naming the key (a task.toml may come from anyone).
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(format!("{name} must be a finite number, got {v}")) };
+        if self.name.trim().is_empty() || self.instruction.trim().is_empty() {
+            return Err("name and instruction must not be empty".into());
+        }
+        if self.name.len() > 100 || self.instruction.len() > 1000 {
+            return Err("name (100) or instruction (1000 characters) is too long".into());
+        }
+        if self.scene.is_absolute() || self.scene.components().any(|c| !matches!(c, std::path::Component::Normal(_))) {
+            return Err(format!("scene '{}' must be a relative path inside the task's directory", self.scene.display()));
+        }
+        if !(1..=MAX_CONTROL_HZ).contains(&self.control_hz) {
+            return Err(format!("control-hz must be 1-{MAX_CONTROL_HZ}, got {}", self.control_hz));
+        }
+        if self.max_steps == 0 || f64::from(self.max_steps) / f64::from(self.control_hz) > MAX_EPISODE_SECS {
+            return Err(format!(
+                "max-steps must be positive and at most {MAX_EPISODE_SECS} s of control ({} steps at {} Hz), got {}",
+                (MAX_EPISODE_SECS * f64::from(self.control_hz)) as u64,
+                self.control_hz,
+                self.max_steps
+            ));
+        }
+        let area = &self.start_area;
+        for (name, v) in [("start-area.x-min-m", area.x_min_m), ("start-area.x-max-m", area.x_max_m), ("start-area.y-min-m", area.y_min_m), ("start-area.y-max-m", area.y_max_m), ("start-area.rest-z-m", area.rest_z_m)] {
+            finite(name, v)?;
+        }
+        if !(area.x_max_m > area.x_min_m && area.y_max_m > area.y_min_m) {
+            return Err("start-area must have x-max-m > x-min-m and y-max-m > y-min-m".into());
+        }
+        if !(0.0..=0.5).contains(&area.rest_z_m) {
+            return Err(format!("start-area.rest-z-m must be within 0-0.5 m, got {}", area.rest_z_m));
+        }
+        let s = &self.success;
+        for (name, v) in [("success.xy-radius-m", s.xy_radius_m), ("success.dz-min-m", s.dz_min_m), ("success.dz-max-m", s.dz_max_m), ("success.stable-secs", s.stable_secs), ("success.max-linear-speed-m-per-s", s.max_linear_speed_m_per_s), ("success.max-angular-speed-rad-per-s", s.max_angular_speed_rad_per_s)] {
+            finite(name, v)?;
+        }
+        if !(s.xy_radius_m > 0.0 && s.xy_radius_m <= 1.0) {
+            return Err(format!("success.xy-radius-m must be within (0, 1] m, got {}", s.xy_radius_m));
+        }
+        if s.dz_min_m >= s.dz_max_m {
+            return Err(format!("success.dz-min-m ({}) must be below dz-max-m ({})", s.dz_min_m, s.dz_max_m));
+        }
+        if !(0.0..=MAX_EPISODE_SECS).contains(&s.stable_secs) || s.max_linear_speed_m_per_s <= 0.0 || s.max_angular_speed_rad_per_s <= 0.0 {
+            return Err("success.stable-secs must be 0-600 s and the speed limits positive".into());
+        }
+        if !(1..=100).contains(&self.grid.nx) || !(1..=100).contains(&self.grid.ny) {
+            return Err(format!("grid nx and ny must be 1-100, got {} and {}", self.grid.nx, self.grid.ny));
+        }
+        let e = &self.expert;
+        for (name, v) in [("expert.grasp-height-m", e.grasp_height_m), ("expert.release-height-m", e.release_height_m), ("expert.lift-height-m", e.lift_height_m), ("expert.tremor-m", e.tremor_m)] {
+            finite(name, v)?;
+        }
+        if !(0.0..=1.0).contains(&e.grasp_height_m) || !(0.0..=1.0).contains(&e.release_height_m) || !(0.0..=1.0).contains(&e.lift_height_m) {
+            return Err("expert heights must be within 0-1 m".into());
+        }
+        if !(0.0..=0.05).contains(&e.tremor_m) {
+            return Err(format!("expert.tremor-m must be within 0-0.05 m, got {}", e.tremor_m));
+        }
+        Ok(())
+    }
+}
+
 /// The built-in tasks' files, embedded so the binary works from anywhere.
 struct BuiltinFile {
     path: &'static str,
@@ -224,20 +297,19 @@ impl Task {
 fn parse_spec(text: &str, path: &Path) -> Result<TaskSpec, SimError> {
     let spec: TaskSpec = toml::from_str(text).map_err(|error| SimError::BadTaskSpec {
         path: path.to_path_buf(),
-        message: error.to_string(),
+        message: one_line_toml(&error, text),
     })?;
-    let bad = |message: &str| SimError::BadTaskSpec { path: path.to_path_buf(), message: message.to_string() };
-    let area = &spec.start_area;
-    if !(area.x_max_m > area.x_min_m && area.y_max_m > area.y_min_m) {
-        return Err(bad("start-area must have x-max-m > x-min-m and y-max-m > y-min-m"));
-    }
-    if spec.control_hz == 0 || spec.max_steps == 0 {
-        return Err(bad("control-hz and max-steps must be positive"));
-    }
-    if spec.grid.nx == 0 || spec.grid.ny == 0 {
-        return Err(bad("grid nx and ny must be positive"));
-    }
+    spec.validate().map_err(|message| SimError::BadTaskSpec { path: path.to_path_buf(), message })?;
     Ok(spec)
+}
+
+/// A TOML error as one line: its message and the line it is on, without the quoted snippet.
+pub fn one_line_toml(error: &toml::de::Error, text: &str) -> String {
+    let message = error.message().lines().next().unwrap_or("").trim().to_string();
+    match error.span() {
+        Some(span) => format!("line {}: {message}", text.as_bytes()[..span.start.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1),
+        None => message,
+    }
 }
 
 fn builtin_text(path: &str) -> Option<&'static str> {

@@ -156,8 +156,20 @@ impl VlmConfig {
         if !(self.timeout_secs > 0.0 && self.timeout_secs.is_finite()) || !(self.backoff_secs >= 0.0 && self.backoff_secs.is_finite()) {
             return Err("vlm timeout-secs must be positive and backoff-secs non-negative".into());
         }
-        if self.concurrency == 0 {
-            return Err("vlm concurrency must be at least 1".into());
+        if self.timeout_secs > 3600.0 || self.backoff_secs > 60.0 || self.retries > 20 {
+            return Err(format!(
+                "vlm timeout-secs (at most 3600), backoff-secs (60) or retries (20) is too large: {}, {}, {}",
+                self.timeout_secs, self.backoff_secs, self.retries
+            ));
+        }
+        if !(1..=256).contains(&self.concurrency) {
+            return Err(format!("vlm concurrency must be 1-256, got {}", self.concurrency));
+        }
+        if !(1..=32768).contains(&self.max_tokens) || !(self.temperature.is_finite() && (0.0..=2.0).contains(&self.temperature)) {
+            return Err(format!("vlm max-tokens must be 1-32768 and temperature 0-2, got {} and {}", self.max_tokens, self.temperature));
+        }
+        if self.camera.is_empty() || self.api_key_env.is_empty() {
+            return Err("vlm camera and api-key-env must not be empty".into());
         }
         Ok(())
     }
@@ -182,6 +194,11 @@ impl VlmConfig {
         if base.ends_with("/chat/completions") { base.to_string() } else { format!("{base}/chat/completions") }
     }
 }
+
+/// Longest wait between two attempts, whatever a server's Retry-After asks.
+pub const MAX_RETRY_AFTER_SECS: f64 = 30.0;
+/// Largest answer read from the server (a verdict is a few hundred bytes).
+pub const MAX_ANSWER_BYTES: u64 = 1 << 20;
 
 /// The `vlm` verifier.
 pub struct VlmVerifier {
@@ -315,10 +332,14 @@ impl VlmVerifier {
         Ok((answer, false))
     }
 
-    /// POSTs with retries; returns the assistant message's text.
+    /// POSTs with retries; returns the assistant message's text. The whole exchange, waits
+    /// included, ends within (retries + 1) x timeout-secs plus the backoff: a server's
+    /// Retry-After is honoured only up to [`MAX_RETRY_AFTER_SECS`] and the time left.
     fn post(&self, body: &[u8]) -> Result<String, String> {
         let key = std::env::var(&self.config.api_key_env).ok().filter(|k| !k.is_empty());
         let attempts = self.config.retries + 1;
+        let backoff_total: f64 = (0..attempts).map(|a| (self.config.backoff_secs * 2f64.powi(a as i32)).min(MAX_RETRY_AFTER_SECS)).sum();
+        let deadline = Instant::now() + Duration::from_secs_f64(self.config.timeout_secs * f64::from(attempts) + backoff_total);
         let mut last_error = String::new();
         for attempt in 0..attempts {
             self.requests_sent.fetch_add(1, Ordering::Relaxed);
@@ -326,12 +347,25 @@ impl VlmVerifier {
             if let Some(key) = &key {
                 request = request.header("Authorization", format!("Bearer {key}"));
             }
-            let mut wait = self.config.backoff_secs * 2f64.powi(attempt as i32);
+            let mut wait = (self.config.backoff_secs * 2f64.powi(attempt as i32)).min(MAX_RETRY_AFTER_SECS);
             match request.send(body) {
                 Ok(mut response) => {
                     let status = response.status().as_u16();
                     let retry_after = response.headers().get("retry-after").and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<f64>().ok());
-                    let text = response.body_mut().read_to_string().unwrap_or_default();
+                    let text = match response.body_mut().with_config().limit(MAX_ANSWER_BYTES).read_to_string() {
+                        Ok(text) => text,
+                        Err(error) => {
+                            // A reply cut off, or larger than any answer should be: retried.
+                            last_error = match error {
+                                ureq::Error::BodyExceedsLimit(_) => format!("the answer from {} is larger than {MAX_ANSWER_BYTES} bytes", self.url),
+                                other => format!("the answer from {} was cut off ({other})", self.url),
+                            };
+                            if attempt + 1 < attempts && Instant::now() + Duration::from_secs_f64(wait) < deadline {
+                                std::thread::sleep(Duration::from_secs_f64(wait));
+                            }
+                            continue;
+                        }
+                    };
                     if (200..300).contains(&status) {
                         return message_text(&text);
                     }
@@ -339,14 +373,18 @@ impl VlmVerifier {
                     if !(status == 429 || status == 408 || status >= 500) {
                         return Err(last_error);
                     }
-                    if let Some(seconds) = retry_after {
-                        wait = seconds.clamp(0.0, 300.0);
+                    if let Some(seconds) = retry_after.filter(|s| s.is_finite()) {
+                        wait = seconds.clamp(0.0, MAX_RETRY_AFTER_SECS);
                     }
                 }
                 Err(ureq::Error::Timeout(_)) => last_error = format!("no answer from {} within {} s", self.url, self.config.timeout_secs),
                 Err(error) => last_error = format!("cannot reach {}: {error}", self.url),
             }
             if attempt + 1 < attempts {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if Duration::from_secs_f64(wait) >= left {
+                    return Err(format!("{last_error} (gave up after {} attempts: waiting {wait:.0} s more would pass the time limit)", attempt + 1));
+                }
                 std::thread::sleep(Duration::from_secs_f64(wait));
             }
         }

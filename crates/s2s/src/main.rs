@@ -14,6 +14,9 @@ use clap::{Parser, Subcommand};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// On an error, print every cause in full (tool output, long lists) instead of one line.
+    #[arg(long, global = true)]
+    verbose: bool,
 }
 
 #[derive(Subcommand)]
@@ -28,7 +31,7 @@ enum Command {
     Expert(commands::expert::Args),
     /// Record the 4 corner seed demonstrations of a task as a LeRobotDataset v3.0.
     Seeds(commands::seeds::Args),
-    /// Dataset utilities: check, info, merge.
+    /// Dataset utilities: check, info, merge, recover.
     #[command(subcommand)]
     Data(commands::data::Command),
     /// The paper's trajectory-quality metrics of a dataset's action trajectories.
@@ -78,7 +81,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
             let bad_input = commands::is_bad_input(&error);
-            eprintln!("error: {error:#}");
+            if cli.verbose {
+                eprintln!("error: {error:#}");
+            } else {
+                eprintln!("error: {}", commands::one_line(&error));
+            }
             ExitCode::from(if bad_input { EXIT_BAD_INPUT } else { EXIT_FAILURE })
         }
     }

@@ -13,8 +13,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut columns = Vec::new();
     for dir in &args.runs {
         let path = dir.join("report.json");
-        let text = std::fs::read_to_string(&path).map_err(|_| anyhow::anyhow!(s2s_engine::EngineError::Config(format!("{} has no report.json", dir.display()))))?;
-        let json: serde_json::Value = serde_json::from_str(&text)?;
+        let text = std::fs::read_to_string(&path).map_err(|_| super::bad_input(format!("{} has no report.json (is it a run directory?)", dir.display())))?;
+        let json: serde_json::Value =
+            serde_json::from_str(&text).map_err(|error| super::bad_input(format!("{} is not a report (not JSON: {error})", path.display())))?;
+        if !json["iterations"].is_array() {
+            return Err(super::bad_input(format!("{} is not a report: it has no \"iterations\" list", path.display())));
+        }
         let label = format!("{} ({})", dir.display(), json["config"]["verifier"].as_str().unwrap_or("?"));
         columns.push((label, json["iterations"].as_array().cloned().unwrap_or_default()));
     }

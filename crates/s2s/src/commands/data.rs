@@ -1,5 +1,6 @@
 use std::path::PathBuf;
 
+use s2s_data::journal::Recovery;
 use s2s_data::{LeRobotDataset, check::check, merge::merge};
 
 #[derive(clap::Subcommand)]
@@ -10,6 +11,17 @@ pub enum Command {
     Info(InfoArgs),
     /// Write the union of datasets A and B (same features) to a new dataset.
     Merge(MergeArgs),
+    /// Finish or roll back an append that was interrupted (a crash, a kill), after checking
+    /// that its journal names only files the append itself created.
+    Recover(RecoverArgs),
+}
+
+#[derive(clap::Args)]
+pub struct RecoverArgs {
+    dir: PathBuf,
+    /// Print what was done as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -39,6 +51,23 @@ pub struct MergeArgs {
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::Recover(args) => {
+            let recovery = LeRobotDataset::recover(&args.dir)?;
+            // Opening it afterwards checks that what is left is a sound dataset.
+            let dataset = LeRobotDataset::open(&args.dir)?;
+            if args.json {
+                println!("{}", serde_json::json!({"recovery": recovery, "episodes": dataset.episodes().len()}));
+            } else {
+                let what = match recovery {
+                    Recovery::Clean => "nothing to recover".to_string(),
+                    Recovery::Discarded => "removed an empty journal".to_string(),
+                    Recovery::Finished { .. } => "the interrupted append had committed; removed its journal".to_string(),
+                    Recovery::RolledBack { removed_files, .. } => format!("rolled back an interrupted append ({removed_files} files removed)"),
+                };
+                println!("{}: {what}; {} episodes", args.dir.display(), dataset.episodes().len());
+            }
+            Ok(())
+        }
         Command::Check(args) => {
             let report = check(&args.dir)?;
             if args.json {
@@ -84,6 +113,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
                         "state_dim": features.state_names.len(),
                         "action_dim": features.action_names.len(),
                         "robot_type": features.robot_type,
+                        "features": dataset.feature_list(),
                         "tasks": dataset.tasks(),
                         "origins": origins,
                         "successes": successes,
@@ -103,6 +133,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Merge(args) => {
+            super::guard_output(&args.out, &[&args.a, &args.b], false, |_| false)?;
             let merged = merge(&[&args.a, &args.b], &args.out)?;
             println!("{}: {} episodes, {} frames, {} tasks", args.out.display(), merged.episodes().len(), merged.total_frames(), merged.tasks().len());
             Ok(())

@@ -20,9 +20,13 @@ pub struct Args {
     /// Print one JSON object (task, episodes, successes, success_rate, ...).
     #[arg(long)]
     json: bool,
-    /// Write one MP4 per episode here (front and wrist side by side).
+    /// Write one MP4 per episode here (front and wrist side by side); a new or empty directory
+    /// unless --force.
     #[arg(long)]
     videos: Option<PathBuf>,
+    /// Write into a --videos directory that already holds files.
+    #[arg(long)]
+    force: bool,
     /// Environments run at once (one batched forward for all).
     #[arg(long, default_value_t = 8)]
     envs: usize,
@@ -37,11 +41,19 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let settings = EnsembleSettings { query_every: args.query_every, lambda: args.lambda };
+    if !(1..=256).contains(&args.envs) {
+        return Err(super::bad_input(format!("--envs must be 1-256, got {}", args.envs)));
+    }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
     let policy = CollectorPolicy::load(&args.policy)?;
+    settings.validate(policy.config().chunk_len).map_err(super::bad_input)?;
+    if let Some(dir) = &args.videos {
+        super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
+        super::ensure_writable_dir(dir)?;
+    }
     let bar = super::progress_bar(sim.task.evaluation_grid().len() as u64, "eval", args.quiet || args.json);
-    let settings = EnsembleSettings { query_every: args.query_every, lambda: args.lambda };
     let result = evaluate(&policy, &sim, args.envs, super::default_threads(), settings, None, |_| bar.inc(1))?;
     bar.finish_and_clear();
     if let Some(dir) = &args.videos {

@@ -35,8 +35,18 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.threads == Some(0) || args.envs == Some(0) {
+        return Err(super::bad_input("--threads and --envs must be at least 1"));
+    }
+    if args.record.is_some() && !(1..=100_000).contains(&args.episodes) {
+        return Err(super::bad_input(format!("--episodes must be 1-100000, got {}", args.episodes)));
+    }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
+    if let Some(dir) = &args.record {
+        sim.check_image_size(args.image_size, args.image_size)?;
+        super::guard_output(dir, &[], false, |_| false)?;
+    }
     let starts: Vec<[f64; 2]> = match &args.record {
         None => sim.task.evaluation_grid(),
         Some(_) => {

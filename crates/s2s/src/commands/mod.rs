@@ -13,33 +13,144 @@ pub mod tasks;
 pub mod train;
 pub mod verify;
 
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use s2s_data::DataError;
+use s2s_engine::EngineError;
+use s2s_policy::PolicyError;
 use s2s_sim::SimError;
 
+/// An error in what the user asked for (a flag, a config value): exit 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// A [`BadInput`] as an `anyhow::Error`.
+pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
+    BadInput(message.into()).into()
+}
+
+fn sim_is_bad_input(error: &SimError) -> bool {
+    matches!(error, SimError::UnknownTask { .. } | SimError::BadTaskSpec { .. } | SimError::BadScene { .. } | SimError::BadImageSize { .. })
+}
+
+fn data_is_bad_input(error: &DataError) -> bool {
+    matches!(
+        error,
+        DataError::NotADataset { .. } | DataError::UnsupportedVersion { .. } | DataError::Corrupt { .. } | DataError::Mismatch(_) | DataError::PendingAppend { .. }
+    )
+}
+
+fn policy_is_bad_input(error: &PolicyError) -> bool {
+    match error {
+        PolicyError::Checkpoint { .. } | PolicyError::Weights(_) | PolicyError::UnknownPreset(_) | PolicyError::Data(_) | PolicyError::Config(_) => true,
+        PolicyError::Dataset(data) => data_is_bad_input(data),
+        PolicyError::Io { .. } | PolicyError::Diverged { .. } | PolicyError::Inference(_) => false,
+    }
+}
+
+fn engine_is_bad_input(error: &EngineError) -> bool {
+    match error {
+        EngineError::Config(_) => true,
+        EngineError::Sim(sim) => sim_is_bad_input(sim),
+        EngineError::Data(data) => data_is_bad_input(data),
+        EngineError::Policy(policy) => policy_is_bad_input(policy),
+        EngineError::Other(other) => is_bad_input(other),
+        EngineError::Io { .. } | EngineError::Verifier(_) => false,
+    }
+}
+
 /// Whether an error came from the user's input (exit 2) rather than from running (exit 1).
+/// Exit 2 means the user's input: a flag, a config, a task, a dataset or checkpoint they gave.
 pub fn is_bad_input(error: &anyhow::Error) -> bool {
     error.chain().any(|cause| {
-        matches!(cause.downcast_ref::<s2s_engine::EngineError>(), Some(s2s_engine::EngineError::Config(_)))
-            || matches!(
-            cause.downcast_ref::<SimError>(),
-            Some(SimError::UnknownTask { .. } | SimError::BadTaskSpec { .. } | SimError::BadScene { .. } | SimError::BadImageSize { .. })
-        ) || matches!(
-            cause.downcast_ref::<s2s_data::DataError>(),
-            Some(
-                s2s_data::DataError::NotADataset { .. }
-                    | s2s_data::DataError::UnsupportedVersion { .. }
-                    | s2s_data::DataError::Corrupt { .. }
-                    | s2s_data::DataError::Mismatch(_)
-            )
-        ) || matches!(
-            cause.downcast_ref::<s2s_policy::PolicyError>(),
-            Some(
-                s2s_policy::PolicyError::Checkpoint { .. }
-                    | s2s_policy::PolicyError::Weights(_)
-                    | s2s_policy::PolicyError::UnknownPreset(_)
-                    | s2s_policy::PolicyError::Data(_)
-            )
-        )
+        cause.downcast_ref::<BadInput>().is_some()
+            || cause.downcast_ref::<EngineError>().is_some_and(engine_is_bad_input)
+            || cause.downcast_ref::<SimError>().is_some_and(sim_is_bad_input)
+            || cause.downcast_ref::<DataError>().is_some_and(data_is_bad_input)
+            || cause.downcast_ref::<PolicyError>().is_some_and(policy_is_bad_input)
     })
+}
+
+/// The error as one line: each cause's first line, a cause that only repeats the one before
+/// (an OS error both wrapped and quoted) dropped, cut to a readable length. `--verbose` prints
+/// the full chain.
+pub fn one_line(error: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        let first = text.lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("").to_string();
+        let first = if text.lines().filter(|l| !l.trim().is_empty()).count() > 1 { format!("{first} ...") } else { first };
+        if first.is_empty() || parts.iter().any(|p| p.contains(first.trim_end_matches(" ..."))) {
+            continue;
+        }
+        parts.push(first);
+    }
+    let line = parts.join(": ");
+    const MAX: usize = 400;
+    if line.chars().count() > MAX { format!("{}... (--verbose shows all)", line.chars().take(MAX).collect::<String>()) } else { line }
+}
+
+/// Refuses to write `out` where it would destroy or nest into something: inside one of
+/// `inputs` or around one, or (unless `force`) over an existing file or a non-empty
+/// directory. With `force`, only an output of the same kind (`replaceable`) is replaced.
+pub fn guard_output(out: &Path, inputs: &[&Path], force: bool, replaceable: impl Fn(&Path) -> bool) -> anyhow::Result<()> {
+    let resolved = resolve(out);
+    for input in inputs {
+        let input_resolved = resolve(input);
+        if resolved.starts_with(&input_resolved) || input_resolved.starts_with(&resolved) {
+            return Err(bad_input(format!(
+                "output {} would be inside (or contain) the input {}; choose an output outside it",
+                out.display(),
+                input.display()
+            )));
+        }
+    }
+    for ancestor in resolved.ancestors().skip(1) {
+        if ancestor.join("meta/info.json").is_file() {
+            return Err(bad_input(format!("output {} is inside the dataset {}; choose an output outside it", out.display(), ancestor.display())));
+        }
+    }
+    let exists = std::fs::symlink_metadata(out).is_ok();
+    let non_empty = out.is_file() || std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
+    if exists && non_empty {
+        if !force {
+            return Err(bad_input(format!("{} already exists; choose another output or pass --force to replace it", out.display())));
+        }
+        if !replaceable(out) {
+            return Err(bad_input(format!("{} exists and is not something --force may replace; choose another output", out.display())));
+        }
+    }
+    Ok(())
+}
+
+/// `path` made absolute, with the part that exists resolved through links.
+fn resolve(path: &Path) -> PathBuf {
+    let absolute = if path.is_absolute() { path.to_path_buf() } else { std::env::current_dir().unwrap_or_default().join(path) };
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    loop {
+        if let Ok(canonical) = existing.canonicalize() {
+            return rest.iter().rev().fold(canonical, |acc: PathBuf, part| acc.join(part));
+        }
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => return absolute,
+        }
+    }
+}
+
+/// Creates `dir` (and parents) and checks a file can be written in it, before any long work.
+pub fn ensure_writable_dir(dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let probe = dir.join(".s2s-write-test");
+    std::fs::write(&probe, b"").with_context(|| format!("cannot write into {}", dir.display()))?;
+    let _ = std::fs::remove_file(probe);
+    Ok(())
 }
 
 /// Default number of worker threads: the machine's cores.

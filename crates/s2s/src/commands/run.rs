@@ -54,7 +54,33 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (root, config) = match &args.resume {
-        Some(root) => (root.clone(), s2s_engine::run::saved_config(root)?),
+        Some(root) => {
+            // A resume keeps the run's settings; only how the VLM server is reached may change.
+            let changed = [
+                ("--tasks", args.tasks.is_some()),
+                ("--iterations", args.iterations.is_some()),
+                ("--rollouts", args.rollouts.is_some()),
+                ("--gamma", args.gamma.is_some()),
+                ("--verifier", args.verifier.is_some()),
+                ("--vlm-model", args.vlm_model.is_some()),
+                ("--train-steps", args.train_steps.is_some()),
+                ("--seed", args.seed.is_some()),
+            ];
+            let refused: Vec<&str> = changed.iter().filter(|(_, given)| *given).map(|(flag, _)| *flag).collect();
+            if !refused.is_empty() {
+                return Err(super::bad_input(format!(
+                    "--resume continues {} with its saved settings; {} would change them (only --vlm-endpoint may be given)",
+                    root.display(),
+                    refused.join(", ")
+                )));
+            }
+            let mut config = s2s_engine::run::saved_config(root)?;
+            if let Some(endpoint) = args.vlm_endpoint.clone() {
+                config.vlm.endpoint = endpoint;
+            }
+            config.validate()?;
+            (root.clone(), config)
+        }
         None => {
             let mut config = match &args.config {
                 Some(path) => {

@@ -29,6 +29,11 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
+    // Checked before anything is recorded or created, so a bad flag leaves nothing behind.
+    sim.check_image_size(args.image_size, args.image_size)?;
+    if !args.append && !args.force {
+        super::guard_output(&args.out, &[], false, |_| false)?;
+    }
     let episodes = s2s_engine::seeds::record_seeds(&sim, args.image_size, args.seed, super::default_threads())?;
     let failed = episodes.iter().filter(|e| e.success() != Some(true)).count();
     if args.force && args.out.join("meta/info.json").is_file() {

@@ -22,9 +22,12 @@ pub struct RecordArgs {
     /// Start the object here ("X,Y" in metres) instead of a random point of the start area.
     #[arg(long, value_parser = parse_xy)]
     start: Option<[f64; 2]>,
-    /// Output MP4 file.
+    /// Output MP4 file (must not exist unless --force).
     #[arg(long)]
     out: PathBuf,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    force: bool,
     /// Size of each view in pixels (square).
     #[arg(long, default_value_t = 256)]
     size: u32,
@@ -39,6 +42,13 @@ pub fn run(command: Command) -> anyhow::Result<()> {
 fn record(args: RecordArgs) -> anyhow::Result<()> {
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
+    sim.check_image_size(args.size, args.size)?;
+    super::guard_output(&args.out, &[], args.force, |path| path.is_file())?;
+    if let Some(start) = args.start
+        && !start.iter().all(|v| v.is_finite() && v.abs() < 2.0)
+    {
+        return Err(super::bad_input(format!("--start {start:?} is not a point on the table (metres, |x|, |y| < 2)")));
+    }
     let mut rng = Rng::new(args.seed);
     let random_start = sim.task.spec.start_area.lerp(rng.uniform(), rng.uniform());
     let start = args.start.unwrap_or(random_start);

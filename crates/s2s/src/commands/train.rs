@@ -15,9 +15,12 @@ pub struct CollectorArgs {
     /// Training datasets (LeRobot v3.0, same cameras and dimensions).
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<PathBuf>,
-    /// Output checkpoint directory.
+    /// Output checkpoint directory (must not exist, or be empty; see --force).
     #[arg(long)]
     out: PathBuf,
+    /// Replace a checkpoint already at --out (never anything that is not a checkpoint).
+    #[arg(long)]
+    force: bool,
     /// Model preset: `cpu` (default, minutes on 2 cores) or `paper` (the paper's 48M SuperTiny).
     #[arg(long, default_value = "cpu")]
     preset: String,
@@ -60,6 +63,18 @@ pub fn text_encoder(t5: Option<&std::path::Path>, quiet: bool) -> anyhow::Result
 
 fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let paths: Vec<&std::path::Path> = args.data.iter().map(PathBuf::as_path).collect();
+    // Everything the flags say is checked before the data is loaded and the training starts.
+    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
+    config.validate()?;
+    if SuperTinyConfig::preset(&args.preset, 1, 1, 1).is_none() {
+        return Err(s2s_policy::PolicyError::UnknownPreset(args.preset.clone()).into());
+    }
+    let mut inputs = paths.clone();
+    if let Some(warm) = &args.warm_start {
+        inputs.push(warm);
+    }
+    super::guard_output(&args.out, &inputs, args.force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+    super::ensure_writable_dir(&args.out)?;
     let loading = super::progress_bar(0, "loading", args.quiet);
     let set = TrainingSet::load(&paths, |done, total| {
         loading.set_length(total as u64);
@@ -71,7 +86,6 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
         .ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     model.text_dim = encoder.dim();
-    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
     let warm_start = match &args.warm_start {
         Some(dir) => Some(Checkpoint::load(dir, &s2s_policy::train::device(), Some(&args.preset))?),
         None => None,

@@ -23,9 +23,12 @@ pub struct Args {
     /// Admission threshold gamma (0-10).
     #[arg(long, default_value_t = 6.0)]
     gamma: f32,
-    /// Write one verdict per line (JSONL) here.
+    /// Write one verdict per line (JSONL) here (a new file unless --force).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object (episodes, scored, unscored, admitted, verdicts).
     #[arg(long)]
     json: bool,
@@ -111,7 +114,7 @@ impl VlmArgs {
 }
 
 fn bad(message: String) -> anyhow::Error {
-    s2s_policy::PolicyError::Data(message).into()
+    super::bad_input(message)
 }
 
 #[derive(clap::Subcommand)]
@@ -277,6 +280,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!(bad(format!("gamma must be within 0-10, got {}", args.gamma)));
     }
     let verifier = args.vlm.build(&args.verifier)?;
+    if let Some(out) = &args.out {
+        super::guard_output(out, &[&data], args.force, |path| path.is_file())?;
+    }
     let (judged, _) = judge_all(verifier.as_ref(), &data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut verdicts = Vec::new();
     for (index, episode, judgement) in &judged {

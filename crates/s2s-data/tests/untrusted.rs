@@ -1,0 +1,334 @@
+//! A dataset is untrusted input: bounded fuzzing of info.json, stats.json, the episodes table
+//! and the append journal. Properties: no panic; an error names the file; nothing outside the
+//! dataset is touched; reading leaves the directory byte-identical; recovery deletes only
+//! files no committed episode refers to.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float64Array, Int64Array, RecordBatch};
+use proptest::prelude::*;
+use s2s_data::check::check;
+use s2s_data::{DatasetFeatures, Episode, Frame, Image, LeRobotDataset, Origin, Provenance};
+use serde_json::{Value, json};
+
+fn features() -> DatasetFeatures {
+    DatasetFeatures {
+        fps: 15,
+        robot_type: "fuzz_arm".into(),
+        cameras: vec!["front".into()],
+        image_height: 16,
+        image_width: 16,
+        state_names: vec!["s0".into(), "s1".into()],
+        action_names: vec!["a0".into(), "a1".into()],
+    }
+}
+
+fn episode(seed: u32, frames: usize, instruction: &str) -> Episode {
+    Episode {
+        task: "fuzz".into(),
+        instruction: instruction.into(),
+        fps: 15,
+        cameras: vec!["front".into()],
+        frames: (0..frames)
+            .map(|t| Frame {
+                images: vec![Image::new(16, 16, vec![(seed as u8).wrapping_mul(40).wrapping_add(t as u8); 16 * 16 * 3])],
+                state: vec![seed as f32, t as f32],
+                action: vec![t as f32, seed as f32],
+                timestamp_secs: t as f32 / 15.0,
+            })
+            .collect(),
+        provenance: Provenance::unverified(Origin::Seed, None, u64::from(seed), [0.5, 0.0]),
+        outcome: None,
+    }
+}
+
+/// A small sound dataset made once (two appends, two tasks), copied for every case.
+fn template() -> &'static Path {
+    static TEMPLATE: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    let (_, root) = TEMPLATE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("ds");
+        let mut dataset = LeRobotDataset::create(&root, features()).unwrap();
+        dataset.append(&[episode(1, 4, "pick"), episode(2, 5, "place")]).unwrap();
+        dataset.append(&[episode(3, 3, "pick")]).unwrap();
+        (dir, root)
+    });
+    root
+}
+
+/// A fresh copy of the template inside `work/ds`, with a sentinel file beside it.
+fn fresh(work: &Path) -> PathBuf {
+    let root = work.join("ds");
+    copy_dir(template(), &root);
+    std::fs::write(work.join("victim.txt"), b"outside the dataset").unwrap();
+    root
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+/// Every file below `root` with its bytes (links are recorded as their targets' names).
+fn snapshot(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let entry = entry.unwrap();
+            let path = entry.path();
+            let kind = entry.file_type().unwrap();
+            if kind.is_symlink() {
+                files.insert(path.clone(), std::fs::read_link(&path).unwrap().to_string_lossy().as_bytes().to_vec());
+            } else if kind.is_dir() {
+                files.insert(path.clone(), b"<dir>".to_vec());
+                stack.push(path);
+            } else {
+                files.insert(path.clone(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
+/// Opens, checks and reads every episode of `root` without panicking; returns the first error.
+fn read_everything(root: &Path) -> Result<(), String> {
+    let dataset = LeRobotDataset::open(root).map_err(|e| e.to_string())?;
+    let report = check(root).map_err(|e| e.to_string())?;
+    for index in 0..dataset.episodes().len() as u64 {
+        dataset.read_episode(index, true).map_err(|e| e.to_string())?;
+    }
+    if report.ok() { Ok(()) } else { Err(report.problems.join("; ")) }
+}
+
+/// Values that break naive readers: zero, negative, huge, fractional, wrong types.
+fn nasty_json() -> impl Strategy<Value = Value> {
+    prop_oneof![
+        Just(json!(0)),
+        Just(json!(-1)),
+        Just(json!(1)),
+        Just(json!(3)),
+        Just(json!(u64::MAX)),
+        Just(json!(i64::MIN)),
+        Just(json!(1e300)),
+        Just(json!(0.5)),
+        Just(json!(null)),
+        Just(json!("")),
+        Just(json!("../../../etc")),
+        Just(json!([0, 0, 3])),
+        Just(json!([100000, 100000, 3])),
+        Just(json!([16, 16])),
+        Just(json!([])),
+        Just(json!({})),
+        any::<i64>().prop_map(|v| json!(v)),
+        "[a-z./]{0,12}".prop_map(|v| json!(v)),
+    ]
+}
+
+/// Sets the value at a random path of `value` (objects and arrays, up to 4 deep) to `new`.
+fn mutate(value: &mut Value, choices: &[usize], new: Value) {
+    let Some((&choice, rest)) = choices.split_first() else {
+        *value = new;
+        return;
+    };
+    match value {
+        Value::Object(map) if !map.is_empty() => {
+            let key = map.keys().nth(choice % map.len()).cloned().unwrap();
+            mutate(map.get_mut(&key).unwrap(), rest, new);
+        }
+        Value::Array(items) if !items.is_empty() => {
+            let len = items.len();
+            mutate(&mut items[choice % len], rest, new);
+        }
+        _ => *value = new,
+    }
+}
+
+fn assert_names_a_file(error: &str, root: &Path) {
+    assert!(error.contains(&root.display().to_string()) || error.contains("info.json") || error.contains(".parquet") || error.contains(".mp4") || error.contains("meta/episodes"), "error names no file: {error}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn a_mutated_info_json_is_an_error_naming_it_or_still_reads(choices in proptest::collection::vec(0usize..64, 1..5), new in nasty_json()) {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let path = root.join("meta/info.json");
+        let mut info: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        mutate(&mut info, &choices, new);
+        std::fs::write(&path, serde_json::to_vec(&info).unwrap()).unwrap();
+        let before = snapshot(work.path());
+        if let Err(error) = read_everything(&root) {
+            assert_names_a_file(&error, &root);
+        }
+        prop_assert_eq!(snapshot(work.path()), before);
+    }
+
+    #[test]
+    fn a_mutated_stats_json_never_panics(choices in proptest::collection::vec(0usize..64, 1..5), new in nasty_json()) {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let path = root.join("meta/stats.json");
+        let mut stats: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        mutate(&mut stats, &choices, new);
+        std::fs::write(&path, serde_json::to_vec(&stats).unwrap()).unwrap();
+        let before = snapshot(work.path());
+        if let Err(error) = read_everything(&root) {
+            prop_assert!(error.contains("stats.json"), "{}", error);
+        }
+        prop_assert_eq!(snapshot(work.path()), before);
+    }
+
+    #[test]
+    fn a_mutated_episodes_table_is_an_error_naming_it(column in 0usize..200, values in proptest::collection::vec(prop_oneof![Just(-1i64), Just(0), Just(1), Just(i64::MAX), Just(i64::MIN), Just(1 << 41), 0i64..20], 2..3)) {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let path = root.join("meta/episodes/chunk-000/file-000.parquet");
+        let batch = read_parquet(&path);
+        let index = column % batch.num_columns();
+        let field = batch.schema().field(index).clone();
+        let replaced: ArrayRef = match field.data_type() {
+            arrow_schema::DataType::Int64 => Arc::new(Int64Array::from(values.clone())),
+            arrow_schema::DataType::Float64 => Arc::new(Float64Array::from(values.iter().map(|&v| if v == i64::MIN { f64::NAN } else { v as f64 }).collect::<Vec<_>>())),
+            _ => return Ok(()),
+        };
+        let mut columns = batch.columns().to_vec();
+        columns[index] = replaced;
+        let batch = RecordBatch::try_new(batch.schema(), columns).unwrap();
+        write_parquet(&path, &batch);
+        let before = snapshot(work.path());
+        if let Err(error) = read_everything(&root) {
+            assert_names_a_file(&error, &root);
+        }
+        prop_assert_eq!(snapshot(work.path()), before);
+    }
+
+    /// The journal of a dataset someone else made: traversal, absolute and committed paths,
+    /// links, bogus counts and backups. Reading touches nothing; recovery never touches a file
+    /// outside the dataset nor one a committed episode refers to.
+    #[test]
+    fn a_hostile_journal_deletes_nothing_it_must_not(picks in proptest::collection::vec(0usize..12, 0..5), after in prop_oneof![Just(0u64), Just(2), Just(3), Just(4), Just(u64::MAX)], garbage in any::<bool>()) {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let outside = work.path().join("victim.txt");
+        // An uncommitted append's own file, and a link pointing out of the dataset.
+        let own = root.join("data/chunk-000/file-002.parquet");
+        std::fs::write(&own, b"uncommitted").unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("data/chunk-000/file-003.parquet")).unwrap();
+        std::fs::create_dir_all(root.join("videos/observation.images.front/chunk-009")).unwrap();
+        let pool = [
+            "../victim.txt".to_string(),
+            outside.display().to_string(),
+            "data/chunk-000/file-000.parquet".into(),
+            "data/chunk-000/file-001.parquet".into(),
+            "meta/episodes/chunk-000/file-000.parquet".into(),
+            "videos/observation.images.front/chunk-000/file-000.mp4".into(),
+            "data/chunk-000/../../../victim.txt".into(),
+            "data/chunk-000/file-002.parquet".into(),
+            "data/chunk-000/file-003.parquet".into(),
+            "meta/info.json".into(),
+            "videos/observation.images.front/chunk-009".into(),
+            "data/chunk-000/file-004.parquet".into(),
+        ];
+        let journal_dir = root.join("meta/.s2s-journal");
+        std::fs::create_dir_all(&journal_dir).unwrap();
+        let journal = if garbage {
+            b"{\"new_files\": [\"../victim.txt\"".to_vec()
+        } else {
+            serde_json::to_vec(&json!({"new_files": picks.iter().map(|&i| &pool[i]).collect::<Vec<_>>(), "total_episodes_after": after})).unwrap()
+        };
+        std::fs::write(journal_dir.join("journal.json"), journal).unwrap();
+        std::fs::write(journal_dir.join("info.json"), b"{\"codebase_version\": \"v3.0\", \"bogus\": true}").unwrap();
+
+        let before = snapshot(work.path());
+        let committed: Vec<PathBuf> = before.keys().filter(|p| p.starts_with(&root) && !p.starts_with(&journal_dir) && *p != &own && !p.ends_with("file-003.parquet")).cloned().collect();
+        // Read-only commands: an error saying how to recover, and not one byte changed.
+        let error = read_everything(&root).unwrap_err();
+        prop_assert!(error.contains("s2s data recover"), "{}", error);
+        prop_assert_eq!(&snapshot(work.path()), &before);
+        // Recovery: validated first; whatever it decides, only uncommitted files may go.
+        let result = LeRobotDataset::recover(&root);
+        let after_recovery = snapshot(work.path());
+        prop_assert_eq!(std::fs::read(&outside).unwrap(), b"outside the dataset".to_vec());
+        for path in &committed {
+            let unchanged = after_recovery.get(path) == before.get(path);
+            let rebuilt = path.ends_with("meta/tasks.parquet") || path.ends_with("meta/stats.json");
+            prop_assert!(unchanged || rebuilt, "{} changed", path.display());
+        }
+        match result {
+            Ok(_) => {
+                let dataset = LeRobotDataset::open(&root).unwrap();
+                prop_assert_eq!(dataset.episodes().len(), 3);
+                for index in 0..3 {
+                    prop_assert!(dataset.read_episode(index, true).is_ok());
+                }
+            }
+            Err(error) => {
+                prop_assert!(error.to_string().contains("journal"), "{}", error);
+                prop_assert_eq!(&after_recovery, &before);
+            }
+        }
+    }
+}
+
+fn read_parquet(path: &Path) -> RecordBatch {
+    let file = std::fs::File::open(path).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let batches: Vec<RecordBatch> = reader.map(Result::unwrap).collect();
+    arrow_select_concat(&batches)
+}
+
+fn arrow_select_concat(batches: &[RecordBatch]) -> RecordBatch {
+    assert_eq!(batches.len(), 1, "the template's episodes file is one batch");
+    batches[0].clone()
+}
+
+fn write_parquet(path: &Path, batch: &RecordBatch) {
+    let file = std::fs::File::create(path).unwrap();
+    let mut writer = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None).unwrap();
+    writer.write(batch).unwrap();
+    writer.close().unwrap();
+}
+
+#[test]
+fn read_only_commands_report_a_journal_planted_with_traversal_paths() {
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    let journal_dir = root.join("meta/.s2s-journal");
+    std::fs::create_dir_all(&journal_dir).unwrap();
+    let absolute = work.path().join("victim.txt");
+    std::fs::write(
+        journal_dir.join("journal.json"),
+        serde_json::to_vec(&json!({"new_files": ["../victim.txt", absolute, "data/chunk-000/file-000.parquet"], "total_episodes_after": 9})).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(journal_dir.join("info.json"), b"{}").unwrap();
+    let before = snapshot(work.path());
+    assert!(LeRobotDataset::open(&root).unwrap_err().to_string().contains("s2s data recover"));
+    assert_eq!(snapshot(work.path()), before);
+    let error = LeRobotDataset::recover(&root).unwrap_err().to_string();
+    assert!(error.contains("journal.json") && error.contains("victim.txt") && error.contains("nothing was changed"), "{error}");
+    assert_eq!(snapshot(work.path()), before);
+    // A journal naming only committed data is refused too.
+    std::fs::write(
+        journal_dir.join("journal.json"),
+        serde_json::to_vec(&json!({"new_files": ["data/chunk-000/file-000.parquet"], "total_episodes_after": 9})).unwrap(),
+    )
+    .unwrap();
+    let before = snapshot(work.path());
+    let error = LeRobotDataset::recover(&root).unwrap_err().to_string();
+    assert!(error.contains("committed"), "{error}");
+    assert_eq!(snapshot(work.path()), before);
+}
