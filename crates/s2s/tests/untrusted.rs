@@ -1,0 +1,407 @@
+//! Bad input never deletes, panics or hangs. Bounded fuzzing of the readers of task.toml, run
+//! configs, checkpoint.json and VLM answers, and the example commands of each class of fault
+//! found by probing the binary: each gives one clear line and the right exit code.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use proptest::prelude::*;
+use s2s_engine::RunConfig;
+use s2s_policy::checkpoint::TrainingSummary;
+use s2s_policy::{Checkpoint, CheckpointMeta, Normalizer, SuperTinyConfig};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_s2s")).args(args).output().expect("s2s runs")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).to_string()
+}
+
+/// Exit 2, one line starting "error:", naming `needle`, no panic.
+#[track_caller]
+fn assert_bad_input(output: &Output, needle: &str) {
+    let text = stderr(output);
+    assert_eq!(output.status.code(), Some(2), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+    let last = text.trim_end().lines().last().unwrap_or("");
+    assert!(last.starts_with("error: ") && last.contains(needle), "expected one error line naming '{needle}': {text}");
+    assert!(last.len() < 700, "error line too long: {last}");
+}
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets")
+}
+
+/// A writable copy of the built-in assets (task files include the robot by relative path).
+fn assets_copy() -> &'static Path {
+    static COPY: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, path) = COPY.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("assets");
+        copy_dir(&assets(), &root);
+        (dir, root)
+    });
+    path
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+fn nasty_toml() -> impl Strategy<Value = toml::Value> {
+    prop_oneof![
+        Just(toml::Value::Integer(0)),
+        Just(toml::Value::Integer(-1)),
+        Just(toml::Value::Integer(4_000_000_000)),
+        Just(toml::Value::Integer(i64::MAX)),
+        Just(toml::Value::Float(f64::NAN)),
+        Just(toml::Value::Float(f64::INFINITY)),
+        Just(toml::Value::Float(-0.5)),
+        Just(toml::Value::Float(1e9)),
+        Just(toml::Value::Float(0.3)),
+        Just(toml::Value::String(String::new())),
+        Just(toml::Value::String("../../../../etc/passwd".into())),
+        Just(toml::Value::Boolean(true)),
+        Just(toml::Value::Array(vec![])),
+        (0i64..2000).prop_map(toml::Value::Integer),
+    ]
+}
+
+/// Sets the value at a path of tables chosen by `choices` to `new`.
+fn mutate(value: &mut toml::Value, choices: &[usize], new: toml::Value) {
+    let Some((&choice, rest)) = choices.split_first() else {
+        *value = new;
+        return;
+    };
+    match value {
+        toml::Value::Table(table) if !table.is_empty() => {
+            let key = table.keys().nth(choice % table.len()).cloned().unwrap();
+            mutate(table.get_mut(&key).unwrap(), rest, new);
+        }
+        _ => *value = new,
+    }
+}
+
+fn tiny_model() -> SuperTinyConfig {
+    SuperTinyConfig {
+        preset: "cpu".into(),
+        image_size: 16,
+        stem_kernel: 3,
+        widths: vec![2, 2, 2, 2, 2],
+        blocks: vec![1, 1, 1, 1],
+        d_model: 8,
+        heads: 2,
+        decoder_layers: 1,
+        d_ff: 8,
+        chunk_len: 4,
+        text_dim: 4,
+        max_text_tokens: 4,
+        ..SuperTinyConfig::cpu(2, 8, 8)
+    }
+}
+
+/// A small real checkpoint, saved once.
+fn checkpoint_template() -> &'static Path {
+    static TEMPLATE: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, path) = TEMPLATE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ckpt");
+        let model = tiny_model();
+        let norm = Normalizer { mean: vec![0.0; 8], std: vec![1.0; 8] };
+        let meta = CheckpointMeta {
+            format: Checkpoint::format().into(),
+            model: model.clone(),
+            state_norm: norm.clone(),
+            action_norm: norm,
+            text_encoder: "hashed".into(),
+            instructions: [("pick".to_string(), vec![vec![0.5; 4]; 2])].into_iter().collect(),
+            camera_names: vec!["front".into(), "wrist".into()],
+            source_image_size: 16,
+            source_image_height: None,
+            training: TrainingSummary::default(),
+        };
+        Checkpoint::new(meta, model.init(&s2s_policy::train::device())).save(&path).unwrap();
+        (dir, path)
+    });
+    path
+}
+
+fn json_path_mutate(value: &mut serde_json::Value, choices: &[usize], new: serde_json::Value) {
+    let Some((&choice, rest)) = choices.split_first() else {
+        *value = new;
+        return;
+    };
+    match value {
+        serde_json::Value::Object(map) if !map.is_empty() => {
+            let key = map.keys().nth(choice % map.len()).cloned().unwrap();
+            json_path_mutate(map.get_mut(&key).unwrap(), rest, new);
+        }
+        serde_json::Value::Array(items) if !items.is_empty() => {
+            let len = items.len();
+            json_path_mutate(&mut items[choice % len], rest, new);
+        }
+        _ => *value = new,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// A task.toml someone wrote: loading it and its MuJoCo model never panics, and an error
+    /// names the task file (or its scene).
+    #[test]
+    fn a_mutated_task_toml_loads_or_names_the_file(task in 0usize..3, choices in proptest::collection::vec(0usize..32, 1..3), new in nasty_toml()) {
+        let name = s2s_sim::BUILTIN_TASKS[task];
+        let dir = tempfile::tempdir().unwrap();
+        let task_dir = assets_copy().join("tasks").join(format!("fuzz-{}-{}", name, dir.path().file_name().unwrap().to_string_lossy()));
+        std::fs::create_dir_all(&task_dir).unwrap();
+        for file in std::fs::read_dir(assets_copy().join("tasks").join(name)).unwrap() {
+            let file = file.unwrap();
+            std::fs::copy(file.path(), task_dir.join(file.file_name())).unwrap();
+        }
+        let path = task_dir.join("task.toml");
+        let mut spec: toml::Value = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        mutate(&mut spec, &choices, new);
+        std::fs::write(&path, toml::to_string(&spec).unwrap_or_default()).unwrap();
+        let result = s2s_sim::Task::load(path.to_str().unwrap()).and_then(s2s_sim::SimModel::load);
+        if let Err(error) = result {
+            let text = error.to_string();
+            prop_assert!(text.contains("task.toml") || text.contains("scene"), "{}", text);
+            prop_assert!(!text.contains('\n'), "{}", text);
+        }
+        std::fs::remove_dir_all(&task_dir).unwrap();
+    }
+
+    /// A run config: parsed and validated without panicking; an error names the file.
+    #[test]
+    fn a_mutated_run_config_is_valid_or_names_the_file(choices in proptest::collection::vec(0usize..32, 1..3), new in nasty_toml()) {
+        let mut config: toml::Value = toml::from_str(&RunConfig::default().to_toml()).unwrap();
+        mutate(&mut config, &choices, new);
+        let text = toml::to_string(&config).unwrap_or_default();
+        if let Err(error) = RunConfig::from_toml(&text, "fuzz-run.toml") {
+            let message = error.to_string();
+            prop_assert!(message.contains("fuzz-run.toml"), "{}", message);
+            prop_assert!(!message.contains('\n'), "{}", message);
+        }
+    }
+
+    /// A checkpoint someone else made: loading never panics (no model built from nonsense sizes),
+    /// and an error names the checkpoint.
+    #[test]
+    fn a_mutated_checkpoint_json_loads_or_names_the_checkpoint(choices in proptest::collection::vec(0usize..40, 1..4), new in prop_oneof![
+        Just(serde_json::json!(0)), Just(serde_json::json!(-1)), Just(serde_json::json!(3)), Just(serde_json::json!(4096)),
+        Just(serde_json::json!(1e30)), Just(serde_json::json!(null)), Just(serde_json::json!("")), Just(serde_json::json!([])),
+        Just(serde_json::json!([1.0])), (0u32..100).prop_map(|v| serde_json::json!(v)),
+    ]) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ckpt");
+        copy_dir(checkpoint_template(), &path);
+        let meta_path = path.join("checkpoint.json");
+        let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+        json_path_mutate(&mut meta, &choices, new);
+        std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+        if let Err(error) = s2s_policy::CollectorPolicy::load(&path) {
+            let text = error.to_string();
+            prop_assert!(text.contains(&path.display().to_string()), "{}", text);
+            prop_assert!(text.len() < 600 && !text.contains('\n'), "{}", text);
+        }
+    }
+
+    /// Whatever a VLM answers, parsing it never panics; a score, when found, is within 0-10.
+    #[test]
+    fn any_vlm_answer_parses_or_is_rejected(answer in prop_oneof![
+        any::<String>(),
+        "\\{\"score\": -?[0-9]{1,4}(\\.[0-9]{1,3})?, \"success\": (true|false|1|\"yes\")\\}",
+        "(<think>[a-z ]{0,20}</think>)?```(json)?\n\\{\"score\": [0-9e.+-]{1,8}\\}\n```",
+        "[Ss]core:? -?[0-9]{1,3}(/10| out of 10)?",
+    ]) {
+        if let Ok(parsed) = s2s_verify::parse::parse_answer(&answer) {
+            prop_assert!((0.0..=10.0).contains(&parsed.score), "{}", parsed.score);
+        }
+    }
+}
+
+#[test]
+fn a_checkpoint_with_zero_heads_or_heads_not_dividing_d_model_is_refused() {
+    for (heads, needle) in [(0, "heads"), (3, "does not divide")] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ckpt");
+        copy_dir(checkpoint_template(), &path);
+        let meta_path = path.join("checkpoint.json");
+        let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+        meta["model"]["heads"] = serde_json::json!(heads);
+        std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+        let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
+        assert_bad_input(&output, needle);
+    }
+}
+
+#[test]
+fn a_mismatched_checkpoint_is_bad_input_naming_both_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    copy_dir(checkpoint_template(), &path);
+    let meta_path = path.join("checkpoint.json");
+    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    meta["camera_names"] = serde_json::json!(["top", "side"]);
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
+    assert_bad_input(&output, "trained on cameras [top, side]");
+    assert!(!stderr(&output).contains("controller failed"));
+}
+
+#[test]
+fn nonsense_flags_are_refused_before_any_work() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/lerobot-0.6.1-two-cameras");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ckpt");
+    let data = fixture.to_str().unwrap();
+    let out_s = out.to_str().unwrap();
+    assert_bad_input(&run(&["train", "collector", "--data", data, "--out", out_s, "--batch-size", "0"]), "batch size");
+    assert_bad_input(&run(&["train", "collector", "--data", data, "--out", out_s, "--steps", "0"]), "steps");
+    assert_bad_input(&run(&["train", "collector", "--data", data, "--out", out_s, "--lr=-1"]), "learning rate");
+    let lr = stderr(&run(&["train", "collector", "--data", data, "--out", out_s, "--lr=-1"]));
+    assert!(!lr.contains("training data"), "{lr}");
+    assert!(!out.exists(), "a refused training leaves nothing behind");
+    assert_bad_input(&run(&["expert", "--task", "cylinder-to-box", "--record", out_s, "--episodes", "0"]), "--episodes");
+    assert_bad_input(&run(&["seeds", "--task", "cylinder-to-box", "--out", out_s, "--image-size", "1"]), "image size 1x1");
+    assert!(!out.exists(), "a refused seeds command leaves nothing behind");
+    // The same command with a good size then works (nothing stale blocks it).
+    let seeds = run(&["seeds", "--task", "cylinder-to-box", "--out", out_s, "--image-size", "16"]);
+    assert!(seeds.status.success(), "{}", stderr(&seeds));
+    for (flag, needle) in [("--gamma=11", "gamma"), ("--frames=0", "frames"), ("--verifier=vibes", "unknown verifier")] {
+        let mut args = vec!["verify", "--data", out_s];
+        if flag.starts_with("--frames") {
+            args.push("--verifier=vlm");
+        }
+        args.push(flag);
+        let output = run(&args);
+        assert_bad_input(&output, needle);
+        assert!(!stderr(&output).contains("training data"), "{}", stderr(&output));
+    }
+}
+
+#[test]
+fn a_bad_first_run_does_not_poison_its_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let run_s = run_dir.to_str().unwrap();
+    assert_bad_input(&run(&["run", "--out", run_s, "--tasks", "fold-laundry", "--iterations", "1"]), "unknown task 'fold-laundry'");
+    assert!(!run_dir.exists(), "an unknown task created {}", run_dir.display());
+    let config = dir.path().join("run.toml");
+    std::fs::write(&config, "t5 = \"/nonexistent/t5\"\niterations = 1\n").unwrap();
+    let t5 = run(&["run", "--config", config.to_str().unwrap(), "--out", run_s]);
+    assert_ne!(t5.status.code(), Some(0));
+    assert!(!run_dir.exists(), "a bad t5 path created {}", run_dir.display());
+    for (text, needle) in [
+        ("image-size = 7", "image-size"),
+        ("image-size = 4096", "image-size"),
+        ("query-every = 31", "query-every"),
+        ("lambda = -1.0", "lambda"),
+        ("lambda = nan", "lambda"),
+    ] {
+        std::fs::write(&config, text).unwrap();
+        assert_bad_input(&run(&["run", "--config", config.to_str().unwrap(), "--out", run_s]), needle);
+        assert!(!run_dir.exists());
+    }
+    // A directory that is not a run is refused, not filled.
+    std::fs::create_dir_all(&run_dir).unwrap();
+    std::fs::write(run_dir.join("notes.txt"), b"mine").unwrap();
+    assert_bad_input(&run(&["run", "--out", run_s, "--iterations", "1"]), "not a run directory");
+    // A resume refuses flags that would change the run.
+    assert_bad_input(&run(&["run", "--resume", run_s, "--gamma", "3"]), "--gamma");
+}
+
+#[test]
+fn nonsense_task_specs_are_refused() {
+    let builtin = std::fs::read_to_string(assets().join("tasks/cylinder-to-box/task.toml")).unwrap();
+    let cases = [
+        ("xy-radius-m = 0.07", "xy-radius-m = -0.07", "xy-radius-m"),
+        ("xy-radius-m = 0.07", "xy-radius-m = nan", "xy-radius-m"),
+        ("dz-min-m = 0.0", "dz-min-m = 0.5", "dz-min-m"),
+        ("control-hz = 15", "control-hz = 1000", "control-hz"),
+        ("max-steps = 190", "max-steps = 4000000000", "max-steps"),
+        ("x-max-m = 0.62", "x-max-m = 3.0", "arm's base"),
+        ("scene = \"scene.xml\"", "scene = \"../../../etc/scene.xml\"", "scene"),
+    ];
+    for (from, to, needle) in cases {
+        let dir = assets_copy().join("tasks").join(format!("bad-{}", needle.replace(' ', "-")));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(assets_copy().join("tasks/cylinder-to-box/scene.xml"), dir.join("scene.xml")).unwrap();
+        assert!(builtin.contains(from), "{from}");
+        std::fs::write(dir.join("task.toml"), builtin.replace(from, to)).unwrap();
+        let output = run(&["expert", "--task", dir.to_str().unwrap(), "--json"]);
+        assert_bad_input(&output, needle);
+    }
+}
+
+#[test]
+fn outputs_never_overwrite_or_nest() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    for path in [&a, &b] {
+        let output = run(&["seeds", "--task", "cylinder-to-box", "--out", path.to_str().unwrap(), "--image-size", "16"]);
+        assert!(output.status.success(), "{}", stderr(&output));
+    }
+    let before = std::fs::read(a.join("meta/info.json")).unwrap();
+    let nested = a.join("data/merged");
+    assert_bad_input(&run(&["data", "merge", a.to_str().unwrap(), b.to_str().unwrap(), "--out", nested.to_str().unwrap()]), "inside");
+    assert!(!nested.exists());
+    // train collector into a dataset, or over an existing checkpoint without --force.
+    assert_bad_input(&run(&["train", "collector", "--data", b.to_str().unwrap(), "--out", a.to_str().unwrap(), "--steps", "1"]), "exists");
+    assert_bad_input(&run(&["train", "collector", "--data", b.to_str().unwrap(), "--out", a.join("ckpt").to_str().unwrap(), "--steps", "1"]), "inside the dataset");
+    let video = dir.path().join("v.mp4");
+    std::fs::write(&video, b"keep me").unwrap();
+    assert_bad_input(&run(&["sim", "record", "--task", "cylinder-to-box", "--out", video.to_str().unwrap(), "--size", "16"]), "--force");
+    assert_eq!(std::fs::read(&video).unwrap(), b"keep me");
+    assert_eq!(std::fs::read(a.join("meta/info.json")).unwrap(), before);
+    // An unwritable video path names the permission problem, not a broken pipe.
+    let output = run(&["sim", "record", "--task", "cylinder-to-box", "--out", "/proc/s2s.mp4", "--size", "16"]);
+    assert_ne!(output.status.code(), Some(0));
+    assert!(!stderr(&output).contains("Broken pipe"), "{}", stderr(&output));
+}
+
+#[test]
+fn datasets_that_would_divide_by_zero_are_refused_by_check() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--out", root.to_str().unwrap(), "--image-size", "16"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let info_path = root.join("meta/info.json");
+    let original: serde_json::Value = serde_json::from_slice(&std::fs::read(&info_path).unwrap()).unwrap();
+    let mut chunks = original.clone();
+    chunks["chunks_size"] = serde_json::json!(0);
+    let mut shape = original.clone();
+    shape["features"]["observation.images.front"]["shape"] = serde_json::json!([0, 0, 3]);
+    let mut size = original.clone();
+    for camera in ["front", "wrist"] {
+        size["features"][format!("observation.images.{camera}")]["shape"] = serde_json::json!([32, 32, 3]);
+    }
+    for (info, needle) in [(chunks, "chunks_size"), (shape, "shape")] {
+        std::fs::write(&info_path, serde_json::to_vec(&info).unwrap()).unwrap();
+        assert_bad_input(&run(&["data", "check", root.to_str().unwrap()]), needle);
+    }
+    std::fs::write(&info_path, serde_json::to_vec(&size).unwrap()).unwrap();
+    let output = run(&["data", "check", root.to_str().unwrap()]);
+    assert_ne!(output.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("16x16 video, info.json declares 32x32"), "{}", String::from_utf8_lossy(&output.stdout));
+}
+
+#[test]
+fn a_corrupt_report_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("report.json"), b"{\"iterations\": [").unwrap();
+    assert_bad_input(&run(&["compare", dir.path().to_str().unwrap()]), "report.json");
+}
