@@ -168,7 +168,7 @@ mod tests {
         let features = DatasetFeatures {
             fps: 15,
             robot_type: "t".into(),
-            cameras: vec![],
+            cameras: vec!["front".into()],
             image_height: 2,
             image_width: 2,
             state_names: vec!["s".into()],

@@ -146,6 +146,7 @@ fn scripted_server(frames: usize, size: usize) -> (LocalServer, Arc<Mutex<Seen>>
             ("flaky", _) => Reply::chat(r#"{"score": 6, "success": true, "reason": "ok"}"#),
             ("limited", 1) => Reply::error(429, "rate limited").with_header("Retry-After", "1"),
             ("limited", _) => Reply::chat(r#"{"score": 9, "success": true}"#),
+            ("stubborn", _) => Reply::error(429, "come back tomorrow").with_header("Retry-After", "100000"),
             _ => Reply::error(400, &format!("unknown case '{case}'")),
         }
     })
@@ -227,6 +228,15 @@ fn timeouts_rate_limits_wrong_models_and_dead_endpoints() {
     let started = Instant::now();
     assert_eq!(verdict(&verifier.verify(&rollout, &reference)), (9.0, true));
     assert!(started.elapsed() >= Duration::from_millis(950), "{:?}", started.elapsed());
+
+    // Retry-After: 100000 does not hang the verifier: waits are capped and the exchange ends
+    // within its time limit ((retries + 1) x timeout plus the backoff).
+    let bounded = VlmVerifier::new(VlmConfig { timeout_secs: 0.5, retries: 2, ..config(&server) }, None).unwrap();
+    let (rollout, reference) = pair("stubborn");
+    let started = Instant::now();
+    let reason = unscored_reason(&bounded.verify(&rollout, &reference)).to_string();
+    assert!(reason.contains("429") && reason.contains("time limit"), "{reason}");
+    assert!(started.elapsed() < Duration::from_secs(3), "{:?}", started.elapsed());
 
     // A wrong model name is a 404: not retried, unscored with the server's message.
     let wrong = VlmVerifier::new(VlmConfig { model: "qwen-typo".into(), ..config(&server) }, None).unwrap();

@@ -143,6 +143,12 @@ fn sigkill_in_the_middle_of_an_append_loses_nothing() {
     let before = stdout_json(&run(&["data", "info", dataset.to_str().unwrap(), "--json"]));
     for stage in ["files", "meta"] {
         kill_append_at(&dataset, stage);
+        // Reading reports the interrupted append and changes nothing; recovery finishes it.
+        let pending = run(&["data", "check", dataset.to_str().unwrap(), "--json"]);
+        assert_eq!(pending.status.code(), Some(2));
+        assert!(stderr(&pending).contains("s2s data recover"), "{}", stderr(&pending));
+        let recovered = stdout_json(&run(&["data", "recover", dataset.to_str().unwrap(), "--json"]));
+        assert_eq!(recovered["recovery"]["action"], "rolled-back", "after a kill at {stage}");
         let report = stdout_json(&run(&["data", "check", dataset.to_str().unwrap(), "--json"]));
         assert_eq!(report["problems"], serde_json::json!([]), "after a kill at {stage}");
         let after = stdout_json(&run(&["data", "info", dataset.to_str().unwrap(), "--json"]));
@@ -228,7 +234,7 @@ fn bad_input_gets_a_clear_error_and_exit_code_2() {
     // Seeds refuse to overwrite an existing dataset.
     let again = run(&["seeds", "--task", "cylinder-to-box", "--out", shared_seeds().to_str().unwrap()]);
     assert_ne!(again.status.code(), Some(0));
-    assert!(stderr(&again).contains("refusing"), "{}", stderr(&again));
+    assert!(stderr(&again).contains("already exists"), "{}", stderr(&again));
 }
 
 /// Opt-in (needs `scripts/setup.sh --lerobot`, about 90 s and 1 GB): lerobot's own

@@ -405,3 +405,25 @@ fn a_corrupt_report_is_named() {
     std::fs::write(dir.path().join("report.json"), b"{\"iterations\": [").unwrap();
     assert_bad_input(&run(&["compare", dir.path().to_str().unwrap()]), "report.json");
 }
+
+#[test]
+fn non_square_images_from_another_writer_train_without_panicking() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/lerobot-0.6.1-one-camera-60x80");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ckpt");
+    let output = run(&["train", "collector", "--data", fixture.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "2", "--batch-size", "2", "--quiet"]);
+    let text = stderr(&output);
+    assert!(!text.contains("panicked"), "{text}");
+    assert!(output.status.success() || output.status.code() == Some(2), "{text}");
+    if output.status.success() {
+        let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("checkpoint.json")).unwrap()).unwrap();
+        assert_eq!((meta["source_image_size"].as_u64(), meta["source_image_height"].as_u64()), (Some(80), Some(60)));
+    }
+}
+
+#[test]
+fn eval_refuses_a_nan_lambda_and_a_query_every_past_the_chunk() {
+    let policy = checkpoint_template().to_str().unwrap();
+    assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--lambda=NaN"]), "lambda");
+    assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--query-every", "5"]), "query-every");
+}
