@@ -18,11 +18,11 @@ pub fn merge(sources: &[&Path], out: &Path) -> Result<LeRobotDataset, DataError>
     for (dataset, path) in datasets.iter().zip(sources).skip(1) {
         if dataset.features != first.features {
             return Err(DataError::Mismatch(format!(
-                "{} has features {:?}; {} has {:?}",
+                "{} has {}; {} has {}",
                 path.display(),
-                dataset.features,
+                dataset.features.describe(),
                 sources[0].display(),
-                first.features
+                first.features.describe()
             )));
         }
     }
