@@ -219,3 +219,35 @@ fn bad_datasets_give_errors_naming_the_file() {
     // Creating over an existing dataset is refused.
     assert!(LeRobotDataset::create(&root, features(16)).unwrap_err().to_string().contains("refusing"));
 }
+
+/// Datasets lerobot 0.6.1 itself wrote (AV1 video, ../shared/fixtures): every episode's decoded
+/// frames match the pixel formula of the fixtures' README, and state/action their formula.
+#[test]
+fn frames_decoded_from_lerobot_written_datasets_match_their_formula() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures");
+    for (name, cameras, dims) in [("lerobot-0.6.1-two-cameras", 2, 8), ("lerobot-0.6.1-one-camera-60x80", 1, 6)] {
+        let dataset = LeRobotDataset::open(&fixtures.join(name)).unwrap();
+        assert_eq!(dataset.features().cameras.len(), cameras, "{name}");
+        for ep in 0..3u64 {
+            let episode = dataset.read_episode(ep, true).unwrap();
+            assert_eq!(episode.len(), 50, "{name}");
+            for t in [0usize, 17, 49] {
+                let frame = &episode.frames[t];
+                for (camera, image) in frame.images.iter().enumerate() {
+                    let base = if camera == 0 { 40.0 + 3.0 * t as f64 } else { 200.0 - 2.0 * t as f64 } + 5.0 * ep as f64;
+                    let channel_mean = |c: usize| image.rgb.iter().skip(c).step_by(3).map(|&v| f64::from(v)).sum::<f64>() / f64::from(image.width * image.height);
+                    let green = if camera == 0 { base } else { base + 10.0 };
+                    for (c, expected) in [(0, base), (1, green), (2, base)] {
+                        let mean = channel_mean(c);
+                        assert!((mean - expected).abs() < 3.0, "{name} ep {ep} t {t} camera {camera} channel {c}: mean {mean:.1}, expected {expected}");
+                    }
+                }
+                for j in 0..dims {
+                    let state = ep as f32 + 0.01 * t as f32 + 0.1 * j as f32;
+                    assert!((frame.state[j] - state).abs() < 1e-5, "{name} state");
+                    assert!((frame.action[j] - (state + 0.5)).abs() < 1e-5, "{name} action");
+                }
+            }
+        }
+    }
+}
