@@ -124,11 +124,6 @@ pub fn probe(path: &Path) -> Result<VideoProbe, DataError> {
     })
 }
 
-/// Number of video frames in an MP4 and its duration (s), by ffprobe.
-pub fn probe_frames(path: &Path) -> Result<(u64, f64), DataError> {
-    probe(path).map(|p| (p.frames, p.duration_secs))
-}
-
 /// Decodes `frames` RGB frames of `width` x `height` starting at `from_secs`.
 pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, height: u32) -> Result<Vec<Image>, DataError> {
     let output = Command::new("ffmpeg")
