@@ -220,11 +220,11 @@ fn bad_datasets_give_errors_naming_the_file() {
     assert!(LeRobotDataset::create(&root, features(16)).unwrap_err().to_string().contains("refusing"));
 }
 
-/// Datasets lerobot 0.6.1 itself wrote (AV1 video, ../shared/fixtures): every episode's decoded
+/// Datasets lerobot 0.6.1 itself wrote (AV1 video, tests/fixtures, copied from ../shared/fixtures): every episode's decoded
 /// frames match the pixel formula of the fixtures' README, and state/action their formula.
 #[test]
 fn frames_decoded_from_lerobot_written_datasets_match_their_formula() {
-    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures");
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures");
     for (name, cameras, dims) in [("lerobot-0.6.1-two-cameras", 2, 8), ("lerobot-0.6.1-one-camera-60x80", 1, 6)] {
         let dataset = LeRobotDataset::open(&fixtures.join(name)).unwrap();
         assert_eq!(dataset.features().cameras.len(), cameras, "{name}");

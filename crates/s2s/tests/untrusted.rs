@@ -263,7 +263,7 @@ fn a_mismatched_checkpoint_is_bad_input_naming_both_sides() {
 
 #[test]
 fn nonsense_flags_are_refused_before_any_work() {
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/lerobot-0.6.1-two-cameras");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-two-cameras");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ckpt");
     let data = fixture.to_str().unwrap();
@@ -407,15 +407,15 @@ fn a_corrupt_report_is_named() {
 }
 
 #[test]
-fn non_square_images_from_another_writer_train_without_panicking() {
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/lerobot-0.6.1-one-camera-60x80");
+fn non_square_images_from_another_writer_train() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-one-camera-60x80");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ckpt");
     let output = run(&["train", "collector", "--data", fixture.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "2", "--batch-size", "2", "--quiet"]);
     let text = stderr(&output);
     assert!(!text.contains("panicked"), "{text}");
-    assert!(output.status.success() || output.status.code() == Some(2), "{text}");
-    if output.status.success() {
+    assert!(output.status.success(), "{text}");
+    {
         let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("checkpoint.json")).unwrap()).unwrap();
         assert_eq!((meta["source_image_size"].as_u64(), meta["source_image_height"].as_u64()), (Some(80), Some(60)));
     }
