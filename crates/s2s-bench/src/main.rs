@@ -75,7 +75,9 @@ fn main() -> anyhow::Result<()> {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
         Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
-        Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size),
+        Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
+            bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
+        }
     }
 }
 

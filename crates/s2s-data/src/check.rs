@@ -4,9 +4,9 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
+use crate::DataError;
 use crate::lerobot::{DatasetFeatures, LeRobotDataset, TIMESTAMP_TOLERANCE_SECS};
 use crate::video::probe;
-use crate::DataError;
 
 /// What `check` found: counts, and every problem (empty when the dataset is sound).
 #[derive(Debug, Clone, serde::Serialize)]
@@ -110,7 +110,10 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
             *by_file.entry((location.chunk_index, location.file_index)).or_default() += episode.length;
             let span = location.to_timestamp - location.from_timestamp;
             if (span - episode.length as f64 / fps).abs() > 1e-6 {
-                problems.push(format!("meta/episodes: episode {} camera {name}: video span {span:.4} s for {} frames", episode.episode_index, episode.length));
+                problems.push(format!(
+                    "meta/episodes: episode {} camera {name}: video span {span:.4} s for {} frames",
+                    episode.episode_index, episode.length
+                ));
             }
         }
         for ((chunk, file), expected_frames) in by_file {

@@ -72,9 +72,7 @@ impl Origin {
     }
 
     pub fn parse(text: &str) -> Option<Self> {
-        [Origin::Seed, Origin::Expert, Origin::Collector, Origin::Baseline]
-            .into_iter()
-            .find(|origin| origin.as_str() == text)
+        [Origin::Seed, Origin::Expert, Origin::Collector, Origin::Baseline].into_iter().find(|origin| origin.as_str() == text)
     }
 }
 
@@ -148,10 +146,7 @@ impl Episode {
 
     /// The action trajectory as rows of f64.
     pub fn actions(&self) -> Vec<Vec<f64>> {
-        self.frames
-            .iter()
-            .map(|frame| frame.action.iter().map(|&v| f64::from(v)).collect())
-            .collect()
+        self.frames.iter().map(|frame| frame.action.iter().map(|&v| f64::from(v)).collect()).collect()
     }
 
     pub fn success(&self) -> Option<bool> {

@@ -7,6 +7,7 @@
 pub mod check;
 pub mod episode;
 mod error;
+mod fsutil;
 pub mod journal;
 pub mod lerobot;
 pub mod merge;

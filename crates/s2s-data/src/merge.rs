@@ -26,11 +26,7 @@ pub fn merge(sources: &[&Path], out: &Path) -> Result<LeRobotDataset, DataError>
             )));
         }
     }
-    let tmp = out.with_file_name(format!(
-        ".{}.merging-{}",
-        out.file_name().and_then(|n| n.to_str()).unwrap_or("dataset"),
-        std::process::id()
-    ));
+    let tmp = out.with_file_name(format!(".{}.merging-{}", out.file_name().and_then(|n| n.to_str()).unwrap_or("dataset"), std::process::id()));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(DataError::io(&tmp))?;
     }

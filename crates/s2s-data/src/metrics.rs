@@ -7,10 +7,7 @@ pub fn total_variation(trajectory: &[Vec<f64>]) -> f64 {
     if joints == 0 || trajectory.len() < 2 {
         return 0.0;
     }
-    let sum: f64 = trajectory
-        .windows(2)
-        .map(|pair| (0..joints).map(|j| (pair[1][j] - pair[0][j]).abs()).sum::<f64>())
-        .sum();
+    let sum: f64 = trajectory.windows(2).map(|pair| (0..joints).map(|j| (pair[1][j] - pair[0][j]).abs()).sum::<f64>()).sum();
     sum / joints as f64
 }
 
@@ -22,10 +19,7 @@ pub fn mean_abs_jerk(trajectory: &[Vec<f64>]) -> f64 {
     if joints == 0 || steps < 4 {
         return 0.0;
     }
-    let sum: f64 = trajectory
-        .windows(4)
-        .map(|w| (0..joints).map(|j| (w[3][j] - 3.0 * w[2][j] + 3.0 * w[1][j] - w[0][j]).abs()).sum::<f64>())
-        .sum();
+    let sum: f64 = trajectory.windows(4).map(|w| (0..joints).map(|j| (w[3][j] - 3.0 * w[2][j] + 3.0 * w[1][j] - w[0][j]).abs()).sum::<f64>()).sum();
     sum / ((steps - 3) * joints) as f64
 }
 

@@ -126,13 +126,8 @@ impl FeatureStats {
 
     /// The `stats.json` form: `{min: [...], max: [...], ..., count: [n]}`.
     pub fn to_json(&self) -> Value {
-        let shape = |values: &[f64]| -> Value {
-            if self.image {
-                Value::Array(values.iter().map(|v| json!([[v]])).collect())
-            } else {
-                json!(values)
-            }
-        };
+        let shape =
+            |values: &[f64]| -> Value { if self.image { Value::Array(values.iter().map(|v| json!([[v]])).collect()) } else { json!(values) } };
         let mut map = Map::new();
         map.insert("min".into(), shape(&self.min));
         map.insert("max".into(), shape(&self.max));

@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use arrow_array::builder::{BooleanBuilder, Float64Builder, Int64Builder, ListBuilder, StringBuilder};
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, LargeStringArray, ListArray,
-    RecordBatch, StringArray, UInt64Array,
+    Array, ArrayRef, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, LargeStringArray, ListArray, RecordBatch, StringArray,
+    UInt64Array,
 };
 use arrow_schema::{DataType, Field};
 use parquet::arrow::ArrowWriter;
@@ -33,7 +33,8 @@ pub fn list_f64(rows: &[Vec<f64>]) -> ArrayRef {
 /// Per-channel image statistics, each value wrapped as `[[v]]` (shape `[C, 1, 1]`).
 pub fn list3_f64(rows: &[Vec<f64>]) -> ArrayRef {
     let inner = ListBuilder::new(Float64Builder::new()).with_field(Field::new(ELEMENT, DataType::Float64, true));
-    let middle = ListBuilder::new(inner).with_field(Field::new(ELEMENT, DataType::List(Arc::new(Field::new(ELEMENT, DataType::Float64, true))), true));
+    let middle =
+        ListBuilder::new(inner).with_field(Field::new(ELEMENT, DataType::List(Arc::new(Field::new(ELEMENT, DataType::Float64, true))), true));
     let middle_type = middle_list_type();
     let mut builder = ListBuilder::new(middle).with_field(Field::new(ELEMENT, middle_type, true));
     for row in rows {

@@ -79,9 +79,7 @@ impl VideoEncoder {
         let Some(child) = self.child.take() else {
             return Err(DataError::Video { path: self.path.clone(), message: "the encoder has stopped".into() });
         };
-        let output = child
-            .wait_with_output()
-            .map_err(|error| DataError::Video { path: self.path.clone(), message: error.to_string() })?;
+        let output = child.wait_with_output().map_err(|error| DataError::Video { path: self.path.clone(), message: error.to_string() })?;
         if !output.status.success() {
             return Err(DataError::Video { path: self.path.clone(), message: first_line(&output.stderr) });
         }
@@ -138,7 +136,10 @@ pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, heigh
     let frame_bytes = (width * height * 3) as usize;
     let decoded = output.stdout.len() / frame_bytes;
     if decoded as u64 != frames {
-        return Err(DataError::Video { path: path.to_path_buf(), message: format!("expected {frames} frames from {from_secs:.3} s, decoded {decoded}") });
+        return Err(DataError::Video {
+            path: path.to_path_buf(),
+            message: format!("expected {frames} frames from {from_secs:.3} s, decoded {decoded}"),
+        });
     }
     Ok(output.stdout.chunks_exact(frame_bytes).map(|rgb| Image::new(width, height, rgb.to_vec())).collect())
 }

@@ -110,8 +110,8 @@ fn round_trip_keeps_frames_provenance_and_outcome() {
         assert_eq!(a.action, b.action);
         assert!((a.timestamp_secs - b.timestamp_secs).abs() < 1e-6);
         for (decoded, original) in a.images.iter().zip(&b.images) {
-            let error: f64 = decoded.rgb.iter().zip(&original.rgb).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).sum::<f64>()
-                / original.rgb.len() as f64;
+            let error: f64 =
+                decoded.rgb.iter().zip(&original.rgb).map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs()).sum::<f64>() / original.rgb.len() as f64;
             assert!(error < 6.0, "mean absolute pixel error {error}");
         }
     }
@@ -235,11 +235,15 @@ fn frames_decoded_from_lerobot_written_datasets_match_their_formula() {
                 let frame = &episode.frames[t];
                 for (camera, image) in frame.images.iter().enumerate() {
                     let base = if camera == 0 { 40.0 + 3.0 * t as f64 } else { 200.0 - 2.0 * t as f64 } + 5.0 * ep as f64;
-                    let channel_mean = |c: usize| image.rgb.iter().skip(c).step_by(3).map(|&v| f64::from(v)).sum::<f64>() / f64::from(image.width * image.height);
+                    let channel_mean =
+                        |c: usize| image.rgb.iter().skip(c).step_by(3).map(|&v| f64::from(v)).sum::<f64>() / f64::from(image.width * image.height);
                     let green = if camera == 0 { base } else { base + 10.0 };
                     for (c, expected) in [(0, base), (1, green), (2, base)] {
                         let mean = channel_mean(c);
-                        assert!((mean - expected).abs() < 3.0, "{name} ep {ep} t {t} camera {camera} channel {c}: mean {mean:.1}, expected {expected}");
+                        assert!(
+                            (mean - expected).abs() < 3.0,
+                            "{name} ep {ep} t {t} camera {camera} channel {c}: mean {mean:.1}, expected {expected}"
+                        );
                     }
                 }
                 for j in 0..dims {

@@ -155,7 +155,14 @@ fn mutate(value: &mut Value, choices: &[usize], new: Value) {
 }
 
 fn assert_names_a_file(error: &str, root: &Path) {
-    assert!(error.contains(&root.display().to_string()) || error.contains("info.json") || error.contains(".parquet") || error.contains(".mp4") || error.contains("meta/episodes"), "error names no file: {error}");
+    assert!(
+        error.contains(&root.display().to_string())
+            || error.contains("info.json")
+            || error.contains(".parquet")
+            || error.contains(".mp4")
+            || error.contains("meta/episodes"),
+        "error names no file: {error}"
+    );
 }
 
 proptest! {

@@ -40,11 +40,12 @@ impl Default for EnsembleSettings {
 /// Refuses a collector that does not fit `sim`'s cameras, state and action (before any
 /// environment starts, so the message names the checkpoint and the task, not a failed step).
 pub fn check_policy_fits(policy: &CollectorPolicy, sim: &s2s_sim::SimModel) -> Result<(), s2s_policy::PolicyError> {
-    policy.check_compatible(&s2s_sim::CAMERAS, s2s_sim::STATE_DIM, s2s_sim::ACTION_DIM)
-        .map_err(|error| match error {
-            s2s_policy::PolicyError::Checkpoint { path, message } => s2s_policy::PolicyError::Checkpoint { path, message: format!("{message} ({})", sim.task.name()) },
-            other => other,
-        })
+    policy.check_compatible(&s2s_sim::CAMERAS, s2s_sim::STATE_DIM, s2s_sim::ACTION_DIM).map_err(|error| match error {
+        s2s_policy::PolicyError::Checkpoint { path, message } => {
+            s2s_policy::PolicyError::Checkpoint { path, message: format!("{message} ({})", sim.task.name()) }
+        }
+        other => other,
+    })
 }
 
 pub struct PolicyController<'a> {
@@ -73,10 +74,8 @@ impl BatchController for PolicyController<'_> {
         let query_every = self.settings.query_every.max(1);
         let due: Vec<&(usize, &Observation)> = batch.iter().filter(|(_, o)| o.step % query_every == 0).collect();
         if !due.is_empty() {
-            let inputs: Vec<PolicyInput> = due
-                .iter()
-                .map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction })
-                .collect();
+            let inputs: Vec<PolicyInput> =
+                due.iter().map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction }).collect();
             let chunks = self.policy.predict(&inputs).map_err(|error| SimError::Controller(error.to_string()))?;
             self.forwards += 1;
             self.queried_envs += due.len() as u64;
@@ -84,9 +83,6 @@ impl BatchController for PolicyController<'_> {
                 self.ensemblers.get_mut(env).expect("begun").add(observation.step, chunk);
             }
         }
-        Ok(batch
-            .iter()
-            .map(|(env, observation)| self.ensemblers.get_mut(env).and_then(|ensembler| ensembler.action(observation.step)))
-            .collect())
+        Ok(batch.iter().map(|(env, observation)| self.ensemblers.get_mut(env).and_then(|ensembler| ensembler.action(observation.step))).collect())
     }
 }

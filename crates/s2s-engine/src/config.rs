@@ -127,7 +127,8 @@ impl Default for RunConfig {
 
 impl RunConfig {
     pub fn from_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
-        let config: RunConfig = toml::from_str(text).map_err(|error| EngineError::Config(format!("{origin}: {}", s2s_sim::task::one_line_toml(&error, text))))?;
+        let config: RunConfig =
+            toml::from_str(text).map_err(|error| EngineError::Config(format!("{origin}: {}", s2s_sim::task::one_line_toml(&error, text))))?;
         config.validate().map_err(|error| match error {
             EngineError::Config(message) => EngineError::Config(format!("{origin}: {message}")),
             other => other,

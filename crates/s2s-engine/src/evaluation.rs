@@ -56,4 +56,3 @@ pub fn evaluate(
         queried_envs: controller.queried_envs,
     })
 }
-

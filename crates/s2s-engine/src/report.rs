@@ -90,7 +90,9 @@ impl Report {
 
     /// The table of report.md (also what README embeds).
     pub fn table(&self) -> String {
-        let mut out = String::from("| iteration | task | collector success (grid) | rollouts | admitted | rollout successes | verifier precision | dataset episodes |\n|---|---|---|---|---|---|---|---|\n");
+        let mut out = String::from(
+            "| iteration | task | collector success (grid) | rollouts | admitted | rollout successes | verifier precision | dataset episodes |\n|---|---|---|---|---|---|---|---|\n",
+        );
         for it in &self.iterations {
             for t in &it.tasks {
                 let _ = writeln!(
@@ -149,11 +151,20 @@ impl Report {
             let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>", x(i as f64), height - margin + 18.0, it.iteration);
         }
         let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">iteration</text>", width / 2.0, height - 12.0);
-        let _ = writeln!(svg, "<text x=\"{margin}\" y=\"{}\">collector success on the evaluation grid (lines) and dataset episodes (bars)</text>", margin - 16.0);
+        let _ = writeln!(
+            svg,
+            "<text x=\"{margin}\" y=\"{}\">collector success on the evaluation grid (lines) and dataset episodes (bars)</text>",
+            margin - 16.0
+        );
         let bar_w = plot_w / (n + 1.0) * 0.35;
         for (i, it) in self.iterations.iter().enumerate() {
             let top = y_size(it.dataset_episodes as f64);
-            let _ = writeln!(svg, "<rect x=\"{}\" y=\"{top}\" width=\"{bar_w}\" height=\"{}\" fill=\"#c8d7ea\"/>", x(i as f64) - bar_w / 2.0, margin + plot_h - top);
+            let _ = writeln!(
+                svg,
+                "<rect x=\"{}\" y=\"{top}\" width=\"{bar_w}\" height=\"{}\" fill=\"#c8d7ea\"/>",
+                x(i as f64) - bar_w / 2.0,
+                margin + plot_h - top
+            );
         }
         let colours = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd"];
         let mut tasks: Vec<String> = self.iterations.iter().flat_map(|i| i.tasks.iter().map(|t| t.task.clone())).collect();

@@ -20,12 +20,12 @@ use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, Task, run_epis
 use s2s_verify::{Judgement, VerifierKind};
 use serde::{Deserialize, Serialize};
 
+use crate::EngineError;
 use crate::collector::{EnsembleSettings, PolicyController};
 use crate::config::RunConfig;
 use crate::evaluation::evaluate;
 use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
-use crate::EngineError;
 
 /// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts>` the loop stops in the
 /// middle of that stage (half-way through training, after the first evaluation episode, after
@@ -123,7 +123,8 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
 /// Reads the config of an existing run directory (for `--resume`).
 pub fn saved_config(root: &Path) -> Result<RunConfig, EngineError> {
     let path = root.join("config.toml");
-    let text = std::fs::read_to_string(&path).map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())))?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())))?;
     RunConfig::from_toml(&text, &path.display().to_string())
 }
 
@@ -167,15 +168,21 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // D(0): the 4 corner seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;
     for (task_index, sim) in sims.iter().enumerate() {
-        let has_seeds = dataset.episodes().iter().any(|e| {
-            e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed)
-        });
+        let has_seeds = dataset
+            .episodes()
+            .iter()
+            .any(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed));
         if !has_seeds {
             let started = Instant::now();
             events(Event::Stage { iteration: 0, stage: "seeds", total: 4 });
             let seeds = record_seeds(sim, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?;
             dataset.append(&seeds)?;
-            events(Event::StageDone { iteration: 0, stage: "seeds", secs: started.elapsed().as_secs_f64(), summary: format!("{} seeds of {}", seeds.len(), sim.task.name()) });
+            events(Event::StageDone {
+                iteration: 0,
+                stage: "seeds",
+                secs: started.elapsed().as_secs_f64(),
+                summary: format!("{} seeds of {}", seeds.len(), sim.task.name()),
+            });
         }
     }
     let mut tasks = Vec::new();
@@ -278,7 +285,17 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             let mut done = rollouts.episodes().len() as u64;
             for (task_index, task) in tasks.iter().enumerate() {
                 let stats = roll_out_task(
-                    &dir, iteration, task_index, task, config, &policy, settings, threads, verifier.as_ref(), &mut rollouts, &mut dataset,
+                    &dir,
+                    iteration,
+                    task_index,
+                    task,
+                    config,
+                    &policy,
+                    settings,
+                    threads,
+                    verifier.as_ref(),
+                    &mut rollouts,
+                    &mut dataset,
                     &mut |n| {
                         done += n;
                         events(Event::Progress { done });
@@ -288,7 +305,8 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             }
             let secs = started.elapsed().as_secs_f64();
             timed("rollouts", secs, &mut stage_secs)?;
-            let summary = rollout_stats.iter().map(|s| format!("{}: {} of {} admitted", s.task, s.admitted, s.rollouts)).collect::<Vec<_>>().join(", ");
+            let summary =
+                rollout_stats.iter().map(|s| format!("{}: {} of {} admitted", s.task, s.admitted, s.rollouts)).collect::<Vec<_>>().join(", ");
             events(Event::StageDone { iteration, stage: "rollouts", secs, summary });
             write_json(&dir.root.join("state.json"), &RunState { iteration, stage: "rollouts".into(), finished: false })?;
         }
@@ -307,11 +325,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                 rollout_successes: stats.map_or(0, |s| s.successes),
                 verifier_precision: stats.and_then(|s| s.precision),
                 admitted_metrics: stats.and_then(|s| s.admitted_metrics),
-                dataset_episodes: dataset
-                    .episodes()
-                    .iter()
-                    .filter(|e| e.tasks.first() == Some(&task.sim.task.spec.instruction))
-                    .count() as u64,
+                dataset_episodes: dataset.episodes().iter().filter(|e| e.tasks.first() == Some(&task.sim.task.spec.instruction)).count() as u64,
             });
         }
         report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
@@ -358,7 +372,10 @@ fn roll_out_task(
         if !missing.is_empty() {
             let pool = match &mut pool {
                 Some(pool) => pool,
-                None => pool.insert(EnvPool::new(task.sim.clone(), PoolConfig { envs: batch, threads, image_size: Some((config.image_size, config.image_size)) })?),
+                None => pool.insert(EnvPool::new(
+                    task.sim.clone(),
+                    PoolConfig { envs: batch, threads, image_size: Some((config.image_size, config.image_size)) },
+                )?),
             };
             let requests: Vec<EpisodeRequest> = missing
                 .iter()
@@ -392,10 +409,13 @@ fn roll_out_task(
             for (episode, judgement) in episodes.iter_mut().zip(judgements) {
                 episode.provenance.verdict_score = judgement.score();
                 episode.provenance.verdict_admitted = Some(judgement.admitted(config.gamma));
-                verdict_lines.push_str(&serde_json::json!({
-                    "iteration": iteration, "task": spec.name, "instruction": spec.instruction, "rollout": episode.provenance.rollout_seed,
-                    "predicate_success": episode.success(), "admitted": judgement.admitted(config.gamma), "judgement": judgement,
-                }).to_string());
+                verdict_lines.push_str(
+                    &serde_json::json!({
+                        "iteration": iteration, "task": spec.name, "instruction": spec.instruction, "rollout": episode.provenance.rollout_seed,
+                        "predicate_success": episode.success(), "admitted": judgement.admitted(config.gamma), "judgement": judgement,
+                    })
+                    .to_string(),
+                );
                 verdict_lines.push('\n');
             }
             // The verdict log first (compacted at the end of the stage), then all rollouts of the
@@ -506,7 +526,9 @@ fn compact_verdicts(path: &Path, rollouts: &LeRobotDataset, iteration: u32) -> R
     let present: BTreeSet<(String, u64)> = rollouts
         .episodes()
         .iter()
-        .filter_map(|e| e.provenance.as_ref().filter(|p| p.iteration == Some(iteration)).map(|p| (e.tasks.first().cloned().unwrap_or_default(), p.rollout_seed)))
+        .filter_map(|e| {
+            e.provenance.as_ref().filter(|p| p.iteration == Some(iteration)).map(|p| (e.tasks.first().cloned().unwrap_or_default(), p.rollout_seed))
+        })
         .collect();
     let mut kept: Vec<(String, u64, String)> = Vec::new();
     for line in text.lines() {
@@ -534,7 +556,9 @@ mod tests {
             instruction: "i".into(),
             fps: 15,
             cameras: vec![],
-            frames: (0..len).map(|t| Frame { images: vec![], state: vec![t as f32], action: vec![t as f32], timestamp_secs: t as f32 / 15.0 }).collect(),
+            frames: (0..len)
+                .map(|t| Frame { images: vec![], state: vec![t as f32], action: vec![t as f32], timestamp_secs: t as f32 / 15.0 })
+                .collect(),
             provenance: Provenance::unverified(Origin::Collector, Some(0), 0, [0.0, 0.0]),
             outcome: Some(Outcome {
                 success: success_step.is_some(),

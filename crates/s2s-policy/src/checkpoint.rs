@@ -8,10 +8,10 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::PolicyError;
 use crate::model::{SuperTiny, SuperTinyConfig};
 use crate::samples::Normalizer;
 use crate::text::{TextEncoder, hashed_embedding};
-use crate::PolicyError;
 
 const FORMAT: &str = "s2s-supertiny-checkpoint-v1";
 
@@ -77,7 +77,11 @@ impl CheckpointMeta {
         }
         for (instruction, tokens) in &self.instructions {
             if tokens.is_empty() || tokens.iter().any(|t| t.len() != model.text_dim || t.iter().any(|v| !v.is_finite())) {
-                return Err(format!("the embedding of '{}' is not tokens of {} finite values", instruction.chars().take(60).collect::<String>(), model.text_dim));
+                return Err(format!(
+                    "the embedding of '{}' is not tokens of {} finite values",
+                    instruction.chars().take(60).collect::<String>(),
+                    model.text_dim
+                ));
             }
         }
         if self.camera_names.len() != model.cameras {

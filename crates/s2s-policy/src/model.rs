@@ -155,9 +155,15 @@ impl SuperTinyConfig {
         }
         let backbones = if self.shared_backbone { 1 } else { self.cameras };
         let d = self.d_model;
-        let decoder = self.decoder_layers.saturating_mul(8usize.saturating_mul(d.saturating_pow(2)).saturating_add(2usize.saturating_mul(d).saturating_mul(self.d_ff)));
+        let decoder = self
+            .decoder_layers
+            .saturating_mul(8usize.saturating_mul(d.saturating_pow(2)).saturating_add(2usize.saturating_mul(d).saturating_mul(self.d_ff)));
         let heads_and_inputs = d.saturating_mul(
-            self.chunk_len.saturating_mul(self.action_dim).saturating_add(self.chunk_len).saturating_add(self.text_dim).saturating_add(self.state_dim)
+            self.chunk_len
+                .saturating_mul(self.action_dim)
+                .saturating_add(self.chunk_len)
+                .saturating_add(self.text_dim)
+                .saturating_add(self.state_dim)
                 .saturating_add(*self.widths.last().unwrap_or(&0)),
         );
         backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs)
@@ -355,8 +361,8 @@ impl SuperTiny {
         }
         let text = self.text_projection.forward(input.text) + self.text_position.val().unsqueeze_dim::<3>(0);
         memory.push(text);
-        let state = self.state_out.forward(relu(self.state_in.forward(input.state))).unsqueeze_dim::<3>(1)
-            + self.state_position.val().unsqueeze_dim::<3>(0);
+        let state =
+            self.state_out.forward(relu(self.state_in.forward(input.state))).unsqueeze_dim::<3>(1) + self.state_position.val().unsqueeze_dim::<3>(0);
         memory.push(state);
         let memory = Tensor::cat(memory, 1);
         let image_tokens = memory.dims()[1] - input.text_pad.dims()[1] - 1;

@@ -5,10 +5,10 @@ use std::path::Path;
 use burn::prelude::*;
 use s2s_data::Image;
 
+use crate::PolicyError;
 use crate::checkpoint::Checkpoint;
 use crate::model::SuperTinyConfig;
 use crate::train::{SampleInput, build_input, device};
-use crate::PolicyError;
 
 /// What the collector sees of one environment at one step.
 pub struct PolicyInput<'a> {
@@ -89,7 +89,11 @@ impl CollectorPolicy {
                 )));
             }
             let (width, height) = (input.images[0].width, input.images[0].height);
-            if input.images.iter().any(|i| i.width != width || i.height != height || i.rgb.len() != (width * height * 3) as usize || width == 0 || height == 0) {
+            if input
+                .images
+                .iter()
+                .any(|i| i.width != width || i.height != height || i.rgb.len() != (width * height * 3) as usize || width == 0 || height == 0)
+            {
                 return Err(PolicyError::Data(format!("an observation's images are not all {width}x{height} RGB")));
             }
             samples.push(SampleInput {

@@ -43,10 +43,7 @@ impl Normalizer {
                 var[d] += (f64::from(row[d]) - mean[d]).powi(2) / n;
             }
         }
-        Normalizer {
-            mean: mean.iter().map(|&m| m as f32).collect(),
-            std: var.iter().map(|&v| (v.sqrt() as f32).max(Self::MIN_STD)).collect(),
-        }
+        Normalizer { mean: mean.iter().map(|&m| m as f32).collect(), std: var.iter().map(|&v| (v.sqrt() as f32).max(Self::MIN_STD)).collect() }
     }
 
     pub fn normalize(&self, row: &[f32]) -> Vec<f32> {

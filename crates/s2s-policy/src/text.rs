@@ -60,11 +60,7 @@ fn fnv1a(text: &str) -> u64 {
 
 /// See [`TextEncoder::Hashed`].
 pub fn hashed_embedding(instruction: &str, dim: usize) -> Vec<Vec<f32>> {
-    let words: Vec<String> = instruction
-        .split(|c: char| !c.is_alphanumeric())
-        .filter(|w| !w.is_empty())
-        .map(|w| w.to_lowercase())
-        .collect();
+    let words: Vec<String> = instruction.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).map(|w| w.to_lowercase()).collect();
     let words = if words.is_empty() { vec![String::new()] } else { words };
     words
         .iter()
@@ -237,8 +233,8 @@ impl T5Encoder {
             bucket += n;
         } else {
             let max_distance = self.config.relative_attention_max_distance as f64;
-            let large = max_exact
-                + ((n as f64 / max_exact as f64).ln() / (max_distance / max_exact as f64).ln() * (buckets - max_exact) as f64) as i64;
+            let large =
+                max_exact + ((n as f64 / max_exact as f64).ln() / (max_distance / max_exact as f64).ln() * (buckets - max_exact) as f64) as i64;
             bucket += large.min(buckets - 1);
         }
         bucket as usize
@@ -265,9 +261,8 @@ impl T5Encoder {
             for h in 0..c.num_heads {
                 let span = h * c.d_kv..(h + 1) * c.d_kv;
                 for i in 0..n {
-                    let scores: Vec<f32> = (0..n)
-                        .map(|j| q[i][span.clone()].iter().zip(&k[j][span.clone()]).map(|(a, b)| a * b).sum::<f32>() + bias[h][i][j])
-                        .collect();
+                    let scores: Vec<f32> =
+                        (0..n).map(|j| q[i][span.clone()].iter().zip(&k[j][span.clone()]).map(|(a, b)| a * b).sum::<f32>() + bias[h][i][j]).collect();
                     let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                     let exp: Vec<f32> = scores.iter().map(|s| (s - max).exp()).collect();
                     let total: f32 = exp.iter().sum();

@@ -189,7 +189,11 @@ pub fn train(
     config.validate()?;
     model_config.validate().map_err(PolicyError::Config)?;
     if text_encoder.dim() != model_config.text_dim {
-        return Err(PolicyError::Data(format!("the text encoder gives {} values per token, the model takes {}", text_encoder.dim(), model_config.text_dim)));
+        return Err(PolicyError::Data(format!(
+            "the text encoder gives {} values per token, the model takes {}",
+            text_encoder.dim(),
+            model_config.text_dim
+        )));
     }
     let started = Instant::now();
     let device = device().autodiff();
@@ -251,11 +255,7 @@ pub fn train(
         let prediction = model.forward(input);
         let loss = ((prediction - targets).abs() * mask).sum().div_scalar(valid_values);
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let learning_rate = if step < warmup {
-            config.learning_rate * (step + 1) as f64 / (warmup + 1) as f64
-        } else {
-            cosine.step().base()
-        };
+        let learning_rate = if step < warmup { config.learning_rate * (step + 1) as f64 / (warmup + 1) as f64 } else { cosine.step().base() };
         model = optimizer.step(learning_rate, model, grads);
         let log = step % 25 == 0 || step + 1 == config.steps;
         if log {

@@ -6,8 +6,8 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use s2s_data::{Image, Outcome};
 
-use crate::task::Task;
 use crate::SimError;
+use crate::task::Task;
 
 /// Arm joints (the Panda's seven).
 pub const ARM_JOINTS: usize = 7;
@@ -54,13 +54,9 @@ impl SimModel {
     pub fn load(task: Task) -> Result<Arc<SimModel>, SimError> {
         let model = task.load_model()?;
         let scene = task.spec.scene.display().to_string();
-        let missing = |kind: &str, name: &str| SimError::BadScene {
-            path: scene.clone().into(),
-            message: format!("the scene has no {kind} named '{name}'"),
-        };
-        let id = |kind: MjtObjBase, label: &str, name: &str| {
-            model.name_to_id(kind, name).ok_or_else(|| missing(label, name))
-        };
+        let missing =
+            |kind: &str, name: &str| SimError::BadScene { path: scene.clone().into(), message: format!("the scene has no {kind} named '{name}'") };
+        let id = |kind: MjtObjBase, label: &str, name: &str| model.name_to_id(kind, name).ok_or_else(|| missing(label, name));
         let joint = |name: &str| id(MjtObjBase::mjOBJ_JOINT, "joint", name);
         let mut arm_qpos_adr = [0; ARM_JOINTS];
         let mut arm_dof_adr = [0; ARM_JOINTS];
@@ -112,10 +108,7 @@ impl SimModel {
             upright_body,
             table_geom: id(MjtObjBase::mjOBJ_GEOM, "geom", "table")?,
             robot_body_root: id(MjtObjBase::mjOBJ_BODY, "body", "link0")?,
-            camera_ids: [
-                id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[0])?,
-                id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[1])?,
-            ],
+            camera_ids: [id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[0])?, id(MjtObjBase::mjOBJ_CAMERA, "camera", CAMERAS[1])?],
             substeps,
             home_qpos: HOME_GUESS_QPOS,
             task,
@@ -369,12 +362,7 @@ impl Env {
         for i in 0..ARM_JOINTS {
             arm_qpos[i] = qpos[self.sim.arm_qpos_adr[i]];
         }
-        Privileged {
-            object_pos_m: self.object_pos(),
-            target_pos_m: self.target_pos(),
-            tcp_pos_m: self.data.site_xpos()[self.sim.tcp_site],
-            arm_qpos,
-        }
+        Privileged { object_pos_m: self.object_pos(), target_pos_m: self.target_pos(), tcp_pos_m: self.data.site_xpos()[self.sim.tcp_site], arm_qpos }
     }
 
     /// The current observation, rendering through `cameras` when given (else no images).

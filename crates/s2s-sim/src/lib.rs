@@ -16,6 +16,6 @@ pub mod task;
 pub use env::{ACTION_DIM, CAMERAS, Cameras, Env, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
 pub use pool::{EnvPool, PoolConfig};
-pub use s2s_data::Rng;
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, run_episodes};
+pub use s2s_data::Rng;
 pub use task::{BUILTIN_TASKS, Task, TaskSpec};

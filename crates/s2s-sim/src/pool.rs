@@ -107,10 +107,7 @@ impl EnvPool {
         }
         let mut replies = Vec::with_capacity(busy.len());
         for index in busy {
-            let reply = self.workers[index]
-                .replies
-                .recv()
-                .map_err(|_| SimError::Renderer("an environment thread has stopped".into()))??;
+            let reply = self.workers[index].replies.recv().map_err(|_| SimError::Renderer("an environment thread has stopped".into()))??;
             replies.push(reply);
         }
         Ok(replies)

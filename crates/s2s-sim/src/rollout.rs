@@ -45,10 +45,7 @@ impl BatchController for ExpertController {
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {
-        Ok(batch
-            .iter()
-            .map(|(env, observation)| self.experts.get_mut(env).and_then(|expert| expert.act(observation)))
-            .collect())
+        Ok(batch.iter().map(|(env, observation)| self.experts.get_mut(env).and_then(|expert| expert.act(observation))).collect())
     }
 }
 

@@ -21,20 +21,12 @@ pub struct StartArea {
 impl StartArea {
     /// The four corners, in the order (x_min, y_min), (x_max, y_min), (x_min, y_max), (x_max, y_max).
     pub fn corners(&self) -> [[f64; 2]; 4] {
-        [
-            [self.x_min_m, self.y_min_m],
-            [self.x_max_m, self.y_min_m],
-            [self.x_min_m, self.y_max_m],
-            [self.x_max_m, self.y_max_m],
-        ]
+        [[self.x_min_m, self.y_min_m], [self.x_max_m, self.y_min_m], [self.x_min_m, self.y_max_m], [self.x_max_m, self.y_max_m]]
     }
 
     /// Maps a point of the unit square onto the area.
     pub fn lerp(&self, unit_x: f64, unit_y: f64) -> [f64; 2] {
-        [
-            self.x_min_m + unit_x * (self.x_max_m - self.x_min_m),
-            self.y_min_m + unit_y * (self.y_max_m - self.y_min_m),
-        ]
+        [self.x_min_m + unit_x * (self.x_max_m - self.x_min_m), self.y_min_m + unit_y * (self.y_max_m - self.y_min_m)]
     }
 }
 
@@ -153,7 +145,13 @@ impl TaskSpec {
             ));
         }
         let area = &self.start_area;
-        for (name, v) in [("start-area.x-min-m", area.x_min_m), ("start-area.x-max-m", area.x_max_m), ("start-area.y-min-m", area.y_min_m), ("start-area.y-max-m", area.y_max_m), ("start-area.rest-z-m", area.rest_z_m)] {
+        for (name, v) in [
+            ("start-area.x-min-m", area.x_min_m),
+            ("start-area.x-max-m", area.x_max_m),
+            ("start-area.y-min-m", area.y_min_m),
+            ("start-area.y-max-m", area.y_max_m),
+            ("start-area.rest-z-m", area.rest_z_m),
+        ] {
             finite(name, v)?;
         }
         if !(area.x_max_m > area.x_min_m && area.y_max_m > area.y_min_m) {
@@ -163,7 +161,14 @@ impl TaskSpec {
             return Err(format!("start-area.rest-z-m must be within 0-0.5 m, got {}", area.rest_z_m));
         }
         let s = &self.success;
-        for (name, v) in [("success.xy-radius-m", s.xy_radius_m), ("success.dz-min-m", s.dz_min_m), ("success.dz-max-m", s.dz_max_m), ("success.stable-secs", s.stable_secs), ("success.max-linear-speed-m-per-s", s.max_linear_speed_m_per_s), ("success.max-angular-speed-rad-per-s", s.max_angular_speed_rad_per_s)] {
+        for (name, v) in [
+            ("success.xy-radius-m", s.xy_radius_m),
+            ("success.dz-min-m", s.dz_min_m),
+            ("success.dz-max-m", s.dz_max_m),
+            ("success.stable-secs", s.stable_secs),
+            ("success.max-linear-speed-m-per-s", s.max_linear_speed_m_per_s),
+            ("success.max-angular-speed-rad-per-s", s.max_angular_speed_rad_per_s),
+        ] {
             finite(name, v)?;
         }
         if !(s.xy_radius_m > 0.0 && s.xy_radius_m <= 1.0) {
@@ -179,7 +184,12 @@ impl TaskSpec {
             return Err(format!("grid nx and ny must be 1-100, got {} and {}", self.grid.nx, self.grid.ny));
         }
         let e = &self.expert;
-        for (name, v) in [("expert.grasp-height-m", e.grasp_height_m), ("expert.release-height-m", e.release_height_m), ("expert.lift-height-m", e.lift_height_m), ("expert.tremor-m", e.tremor_m)] {
+        for (name, v) in [
+            ("expert.grasp-height-m", e.grasp_height_m),
+            ("expert.release-height-m", e.release_height_m),
+            ("expert.lift-height-m", e.lift_height_m),
+            ("expert.tremor-m", e.tremor_m),
+        ] {
             finite(name, v)?;
         }
         if !(0.0..=1.0).contains(&e.grasp_height_m) || !(0.0..=1.0).contains(&e.release_height_m) || !(0.0..=1.0).contains(&e.lift_height_m) {
@@ -246,13 +256,9 @@ impl Task {
             path = path.join("task.toml");
         }
         if !path.is_file() {
-            return Err(SimError::UnknownTask {
-                name: name_or_path.to_string(),
-                known: BUILTIN_TASKS.join(", "),
-            });
+            return Err(SimError::UnknownTask { name: name_or_path.to_string(), known: BUILTIN_TASKS.join(", ") });
         }
-        let text = std::fs::read_to_string(&path)
-            .map_err(|source| SimError::Io { path: path.clone(), source })?;
+        let text = std::fs::read_to_string(&path).map_err(|source| SimError::Io { path: path.clone(), source })?;
         let spec = parse_spec(&text, &path)?;
         Ok(Task { spec, source: TaskSource::File(path) })
     }
@@ -295,10 +301,8 @@ impl Task {
 }
 
 fn parse_spec(text: &str, path: &Path) -> Result<TaskSpec, SimError> {
-    let spec: TaskSpec = toml::from_str(text).map_err(|error| SimError::BadTaskSpec {
-        path: path.to_path_buf(),
-        message: one_line_toml(&error, text),
-    })?;
+    let spec: TaskSpec =
+        toml::from_str(text).map_err(|error| SimError::BadTaskSpec { path: path.to_path_buf(), message: one_line_toml(&error, text) })?;
     spec.validate().map_err(|message| SimError::BadTaskSpec { path: path.to_path_buf(), message })?;
     Ok(spec)
 }
@@ -320,10 +324,7 @@ fn load_model_file(scene: &Path) -> Result<mujoco_rs::prelude::MjModel, SimError
     if !scene.is_file() {
         return Err(SimError::BadScene { path: scene.to_path_buf(), message: "file not found".into() });
     }
-    mujoco_rs::prelude::MjModel::from_xml(scene).map_err(|error| SimError::BadScene {
-        path: scene.to_path_buf(),
-        message: error.to_string(),
-    })
+    mujoco_rs::prelude::MjModel::from_xml(scene).map_err(|error| SimError::BadScene { path: scene.to_path_buf(), message: error.to_string() })
 }
 
 /// A temporary directory holding the embedded assets; removed on drop.

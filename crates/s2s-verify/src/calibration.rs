@@ -53,7 +53,13 @@ pub fn calibrate(pairs: &[Paired], gamma: f32, target_recall: f64) -> Calibratio
         let mut wins = 0.0;
         for s in &successes {
             for f in &failures {
-                wins += if s > f { 1.0 } else if s == f { 0.5 } else { 0.0 };
+                wins += if s > f {
+                    1.0
+                } else if s == f {
+                    0.5
+                } else {
+                    0.0
+                };
             }
         }
         wins / (successes.len() * failures.len()) as f64
@@ -79,7 +85,10 @@ pub fn calibrate(pairs: &[Paired], gamma: f32, target_recall: f64) -> Calibratio
         precision: ratio(tp, fp),
         recall: ratio(tp, fn_),
         auroc,
-        spearman: spearman(&pairs.iter().map(|p| f64::from(p.score)).collect::<Vec<_>>(), &pairs.iter().map(|p| f64::from(p.oracle_score)).collect::<Vec<_>>()),
+        spearman: spearman(
+            &pairs.iter().map(|p| f64::from(p.score)).collect::<Vec<_>>(),
+            &pairs.iter().map(|p| f64::from(p.oracle_score)).collect::<Vec<_>>(),
+        ),
         best_gamma: best.map(|(g, _)| g),
         best_gamma_precision: best.map(|(_, p)| p),
         target_recall,

@@ -37,7 +37,9 @@ pub struct Verdict {
 pub enum Judgement {
     Scored(Verdict),
     /// No score could be obtained; never admitted.
-    Unscored { reason: String },
+    Unscored {
+        reason: String,
+    },
 }
 
 impl Judgement {
@@ -161,7 +163,8 @@ impl OracleVerifier {
         ];
         let score = (10.0 - penalties.iter().map(|(_, p)| p).sum::<f64>()).max(1.0);
         let notes: Vec<String> = penalties.iter().filter(|(_, p)| *p > 0.0).map(|(name, p)| format!("{name} -{p:.1}")).collect();
-        let rationale = if notes.is_empty() { "success, as smooth and fast as the reference".to_string() } else { format!("success; {}", notes.join(", ")) };
+        let rationale =
+            if notes.is_empty() { "success, as smooth and fast as the reference".to_string() } else { format!("success; {}", notes.join(", ")) };
         let raw = serde_json::json!({
             "success": true, "jerk_ratio": jerk_ratio, "hf_ratio": hf_ratio, "time_ratio": time_ratio,
             "table_contact_steps": outcome.table_contact_steps, "dropped": outcome.dropped,
@@ -247,7 +250,14 @@ mod tests {
                     Frame { images: vec![], state: vec![x], action: vec![x * x + noise], timestamp_secs: t as f32 / 15.0 }
                 })
                 .collect(),
-            provenance: Provenance { origin: Origin::Collector, iteration: Some(0), rollout_seed: 0, start_xy_m: [0.0, 0.0], verdict_score: None, verdict_admitted: None },
+            provenance: Provenance {
+                origin: Origin::Collector,
+                iteration: Some(0),
+                rollout_seed: 0,
+                start_xy_m: [0.0, 0.0],
+                verdict_score: None,
+                verdict_admitted: None,
+            },
             outcome: success.map(|success| Outcome {
                 success,
                 final_object_pos_m: [0.0; 3],

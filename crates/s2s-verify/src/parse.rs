@@ -208,7 +208,8 @@ mod tests {
     fn plain_fenced_thinking_and_prose_answers() {
         let plain = parse_answer(r#"{"score": 8, "success": true, "reason": "placed cleanly"}"#).unwrap();
         assert_eq!((plain.score, plain.success, plain.reason.as_str(), plain.form), (8.0, true, "placed cleanly", "json"));
-        let fenced = parse_answer("Here you go:\n```json\n{\"score\": 3.5, \"success\": false, \"reason\": \"missed {the box}\"}\n```\nThanks").unwrap();
+        let fenced =
+            parse_answer("Here you go:\n```json\n{\"score\": 3.5, \"success\": false, \"reason\": \"missed {the box}\"}\n```\nThanks").unwrap();
         assert_eq!((fenced.score, fenced.success, fenced.form), (3.5, false, "fenced-json"));
         assert_eq!(fenced.reason, "missed {the box}");
         let thinking = parse_answer("<think>maybe {\"score\": 1}?</think>{\"score\": \"9\", \"success\": \"yes\"}").unwrap();

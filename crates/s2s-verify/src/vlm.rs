@@ -279,7 +279,8 @@ impl VlmVerifier {
     }
 
     fn reference_parts(&self, reference: &Episode) -> Result<Arc<Vec<Value>>, String> {
-        let key = format!("{}|{}|{}|{:?}", reference.instruction, reference.len(), reference.provenance.rollout_seed, reference.provenance.start_xy_m);
+        let key =
+            format!("{}|{}|{}|{:?}", reference.instruction, reference.len(), reference.provenance.rollout_seed, reference.provenance.start_xy_m);
         if let Some(parts) = self.references.lock().expect("not poisoned").get(&key) {
             return Ok(parts.clone());
         }

@@ -24,10 +24,22 @@ fn episode(instruction: &str, len: usize, shade: u8) -> Episode {
         fps: 15,
         cameras: vec!["front".into(), "wrist".into()],
         frames: (0..len)
-            .map(|t| Frame { images: vec![image(t, 0), image(t, 1)], state: vec![0.0; 8], action: vec![t as f32; 8], timestamp_secs: t as f32 / 15.0 })
+            .map(|t| Frame {
+                images: vec![image(t, 0), image(t, 1)],
+                state: vec![0.0; 8],
+                action: vec![t as f32; 8],
+                timestamp_secs: t as f32 / 15.0,
+            })
             .collect(),
         provenance: Provenance::unverified(Origin::Collector, Some(0), shade.into(), [0.0, 0.0]),
-        outcome: Some(Outcome { success: true, final_object_pos_m: [0.0; 3], target_pos_m: [0.0; 3], dropped: false, table_contact_steps: 0, success_step: Some(3) }),
+        outcome: Some(Outcome {
+            success: true,
+            final_object_pos_m: [0.0; 3],
+            target_pos_m: [0.0; 3],
+            dropped: false,
+            table_contact_steps: 0,
+            success_step: Some(3),
+        }),
     }
 }
 
@@ -104,10 +116,8 @@ fn check_shape(request: &Request, frames: usize, size: usize, violations: &mut V
             Err(error) => violations.push(format!("{case}: image {images} does not decode: {error}")),
         }
     }
-    let expected: Vec<String> = (1..=frames)
-        .map(|i| format!("Reference frame {i}/{frames}"))
-        .chain((1..=frames).map(|i| format!("Rollout frame {i}/{frames}")))
-        .collect();
+    let expected: Vec<String> =
+        (1..=frames).map(|i| format!("Reference frame {i}/{frames}")).chain((1..=frames).map(|i| format!("Rollout frame {i}/{frames}"))).collect();
     if images != 2 * frames || labels.iter().zip(&expected).any(|(label, prefix)| !label.starts_with(prefix.as_str())) {
         violations.push(format!("{case}: images {images}, labels {labels:?}"));
     }

@@ -1,7 +1,6 @@
 //! `s2s`: the seed2scale command line. It parses arguments, resolves settings and calls the
 //! library crates; the work happens there.
 
-
 mod commands;
 
 use std::process::ExitCode;

@@ -103,9 +103,9 @@ fn bad_run_configs_are_refused_naming_the_key() {
 fn the_vlm_verifier_judges_through_the_server_and_a_dead_server_stops_the_run_losing_nothing() {
     use s2s_verify::local_server::{LocalServer, Reply};
     let server = LocalServer::start(|request| {
-        let images = request.json().map_or(0, |body| {
-            body["messages"][0]["content"].as_array().map_or(0, |parts| parts.iter().filter(|p| p["type"] == "image_url").count())
-        });
+        let images = request
+            .json()
+            .map_or(0, |body| body["messages"][0]["content"].as_array().map_or(0, |parts| parts.iter().filter(|p| p["type"] == "image_url").count()));
         // 2 reference frames + 2 rollout frames, or the request is refused.
         if images == 4 { Reply::chat(r#"{"score": 8, "success": true, "reason": "fine"}"#) } else { Reply::error(400, &format!("{images} images")) }
     })
@@ -168,7 +168,10 @@ fn verify_the_curated_dataset(dataset: &Path) {
     })
     .unwrap();
     let vlm = |endpoint: &str| {
-        s2s().args(["verify", "--data", data, "--verifier", "vlm", "--endpoint", endpoint, "--model", "m", "--frames", "2", "--json", "--quiet"]).output().unwrap()
+        s2s()
+            .args(["verify", "--data", data, "--verifier", "vlm", "--endpoint", endpoint, "--model", "m", "--frames", "2", "--json", "--quiet"])
+            .output()
+            .unwrap()
     };
     let partly = vlm(&server.url());
     let summary = String::from_utf8_lossy(&partly.stderr).to_string();

@@ -361,7 +361,10 @@ fn outputs_never_overwrite_or_nest() {
     assert!(!nested.exists());
     // train collector into a dataset, or over an existing checkpoint without --force.
     assert_bad_input(&run(&["train", "collector", "--data", b.to_str().unwrap(), "--out", a.to_str().unwrap(), "--steps", "1"]), "exists");
-    assert_bad_input(&run(&["train", "collector", "--data", b.to_str().unwrap(), "--out", a.join("ckpt").to_str().unwrap(), "--steps", "1"]), "inside the dataset");
+    assert_bad_input(
+        &run(&["train", "collector", "--data", b.to_str().unwrap(), "--out", a.join("ckpt").to_str().unwrap(), "--steps", "1"]),
+        "inside the dataset",
+    );
     let video = dir.path().join("v.mp4");
     std::fs::write(&video, b"keep me").unwrap();
     assert_bad_input(&run(&["sim", "record", "--task", "cylinder-to-box", "--out", video.to_str().unwrap(), "--size", "16"]), "--force");
@@ -411,7 +414,19 @@ fn non_square_images_from_another_writer_train() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-one-camera-60x80");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ckpt");
-    let output = run(&["train", "collector", "--data", fixture.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "2", "--batch-size", "2", "--quiet"]);
+    let output = run(&[
+        "train",
+        "collector",
+        "--data",
+        fixture.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--steps",
+        "2",
+        "--batch-size",
+        "2",
+        "--quiet",
+    ]);
     let text = stderr(&output);
     assert!(!text.contains("panicked"), "{text}");
     assert!(output.status.success(), "{text}");

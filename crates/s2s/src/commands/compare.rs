@@ -13,7 +13,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut columns = Vec::new();
     for dir in &args.runs {
         let path = dir.join("report.json");
-        let text = std::fs::read_to_string(&path).map_err(|_| super::bad_input(format!("{} has no report.json (is it a run directory?)", dir.display())))?;
+        let text =
+            std::fs::read_to_string(&path).map_err(|_| super::bad_input(format!("{} has no report.json (is it a run directory?)", dir.display())))?;
         let json: serde_json::Value =
             serde_json::from_str(&text).map_err(|error| super::bad_input(format!("{} is not a report (not JSON: {error})", path.display())))?;
         if !json["iterations"].is_array() {
@@ -35,7 +36,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let rates: Vec<_> = columns
                     .iter()
                     .map(|(label, rows)| {
-                        let rate = rows.iter().find(|r| r["iteration"].as_u64() == Some(*iteration) && r["task"] == task.as_str()).map(|r| r["success_rate"].clone());
+                        let rate = rows
+                            .iter()
+                            .find(|r| r["iteration"].as_u64() == Some(*iteration) && r["task"] == task.as_str())
+                            .map(|r| r["success_rate"].clone());
                         serde_json::json!({"run": label, "success_rate": rate})
                     })
                     .collect();

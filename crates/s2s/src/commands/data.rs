@@ -135,7 +135,13 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Merge(args) => {
             super::guard_output(&args.out, &[&args.a, &args.b], false, |_| false)?;
             let merged = merge(&[&args.a, &args.b], &args.out)?;
-            println!("{}: {} episodes, {} frames, {} tasks", args.out.display(), merged.episodes().len(), merged.total_frames(), merged.tasks().len());
+            println!(
+                "{}: {} episodes, {} frames, {} tasks",
+                args.out.display(),
+                merged.episodes().len(),
+                merged.total_frames(),
+                merged.tasks().len()
+            );
             Ok(())
         }
     }

@@ -1,8 +1,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use s2s_data::video::VideoEncoder;
 use s2s_data::Image;
+use s2s_data::video::VideoEncoder;
 use s2s_policy::CollectorPolicy;
 use s2s_sim::{SimModel, Task};
 

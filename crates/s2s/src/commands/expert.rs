@@ -70,8 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let seeds: Vec<u64> = requests.iter().map(|request| request.seed).collect();
     let bar = super::progress_bar(requests.len() as u64, "expert", args.quiet || args.json);
     let mut controller = ExpertController::new(sim.clone());
-    let episodes = run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| bar.inc(1))
-        .context("running the expert")?;
+    let episodes = run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| bar.inc(1)).context("running the expert")?;
     bar.finish_and_clear();
     let successes = episodes.iter().filter(|episode| episode.success() == Some(true)).count();
     let rate = successes as f64 / episodes.len() as f64;

@@ -38,13 +38,19 @@ fn sim_is_bad_input(error: &SimError) -> bool {
 fn data_is_bad_input(error: &DataError) -> bool {
     matches!(
         error,
-        DataError::NotADataset { .. } | DataError::UnsupportedVersion { .. } | DataError::Corrupt { .. } | DataError::Mismatch(_) | DataError::PendingAppend { .. }
+        DataError::NotADataset { .. }
+            | DataError::UnsupportedVersion { .. }
+            | DataError::Corrupt { .. }
+            | DataError::Mismatch(_)
+            | DataError::PendingAppend { .. }
     )
 }
 
 fn policy_is_bad_input(error: &PolicyError) -> bool {
     match error {
-        PolicyError::Checkpoint { .. } | PolicyError::Weights(_) | PolicyError::UnknownPreset(_) | PolicyError::Data(_) | PolicyError::Config(_) => true,
+        PolicyError::Checkpoint { .. } | PolicyError::Weights(_) | PolicyError::UnknownPreset(_) | PolicyError::Data(_) | PolicyError::Config(_) => {
+            true
+        }
         PolicyError::Dataset(data) => data_is_bad_input(data),
         PolicyError::Io { .. } | PolicyError::Diverged { .. } | PolicyError::Inference(_) => false,
     }

@@ -43,7 +43,12 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         );
     } else {
         println!("preset          {}", args.preset);
-        println!("parameters      {:.2}M ({:.2}M trained + {:.2}M frozen t5-small encoder)", total as f64 / 1e6, trainable as f64 / 1e6, T5_SMALL_ENCODER_PARAMETERS as f64 / 1e6);
+        println!(
+            "parameters      {:.2}M ({:.2}M trained + {:.2}M frozen t5-small encoder)",
+            total as f64 / 1e6,
+            trainable as f64 / 1e6,
+            T5_SMALL_ENCODER_PARAMETERS as f64 / 1e6
+        );
         println!("image           {0}x{0}, {1} cameras, {2} memory tokens", config.image_size, config.cameras, config.memory_tokens());
         println!("decoder         d_model {}, {} layers, {} heads, K = {}", config.d_model, config.decoder_layers, config.heads, config.chunk_len);
     }

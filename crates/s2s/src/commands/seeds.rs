@@ -42,12 +42,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::remove_dir_all(&args.out).with_context(|| format!("cannot remove {}", args.out.display()))?;
     }
     let features = sim.dataset_features(args.image_size, args.image_size);
-    let mut dataset = if args.append {
-        LeRobotDataset::open_or_create(&args.out, features)
-    } else {
-        LeRobotDataset::create(&args.out, features)
-    }
-    .with_context(|| format!("cannot write the seed dataset at {}", args.out.display()))?;
+    let mut dataset = if args.append { LeRobotDataset::open_or_create(&args.out, features) } else { LeRobotDataset::create(&args.out, features) }
+        .with_context(|| format!("cannot write the seed dataset at {}", args.out.display()))?;
     dataset.append_with_hook(&episodes, &mut super::debug_append_hook())?;
     println!(
         "{}: wrote {} seed episodes ({} frames, {} successful) to {}",
@@ -59,4 +55,3 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     Ok(())
 }
-

@@ -53,11 +53,7 @@ fn record(args: RecordArgs) -> anyhow::Result<()> {
     let random_start = sim.task.spec.start_area.lerp(rng.uniform(), rng.uniform());
     let start = args.start.unwrap_or(random_start);
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: 1, threads: 1, image_size: Some((args.size, args.size)) })?;
-    let request = EpisodeRequest {
-        start_xy_m: start,
-        seed: args.seed,
-        provenance: Provenance::unverified(Origin::Expert, None, args.seed, start),
-    };
+    let request = EpisodeRequest { start_xy_m: start, seed: args.seed, provenance: Provenance::unverified(Origin::Expert, None, args.seed, start) };
     let mut controller = ExpertController::new(sim.clone());
     let episode = run_episodes(&mut pool, &mut controller, vec![request], u32::MAX, |_| {})?.remove(0);
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -70,23 +66,16 @@ fn record(args: RecordArgs) -> anyhow::Result<()> {
     }
     let frames = encoder.finish()?;
     let success = episode.success().unwrap_or(false);
-    println!(
-        "{}: wrote {} ({frames} frames, start ({:.3}, {:.3}) m, success: {success})",
-        sim.task.name(),
-        args.out.display(),
-        start[0],
-        start[1]
-    );
+    println!("{}: wrote {} ({frames} frames, start ({:.3}, {:.3}) m, success: {success})", sim.task.name(), args.out.display(), start[0], start[1]);
     Ok(())
 }
 
 fn parse_xy(text: &str) -> Result<[f64; 2], String> {
     let parts: Vec<&str> = text.split(',').collect();
     match parts.as_slice() {
-        [x, y] => Ok([
-            x.trim().parse().map_err(|_| format!("'{x}' is not a number"))?,
-            y.trim().parse().map_err(|_| format!("'{y}' is not a number"))?,
-        ]),
+        [x, y] => {
+            Ok([x.trim().parse().map_err(|_| format!("'{x}' is not a number"))?, y.trim().parse().map_err(|_| format!("'{y}' is not a number"))?])
+        }
         _ => Err(format!("expected X,Y in metres, got '{text}'")),
     }
 }

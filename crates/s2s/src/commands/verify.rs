@@ -150,7 +150,12 @@ pub struct CalibrateArgs {
 /// Every episode of `data` with its index, judged by `verifier` (in batches, so a server sees
 /// concurrent requests), with a progress bar. Images are dropped once judged.
 /// Also returns the reference seeds it judged against.
-fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, quiet: bool) -> anyhow::Result<(Vec<(u64, Episode, Judgement)>, Vec<Episode>)> {
+fn judge_all(
+    verifier: &dyn Verifier,
+    data: &Path,
+    reference: Option<&Path>,
+    quiet: bool,
+) -> anyhow::Result<(Vec<(u64, Episode, Judgement)>, Vec<Episode>)> {
     let dataset = LeRobotDataset::open(data)?;
     let images = verifier.needs_images();
     let references = match reference {
@@ -203,7 +208,10 @@ fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     }
     let c = s2s_verify::calibration::calibrate(&pairs, args.gamma, args.recall);
     if args.json {
-        println!("{}", serde_json::json!({"verifier": verifier.name(), "reference": "oracle", "unscored": judged.len() - pairs.len(), "calibration": c}));
+        println!(
+            "{}",
+            serde_json::json!({"verifier": verifier.name(), "reference": "oracle", "unscored": judged.len() - pairs.len(), "calibration": c})
+        );
         return Ok(());
     }
     let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));

@@ -1,0 +1,244 @@
+//! Appending episodes: new files first, the journal around them, info.json last.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use arrow_array::builder::{FixedSizeListBuilder, Float32Builder};
+use arrow_array::{ArrayRef, Float32Array, Int64Array, RecordBatch};
+use arrow_schema::{DataType, Field};
+use serde_json::Value;
+
+use super::episodes_table::{EpisodeMeta, VideoLocation, episodes_batch};
+use super::{DatasetFeatures, LeRobotDataset};
+use crate::fsutil::{create_parent, rename_synced, sync_dir, sync_file, write_atomic};
+use crate::stats::FeatureStats;
+use crate::table::{self, ELEMENT};
+use crate::video::VideoEncoder;
+use crate::{DataError, Episode};
+
+impl LeRobotDataset {
+    /// Appends `episodes` as new files, crash-safely; returns their episode indices.
+    pub fn append(&mut self, episodes: &[Episode]) -> Result<Vec<u64>, DataError> {
+        self.append_with_hook(episodes, &mut |_| {})
+    }
+
+    /// [`append`](Self::append) with a hook called between the steps (`"files"` after the new
+    /// files, `"meta"` after tasks and stats, before the commit); tests use it to interrupt.
+    pub fn append_with_hook(&mut self, episodes: &[Episode], hook: &mut dyn FnMut(&str)) -> Result<Vec<u64>, DataError> {
+        if episodes.is_empty() {
+            return Ok(Vec::new());
+        }
+        for episode in episodes {
+            self.features.check_episode(episode)?;
+        }
+        let (data_counter, video_counters, meta_counter) = self.next_counters();
+        let (data_chunk, data_file) = self.chunk_file(data_counter);
+        let (meta_chunk, meta_file) = self.chunk_file(meta_counter);
+        let camera_keys = self.features.camera_keys();
+        let video_locations: Vec<(u64, u64)> = video_counters.iter().map(|&c| self.chunk_file(c)).collect();
+        let data_path = self.data_path(data_chunk, data_file);
+        let meta_path = self.meta_path(meta_chunk, meta_file);
+        let video_paths: Vec<PathBuf> =
+            camera_keys.iter().zip(&video_locations).map(|(key, (chunk, file))| self.video_path(key, *chunk, *file)).collect();
+        let mut new_files = vec![data_path.clone(), meta_path.clone()];
+        new_files.extend(video_paths.iter().cloned());
+        for path in &new_files {
+            if path.exists() {
+                return Err(DataError::Corrupt { path: path.clone(), message: "file exists but no episode refers to it".into() });
+            }
+        }
+
+        // Journal first: from here on, a crash leaves something `recover` can undo.
+        crate::journal::begin(
+            &self.root,
+            new_files.iter().map(|p| p.strip_prefix(&self.root).unwrap_or(p).to_path_buf()).collect(),
+            self.info.total_episodes + episodes.len() as u64,
+        )?;
+
+        // New tasks get the next indices.
+        let mut tasks = self.tasks.clone();
+        let mut task_index_of = |text: &str| -> i64 {
+            match tasks.iter().position(|t| t == text) {
+                Some(i) => i as i64,
+                None => {
+                    tasks.push(text.to_string());
+                    (tasks.len() - 1) as i64
+                }
+            }
+        };
+        let mut next_index = self.info.total_frames;
+        let mut next_episode = self.info.total_episodes;
+        let mut metas = Vec::with_capacity(episodes.len());
+        let mut batches = Vec::with_capacity(episodes.len());
+        let mut video_offsets_secs = vec![0.0f64; camera_keys.len()];
+        let fps = f64::from(self.info.fps);
+        for episode in episodes {
+            let task_index = task_index_of(&episode.instruction);
+            let length = episode.len() as u64;
+            batches.push(self.frames_batch(episode, next_episode, next_index, task_index)?);
+            let videos = video_locations
+                .iter()
+                .zip(video_offsets_secs.iter_mut())
+                .map(|((chunk, file), offset)| {
+                    let from = *offset;
+                    *offset += length as f64 / fps;
+                    VideoLocation { chunk_index: *chunk, file_index: *file, from_timestamp: from, to_timestamp: *offset }
+                })
+                .collect();
+            metas.push(EpisodeMeta {
+                episode_index: next_episode,
+                tasks: vec![episode.instruction.clone()],
+                length,
+                data_chunk_index: data_chunk,
+                data_file_index: data_file,
+                dataset_from_index: next_index,
+                dataset_to_index: next_index + length,
+                videos,
+                meta_chunk_index: meta_chunk,
+                meta_file_index: meta_file,
+                stats: episode_stats(episode, &self.features, next_episode, next_index, task_index),
+                provenance: Some(episode.provenance.clone()),
+                outcome: episode.outcome.clone(),
+            });
+            next_index += length;
+            next_episode += 1;
+        }
+
+        for (camera, path) in video_paths.iter().enumerate() {
+            create_parent(path)?;
+            let mut encoder = VideoEncoder::create(path, self.features.image_width, self.features.image_height, self.info.fps)?;
+            for episode in episodes {
+                for frame in &episode.frames {
+                    encoder.push(&frame.images[camera])?;
+                }
+            }
+            encoder.finish()?;
+            sync_file(path)?;
+        }
+        create_parent(&data_path)?;
+        table::write_parquet(&data_path, &batches)?;
+        create_parent(&meta_path)?;
+        table::write_parquet(&meta_path, &[episodes_batch(&metas, &self.features)?])?;
+        for path in &new_files {
+            if let Some(parent) = path.parent() {
+                sync_dir(parent)?;
+            }
+        }
+        hook("files");
+
+        // Metadata: tasks and stats, then info.json (the commit point).
+        let mut next = LeRobotDataset {
+            root: self.root.clone(),
+            info: self.info.clone(),
+            features: self.features.clone(),
+            tasks,
+            episodes: self.episodes.iter().cloned().chain(metas).collect(),
+        };
+        next.update_totals();
+        let tasks_tmp = self.root.join("meta/tasks.parquet.tmp");
+        next.write_tasks(&tasks_tmp)?;
+        rename_synced(&tasks_tmp, &self.root.join("meta/tasks.parquet"))?;
+        write_atomic(&self.root.join("meta/stats.json"), &serde_json::to_vec_pretty(&next.dataset_stats_json()).expect("stats serialise"))?;
+        hook("meta");
+        write_atomic(&self.root.join("meta/info.json"), &serde_json::to_vec_pretty(&next.info).expect("info serialises"))?;
+        crate::journal::end(&self.root)?;
+        let indices = (self.info.total_episodes..next.info.total_episodes).collect();
+        *self = next;
+        Ok(indices)
+    }
+
+    fn frames_batch(&self, episode: &Episode, episode_index: u64, first_index: u64, task_index: i64) -> Result<RecordBatch, DataError> {
+        let states: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.state).collect();
+        let actions: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.action).collect();
+        data_batch(&self.features, &states, &actions, episode_index, first_index, task_index)
+    }
+}
+
+/// One episode's rows of a data file.
+pub(crate) fn data_batch(
+    features: &DatasetFeatures,
+    states: &[&Vec<f32>],
+    actions: &[&Vec<f32>],
+    episode_index: u64,
+    first_index: u64,
+    task_index: i64,
+) -> Result<RecordBatch, DataError> {
+    {
+        let vector = |dims: usize, rows: &mut dyn Iterator<Item = &Vec<f32>>| -> ArrayRef {
+            let mut builder = FixedSizeListBuilder::new(Float32Builder::new(), dims as i32).with_field(Field::new(ELEMENT, DataType::Float32, true));
+            for row in rows {
+                builder.values().append_slice(row);
+                builder.append(true);
+            }
+            Arc::new(builder.finish())
+        };
+        let n = states.len();
+        let fps = features.fps as f32;
+        let columns: Vec<ArrayRef> = vec![
+            vector(features.state_names.len(), &mut states.iter().copied()),
+            vector(features.action_names.len(), &mut actions.iter().copied()),
+            // Timestamps are frame_index / fps exactly, so they line up with the video frames.
+            Arc::new(Float32Array::from((0..n).map(|i| i as f32 / fps).collect::<Vec<_>>())),
+            Arc::new(Int64Array::from((0..n as i64).collect::<Vec<_>>())),
+            Arc::new(Int64Array::from(vec![episode_index as i64; n])),
+            Arc::new(Int64Array::from((0..n as i64).map(|i| first_index as i64 + i).collect::<Vec<_>>())),
+            Arc::new(Int64Array::from(vec![task_index; n])),
+        ];
+        RecordBatch::try_new(features.data_schema(), columns).map_err(|error| DataError::Invalid(error.to_string()))
+    }
+}
+
+impl LeRobotDataset {
+    /// Dataset-wide statistics (stats.json), aggregated from the episodes'.
+    pub fn dataset_stats(&self) -> BTreeMap<String, FeatureStats> {
+        let mut names: Vec<String> = self.episodes.iter().flat_map(|e| e.stats.keys().cloned()).collect();
+        names.sort();
+        names.dedup();
+        names
+            .into_iter()
+            .filter_map(|name| {
+                let parts: Vec<&FeatureStats> = self.episodes.iter().filter_map(|e| e.stats.get(&name)).collect();
+                FeatureStats::aggregate(&parts).map(|stats| (name, stats))
+            })
+            .collect()
+    }
+
+    pub(crate) fn dataset_stats_json(&self) -> Value {
+        Value::Object(self.dataset_stats().into_iter().map(|(name, stats)| (name, stats.to_json())).collect())
+    }
+}
+
+/// Per-episode stats of every feature.
+fn episode_stats(
+    episode: &Episode,
+    features: &DatasetFeatures,
+    episode_index: u64,
+    first_index: u64,
+    task_index: i64,
+) -> BTreeMap<String, FeatureStats> {
+    let n = episode.len();
+    let rows_of = |values: &mut dyn Iterator<Item = f64>| values.map(|v| vec![v]).collect::<Vec<_>>();
+    let mut stats = BTreeMap::new();
+    for (camera, key) in features.camera_keys().iter().enumerate() {
+        stats.insert(key.clone(), FeatureStats::of_images(episode.frames.iter().map(|f| f.images[camera].rgb.as_slice())));
+    }
+    let to_f64 = |rows: &mut dyn Iterator<Item = &Vec<f32>>| rows.map(|r| r.iter().map(|&v| f64::from(v)).collect()).collect::<Vec<Vec<f64>>>();
+    stats.insert("observation.state".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.state))));
+    stats.insert("action".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.action))));
+    let fps = f64::from(episode.fps);
+    stats.insert("timestamp".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| f64::from(i as f32 / fps as f32)))));
+    stats.insert("frame_index".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| i as f64))));
+    stats.extend(placement_stats(n, episode_index, first_index, task_index));
+    stats
+}
+
+/// Stats of the columns that depend on where an episode sits in its dataset.
+pub(crate) fn placement_stats(n: usize, episode_index: u64, first_index: u64, task_index: i64) -> [(String, FeatureStats); 3] {
+    let rows_of = |values: &mut dyn Iterator<Item = f64>| values.map(|v| vec![v]).collect::<Vec<_>>();
+    [
+        ("episode_index".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|_| episode_index as f64)))),
+        ("index".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| (first_index + i as u64) as f64)))),
+        ("task_index".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|_| task_index as f64)))),
+    ]
+}

@@ -1,0 +1,126 @@
+//! Reading frames and whole episodes back.
+
+use std::collections::BTreeMap;
+
+use super::{EpisodeMeta, LeRobotDataset};
+use crate::table;
+use crate::{DataError, Episode, Frame, Image, Origin, Provenance};
+
+/// The per-frame arrays of one episode, read from its data file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeFrames {
+    pub state: Vec<Vec<f32>>,
+    pub action: Vec<Vec<f32>>,
+    pub timestamp: Vec<f32>,
+    pub frame_index: Vec<i64>,
+    pub task_index: Vec<i64>,
+}
+
+impl LeRobotDataset {
+    /// Reads the frames of the episodes in one data file, keyed by episode index.
+    pub fn read_data_file(&self, chunk: u64, file: u64) -> Result<BTreeMap<u64, EpisodeFrames>, DataError> {
+        let path = self.data_path(chunk, file);
+        let mut out: BTreeMap<u64, EpisodeFrames> = BTreeMap::new();
+        for batch in table::read_parquet(&path)? {
+            let to_f32 = |rows: Vec<Vec<f64>>| rows.into_iter().map(|r| r.into_iter().map(|v| v as f32).collect()).collect::<Vec<Vec<f32>>>();
+            let state = to_f32(table::nested_f64_rows(&batch, "observation.state", &path)?);
+            let action = to_f32(table::nested_f64_rows(&batch, "action", &path)?);
+            let widths = (self.features.state_names.len(), self.features.action_names.len());
+            if let Some(row) = (0..batch.num_rows()).find(|&r| (state[r].len(), action[r].len()) != widths) {
+                return Err(DataError::Corrupt {
+                    path: path.clone(),
+                    message: format!(
+                        "row {row} has state/action of {}/{} values, info.json says {}/{}",
+                        state[row].len(),
+                        action[row].len(),
+                        widths.0,
+                        widths.1
+                    ),
+                });
+            }
+            let timestamp = table::f64_values(&batch, "timestamp", &path)?;
+            let frame_index = table::i64_values(&batch, "frame_index", &path)?;
+            let episode_index = table::i64_values(&batch, "episode_index", &path)?;
+            let task_index = table::i64_values(&batch, "task_index", &path)?;
+            for row in 0..batch.num_rows() {
+                let frames = out.entry(episode_index[row] as u64).or_insert_with(|| EpisodeFrames {
+                    state: Vec::new(),
+                    action: Vec::new(),
+                    timestamp: Vec::new(),
+                    frame_index: Vec::new(),
+                    task_index: Vec::new(),
+                });
+                frames.state.push(state[row].clone());
+                frames.action.push(action[row].clone());
+                frames.timestamp.push(timestamp[row] as f32);
+                frames.frame_index.push(frame_index[row]);
+                frames.task_index.push(task_index[row]);
+            }
+        }
+        Ok(out)
+    }
+
+    /// The frames (state, action, timestamps) of one episode.
+    pub fn read_frames(&self, episode_index: u64) -> Result<EpisodeFrames, DataError> {
+        let meta = self.episode(episode_index)?;
+        let mut file = self.read_data_file(meta.data_chunk_index, meta.data_file_index)?;
+        file.remove(&episode_index).ok_or_else(|| DataError::Corrupt {
+            path: self.data_path(meta.data_chunk_index, meta.data_file_index),
+            message: format!("no rows for episode {episode_index}"),
+        })
+    }
+
+    pub fn episode(&self, episode_index: u64) -> Result<&EpisodeMeta, DataError> {
+        self.episodes.get(episode_index as usize).ok_or_else(|| DataError::Invalid(format!("{} has no episode {episode_index}", self.root.display())))
+    }
+
+    /// Reads one whole episode back, decoding its video frames when `with_images`.
+    pub fn read_episode(&self, episode_index: u64, with_images: bool) -> Result<Episode, DataError> {
+        let meta = self.episode(episode_index)?.clone();
+        let frames = self.read_frames(episode_index)?;
+        if frames.state.len() as u64 != meta.length {
+            return Err(DataError::Corrupt {
+                path: self.data_path(meta.data_chunk_index, meta.data_file_index),
+                message: format!("episode {episode_index} has {} rows, its metadata says length {}", frames.state.len(), meta.length),
+            });
+        }
+        let mut images: Vec<Vec<Image>> = Vec::new();
+        if with_images {
+            for (camera, location) in self.features.camera_keys().iter().zip(&meta.videos) {
+                let path = self.video_path(camera, location.chunk_index, location.file_index);
+                images.push(crate::video::decode_frames(
+                    &path,
+                    location.from_timestamp,
+                    meta.length,
+                    self.features.image_width,
+                    self.features.image_height,
+                )?);
+            }
+        }
+        let episode_frames = (0..meta.length as usize)
+            .map(|i| Frame {
+                images: images.iter().map(|camera| camera[i].clone()).collect(),
+                state: frames.state[i].clone(),
+                action: frames.action[i].clone(),
+                timestamp_secs: frames.timestamp[i],
+            })
+            .collect();
+        let provenance = meta.provenance.clone().unwrap_or(Provenance {
+            origin: Origin::Expert,
+            iteration: None,
+            rollout_seed: 0,
+            start_xy_m: [f64::NAN, f64::NAN],
+            verdict_score: None,
+            verdict_admitted: None,
+        });
+        Ok(Episode {
+            task: meta.tasks.first().cloned().unwrap_or_default(),
+            instruction: meta.tasks.first().cloned().unwrap_or_default(),
+            fps: self.info.fps,
+            cameras: self.features.cameras.clone(),
+            frames: episode_frames,
+            provenance,
+            outcome: meta.outcome.clone(),
+        })
+    }
+}
