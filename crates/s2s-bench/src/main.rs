@@ -99,7 +99,7 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
     env.reset([0.5, -0.1]);
     let start = Instant::now();
     for step in 0..steps {
-        env.step(&sweep_action(&home, step));
+        env.step(&sweep_action(&home, step))?;
         env.observe(Some(&mut cameras))?;
     }
     let single = f64::from(steps) / start.elapsed().as_secs_f64();
@@ -107,7 +107,7 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
     env.reset([0.5, -0.1]);
     let start = Instant::now();
     for step in 0..steps {
-        env.step(&sweep_action(&home, step));
+        env.step(&sweep_action(&home, step))?;
     }
     let physics_only = f64::from(steps) / start.elapsed().as_secs_f64();
     // The pool on every core.
@@ -141,6 +141,7 @@ fn bench_features(size: u32) -> DatasetFeatures {
         image_width: size,
         state_names: (0..8).map(|i| format!("s{i}")).collect(),
         action_names: (0..8).map(|i| format!("a{i}")).collect(),
+        environment_state_names: Vec::new(),
     }
 }
 
@@ -163,7 +164,7 @@ fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
             .map(|t| Frame {
                 images: vec![image(t, 0), image(t, 1)],
                 state: vec![t as f32; 8],
-                action: vec![index as f32; 8],
+                environment_state: Vec::new(), action: vec![index as f32; 8],
                 timestamp_secs: t as f32 / 15.0,
             })
             .collect(),

@@ -148,6 +148,9 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
             if !episodes.is_empty() {
                 let mut names: Vec<String> = dataset.features().cameras.iter().map(|c| DatasetFeatures::camera_key(c)).collect();
                 names.extend(["observation.state", "action", "timestamp", "frame_index", "episode_index", "index", "task_index"].map(String::from));
+                if !dataset.features().environment_state_names.is_empty() {
+                    names.push(crate::lerobot::ENVIRONMENT_STATE.into());
+                }
                 for name in names {
                     match stats[&name]["count"][0].as_u64() {
                         Some(count) if count == dataset.total_frames() => {}

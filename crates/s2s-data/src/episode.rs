@@ -44,6 +44,9 @@ pub struct Frame {
     pub state: Vec<f32>,
     /// Absolute joint-position targets (rad) then gripper opening target (m).
     pub action: Vec<f32>,
+    /// The world's state the simulator knows (`observation.environment_state`: object pose,
+    /// tool-centre-point pose, target position); empty in datasets without that feature.
+    pub environment_state: Vec<f32>,
     pub timestamp_secs: f32,
 }
 
@@ -76,26 +79,38 @@ impl Origin {
     }
 }
 
+/// The simulator's state at an episode's start (MuJoCo's `qpos` and `qvel`, in the scene's
+/// order): with the recorded actions, enough to replay the episode exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InitialState {
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+}
+
 /// Where an episode came from; stored with it in the dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
     pub origin: Origin,
     /// The self-evolution iteration that produced it (seeds: none).
     pub iteration: Option<u32>,
-    /// The seed its start state was drawn from.
-    pub rollout_seed: u64,
+    /// Its number among the episodes its stage asked for: the rollout's index within its
+    /// iteration and task, a seed's corner, an expert episode's position in its batch. (The
+    /// randomness of the episode is derived from the run's seed and this index.)
+    pub rollout_index: u64,
     /// The object's start position on the table (m, world frame).
     pub start_xy_m: [f64; 2],
     /// The verifier's score (0-10), when it was verified.
     pub verdict_score: Option<f32>,
     /// Whether the verifier admitted it, when it was verified.
     pub verdict_admitted: Option<bool>,
+    /// The simulator's state at its start, when it was recorded in simulation.
+    pub initial_state: Option<InitialState>,
 }
 
 impl Provenance {
     /// A new, not yet verified episode's provenance.
-    pub fn unverified(origin: Origin, iteration: Option<u32>, rollout_seed: u64, start_xy_m: [f64; 2]) -> Provenance {
-        Provenance { origin, iteration, rollout_seed, start_xy_m, verdict_score: None, verdict_admitted: None }
+    pub fn unverified(origin: Origin, iteration: Option<u32>, rollout_index: u64, start_xy_m: [f64; 2]) -> Provenance {
+        Provenance { origin, iteration, rollout_index, start_xy_m, verdict_score: None, verdict_admitted: None, initial_state: None }
     }
 }
 

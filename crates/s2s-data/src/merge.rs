@@ -96,8 +96,9 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
                 message: format!("task_index {task} of episode {episode_index} is not a task"),
             })?;
             let states: Vec<&Vec<f32>> = rows.state.iter().collect();
+            let environment: Vec<&Vec<f32>> = rows.environment_state.iter().collect();
             let actions: Vec<&Vec<f32>> = rows.action.iter().collect();
-            batches.push(data_batch(&merged.features, &states, &actions, new_episode, new_from, new_task)?);
+            batches.push(data_batch(&merged.features, &states, &environment, &actions, new_episode, new_from, new_task)?);
             let mut new_meta = meta.clone();
             new_meta.episode_index = new_episode;
             new_meta.dataset_from_index = new_from;

@@ -16,6 +16,7 @@ fn features(size: u32) -> DatasetFeatures {
         image_width: size,
         state_names: (0..8).map(|i| format!("s{i}")).collect(),
         action_names: (0..8).map(|i| format!("a{i}")).collect(),
+        environment_state_names: (0..5).map(|i| format!("e{i}")).collect(),
     }
 }
 
@@ -42,6 +43,7 @@ fn episode(seed: u32, frames: usize, size: u32, instruction: &str) -> Episode {
             .map(|t| Frame {
                 images: vec![image(t, 0), image(t, 1)],
                 state: (0..8).map(|j| seed as f32 + t as f32 * 0.01 + j as f32).collect(),
+                environment_state: (0..5).map(|j| seed as f32 * 0.5 - t as f32 * 0.03 + j as f32).collect(),
                 action: (0..8).map(|j| seed as f32 - t as f32 * 0.02 + j as f32).collect(),
                 timestamp_secs: t as f32 / 15.0,
             })
@@ -49,10 +51,14 @@ fn episode(seed: u32, frames: usize, size: u32, instruction: &str) -> Episode {
         provenance: Provenance {
             origin: Origin::Collector,
             iteration: Some(seed),
-            rollout_seed: u64::MAX - u64::from(seed),
+            rollout_index: 1000 + u64::from(seed),
             start_xy_m: [0.5, -0.1],
             verdict_score: Some(7.5),
             verdict_admitted: Some(true),
+            initial_state: Some(s2s_data::InitialState {
+                qpos: (0..9).map(|i| f64::from(seed) + f64::from(i) * 0.125).collect(),
+                qvel: vec![0.0, -1.5, f64::from(seed)],
+            }),
         },
         outcome: Some(Outcome {
             success: seed % 2 == 0,

@@ -187,12 +187,9 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     }
     let mut tasks = Vec::new();
     for sim in &sims {
-        let reference_meta = dataset
-            .episodes()
-            .iter()
-            .find(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed))
-            .ok_or_else(|| EngineError::Config(format!("no seed episode of {} in {}", sim.task.name(), dir.dataset().display())))?;
-        let reference = dataset.read_episode(reference_meta.episode_index, verifier.needs_images())?;
+        let reference_index = s2s_verify::reference::reference_seed_index(&dataset, &sim.task.spec.instruction)
+            .ok_or_else(|| EngineError::Config(format!("no successful seed episode of {} in {}", sim.task.name(), dir.dataset().display())))?;
+        let reference = dataset.read_episode(reference_index, verifier.needs_images())?;
         tasks.push(TaskContext { sim: sim.clone(), reference });
     }
 
@@ -411,7 +408,7 @@ fn roll_out_task(
                 episode.provenance.verdict_admitted = Some(judgement.admitted(config.gamma));
                 verdict_lines.push_str(
                     &serde_json::json!({
-                        "iteration": iteration, "task": spec.name, "instruction": spec.instruction, "rollout": episode.provenance.rollout_seed,
+                        "iteration": iteration, "task": spec.name, "instruction": spec.instruction, "rollout": episode.provenance.rollout_index,
                         "predicate_success": episode.success(), "admitted": judgement.admitted(config.gamma), "judgement": judgement,
                     })
                     .to_string(),
@@ -431,19 +428,18 @@ fn roll_out_task(
         let mut admitted = Vec::new();
         for meta in rollouts.episodes() {
             let Some(p) = &meta.provenance else { continue };
-            let id = p.rollout_seed as usize;
+            let id = p.rollout_index as usize;
             if p.iteration == Some(iteration)
                 && meta.tasks.first() == Some(&spec.instruction)
                 && indices.contains(&id)
                 && p.verdict_admitted == Some(true)
-                && !in_dataset.contains(&p.rollout_seed)
+                && !in_dataset.contains(&p.rollout_index)
             {
                 admitted.push(rollouts.read_episode(meta.episode_index, true)?);
             }
         }
-        admitted.sort_by_key(|e| e.provenance.rollout_seed);
+        admitted.sort_by_key(|e| e.provenance.rollout_index);
         for episode in &mut admitted {
-            episode.task = spec.name.clone();
             if config.trim_after_success {
                 trim_after_success(episode, &task.reference);
             }
@@ -508,7 +504,7 @@ fn provenance_ids(dataset: &LeRobotDataset, iteration: u32, instruction: &str) -
         .filter(|e| e.tasks.first().map(String::as_str) == Some(instruction))
         .filter_map(|e| e.provenance.as_ref())
         .filter(|p| p.origin == Origin::Collector && p.iteration == Some(iteration))
-        .map(|p| p.rollout_seed)
+        .map(|p| p.rollout_index)
         .collect()
 }
 
@@ -527,7 +523,7 @@ fn compact_verdicts(path: &Path, rollouts: &LeRobotDataset, iteration: u32) -> R
         .episodes()
         .iter()
         .filter_map(|e| {
-            e.provenance.as_ref().filter(|p| p.iteration == Some(iteration)).map(|p| (e.tasks.first().cloned().unwrap_or_default(), p.rollout_seed))
+            e.provenance.as_ref().filter(|p| p.iteration == Some(iteration)).map(|p| (e.tasks.first().cloned().unwrap_or_default(), p.rollout_index))
         })
         .collect();
     let mut kept: Vec<(String, u64, String)> = Vec::new();
@@ -557,7 +553,7 @@ mod tests {
             fps: 15,
             cameras: vec![],
             frames: (0..len)
-                .map(|t| Frame { images: vec![], state: vec![t as f32], action: vec![t as f32], timestamp_secs: t as f32 / 15.0 })
+                .map(|t| Frame { images: vec![], state: vec![t as f32], environment_state: Vec::new(), action: vec![t as f32], timestamp_secs: t as f32 / 15.0 })
                 .collect(),
             provenance: Provenance::unverified(Origin::Collector, Some(0), 0, [0.0, 0.0]),
             outcome: Some(Outcome {

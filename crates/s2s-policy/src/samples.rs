@@ -170,6 +170,7 @@ mod tests {
             image_width: 2,
             state_names: vec!["s".into()],
             action_names: vec!["a".into()],
+            environment_state_names: Vec::new(),
         };
         let episode = TrainingEpisode {
             instruction: "x".into(),

@@ -24,6 +24,7 @@ fn set() -> TrainingSet {
         image_width: SIZE,
         state_names: vec!["a".into(), "b".into(), "c".into()],
         action_names: vec!["a".into(), "b".into(), "c".into()],
+        environment_state_names: Vec::new(),
     };
     let episodes = (0..3)
         .map(|e| TrainingEpisode {

@@ -4,26 +4,18 @@ use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
+pub use s2s_data::InitialState;
 use s2s_data::{Image, Outcome};
 
 use crate::SimError;
 use crate::task::Task;
 
-/// Arm joints (the Panda's seven).
-pub const ARM_JOINTS: usize = 7;
-/// State and action: 7 joint angles (rad) and the gripper opening (m).
-pub const STATE_DIM: usize = ARM_JOINTS + 1;
-pub const ACTION_DIM: usize = ARM_JOINTS + 1;
-/// Fingertip separation with the gripper fully open.
-pub const GRIPPER_MAX_OPENING_M: f64 = 0.08;
-/// Camera names, in the order of every observation's images.
-pub const CAMERAS: [&str; 2] = ["front", "wrist"];
+pub use crate::robot::{ACTION_DIM, ARM_JOINTS, CAMERAS, GRIPPER_MAX_OPENING_M, STATE_DIM};
 /// A start pose with the hand above the table, pointing down (refined by IK at load time).
 const HOME_GUESS_QPOS: [f64; ARM_JOINTS] = [0.0, -0.2, 0.0, -2.3, 0.0, 2.1, 0.785];
 /// Smallest camera image side.
 pub const MIN_IMAGE_SIDE: u32 = 16;
-/// The robot's name in datasets.
-pub const ROBOT_TYPE: &str = "s2s_panda_primitive";
+pub use crate::robot::ROBOT_TYPE;
 /// Where the home pose puts the tool centre point (m, world frame).
 pub const HOME_TCP_M: [f64; 3] = [0.45, 0.0, 0.32];
 
@@ -39,6 +31,8 @@ pub struct SimModel {
     pub finger_actuators: [usize; 2],
     pub object_qpos_adr: usize,
     pub object_dof_adr: usize,
+    /// The body the object's free joint moves (its geoms are the object's).
+    pub object_body: usize,
     pub target_site: usize,
     pub tcp_site: usize,
     pub upright_body: Option<usize>,
@@ -103,6 +97,7 @@ impl SimModel {
             ],
             object_qpos_adr: model.jnt_qposadr()[object_joint] as usize,
             object_dof_adr: model.jnt_dofadr()[object_joint] as usize,
+            object_body: model.jnt_bodyid()[object_joint] as usize,
             target_site: id(MjtObjBase::mjOBJ_SITE, "site", "target")?,
             tcp_site: id(MjtObjBase::mjOBJ_SITE, "site", "tcp")?,
             upright_body,
@@ -128,8 +123,19 @@ impl SimModel {
                 )));
             }
         }
-        let home_qpos = crate::ik::Ik::new(&sim).solve(&sim.home_qpos, HOME_TCP_M, 200);
+        let home_qpos = crate::ik::Ik::new(sim.model.clone(), sim.arm_chain()).solve(&sim.home_qpos, HOME_TCP_M, 200);
         Ok(Arc::new(SimModel { home_qpos, ..sim }))
+    }
+
+    /// What inverse kinematics needs of the arm (joints, limits, the TCP site, the home posture).
+    pub fn arm_chain(&self) -> crate::ik::ArmChain {
+        crate::ik::ArmChain {
+            qpos_adr: self.arm_qpos_adr,
+            dof_adr: self.arm_dof_adr,
+            range: self.arm_range,
+            tcp_site: self.tcp_site,
+            posture: self.home_qpos,
+        }
     }
 
     /// The LeRobot features of episodes recorded in this task at `width` x `height`.
@@ -144,6 +150,7 @@ impl SimModel {
             image_width: width,
             state_names: names.clone(),
             action_names: names,
+            environment_state_names: ENVIRONMENT_STATE_NAMES.iter().map(|n| n.to_string()).collect(),
         }
     }
 
@@ -181,6 +188,15 @@ impl SimModel {
         let body = self.model.geom_bodyid()[geom] as usize;
         self.model.body_rootid()[body] as usize == self.robot_body_root
     }
+
+    fn is_object_geom(&self, geom: usize) -> bool {
+        self.model.geom_bodyid()[geom] as usize == self.object_body
+    }
+
+    /// The size of a saved simulator state ([`InitialState`]): nq and nv.
+    pub fn state_sizes(&self) -> (usize, usize) {
+        (self.model.ffi().nq as usize, self.model.ffi().nv as usize)
+    }
 }
 
 /// What the policy and the expert see at one control step. `privileged` is the simulator's
@@ -196,9 +212,54 @@ pub struct Observation {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Privileged {
     pub object_pos_m: [f64; 3],
+    /// The object's orientation, a unit quaternion (w, x, y, z).
+    pub object_quat: [f64; 4],
     pub target_pos_m: [f64; 3],
     pub tcp_pos_m: [f64; 3],
+    /// The tool centre point's orientation, a unit quaternion (w, x, y, z).
+    pub tcp_quat: [f64; 4],
     pub arm_qpos: [f64; ARM_JOINTS],
+}
+
+/// Names of the values of `observation.environment_state`, in order.
+pub const ENVIRONMENT_STATE_NAMES: [&str; 17] = [
+    "object_x_m", "object_y_m", "object_z_m", "object_qw", "object_qx", "object_qy", "object_qz",
+    "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_qw", "tcp_qx", "tcp_qy", "tcp_qz",
+    "target_x_m", "target_y_m", "target_z_m",
+];
+
+impl Privileged {
+    /// The world state recorded with every frame (`observation.environment_state`): the object's
+    /// pose, the tool centre point's pose and the target's position, as [`ENVIRONMENT_STATE_NAMES`].
+    pub fn environment_state(&self) -> Vec<f32> {
+        let mut values = Vec::with_capacity(ENVIRONMENT_STATE_NAMES.len());
+        values.extend(self.object_pos_m.iter().chain(&self.object_quat));
+        values.extend(self.tcp_pos_m.iter().chain(&self.tcp_quat));
+        values.extend(self.target_pos_m.iter());
+        values.into_iter().map(|&v| v as f32).collect()
+    }
+}
+
+/// The unit quaternion (w, x, y, z) of a row-major rotation matrix.
+pub fn quat_of_matrix(m: &[f64; 9]) -> [f64; 4] {
+    let trace = m[0] + m[4] + m[8];
+    let q = if trace > 0.0 {
+        let s = (trace + 1.0).sqrt() * 2.0;
+        [0.25 * s, (m[7] - m[5]) / s, (m[2] - m[6]) / s, (m[3] - m[1]) / s]
+    } else if m[0] > m[4] && m[0] > m[8] {
+        let s = (1.0 + m[0] - m[4] - m[8]).sqrt() * 2.0;
+        [(m[7] - m[5]) / s, 0.25 * s, (m[1] + m[3]) / s, (m[2] + m[6]) / s]
+    } else if m[4] > m[8] {
+        let s = (1.0 + m[4] - m[0] - m[8]).sqrt() * 2.0;
+        [(m[2] - m[6]) / s, (m[1] + m[3]) / s, 0.25 * s, (m[5] + m[7]) / s]
+    } else {
+        let s = (1.0 + m[8] - m[0] - m[4]).sqrt() * 2.0;
+        [(m[3] - m[1]) / s, (m[2] + m[6]) / s, (m[5] + m[7]) / s, 0.25 * s]
+    };
+    // One sign for each rotation: w >= 0.
+    let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    q.map(|v| sign * v / norm)
 }
 
 /// Tracks, step by step, what the outcome needs (speeds, drops, contacts).
@@ -211,6 +272,8 @@ struct OutcomeTracker {
     slow_steps: u32,
     /// First step of the current streak where the success predicate held.
     success_since: Option<u32>,
+    /// Whether some part of the robot touches the object now.
+    object_touched: bool,
 }
 
 /// One environment: its own MjData on the shared model.
@@ -225,6 +288,7 @@ impl Env {
     pub fn new(sim: Arc<SimModel>) -> Env {
         let data = MjData::new(sim.model.clone());
         let mut env = Env { sim, data, step: 0, tracker: OutcomeTracker::default() };
+        // `reset` derives everything from the model; nothing can fail for a loaded SimModel.
         env.reset([0.5, 0.0]);
         env
     }
@@ -273,15 +337,17 @@ impl Env {
         }
     }
 
-    /// Applies `action` (absolute joint targets + gripper opening) for one control period.
-    pub fn step(&mut self, action: &[f32]) {
-        assert_eq!(action.len(), ACTION_DIM, "an action has {ACTION_DIM} values");
+    /// Applies `action` (absolute joint targets + gripper opening) for one control period; an
+    /// action of the wrong length or with a value that is not finite is refused, nothing done.
+    pub fn step(&mut self, action: &[f32]) -> Result<(), SimError> {
+        check_action(action)?;
         self.apply_action(action);
         for _ in 0..self.sim.substeps {
             self.data.step();
         }
         self.step += 1;
         self.track();
+        Ok(())
     }
 
     fn track(&mut self) {
@@ -304,6 +370,10 @@ impl Env {
         if touching_table {
             self.tracker.table_contact_steps += 1;
         }
+        self.tracker.object_touched = self.data.contact().iter().any(|contact| {
+            let (g1, g2) = (contact.geom1 as usize, contact.geom2 as usize);
+            (sim.is_object_geom(g1) && sim.is_robot_geom(g2)) || (sim.is_object_geom(g2) && sim.is_robot_geom(g1))
+        });
         let qvel = self.data.qvel();
         let d = sim.object_dof_adr;
         let linear = norm3(&qvel[d..d + 3]);
@@ -317,7 +387,8 @@ impl Env {
         }
     }
 
-    /// The success predicate on the current state.
+    /// The success predicate on the current state (see [`crate::task::SuccessSpec`]): placed,
+    /// released, at rest, and upright where the task names a body.
     pub fn success_now(&self) -> bool {
         let spec = &self.sim.task.spec.success;
         let object = self.object_pos();
@@ -326,13 +397,14 @@ impl Env {
         let dz = object[2] - target[2];
         let placed = xy_dist < spec.xy_radius_m && dz > spec.dz_min_m && dz < spec.dz_max_m;
         let stable_steps = (spec.stable_secs * f64::from(self.sim.control_hz())).ceil() as u32;
-        let stable = spec.stable_secs <= 0.0 || self.tracker.slow_steps >= stable_steps;
+        let at_rest = self.tracker.slow_steps >= stable_steps.max(1);
+        let released = !self.tracker.object_touched && self.gripper_opening() >= spec.min_gripper_opening_m;
         let upright = self.sim.upright_body.is_none_or(|body| {
             // The body's z axis in world coordinates is the last column of xmat.
             let xmat = self.data.xmat()[body];
             xmat[8] > 20f64.to_radians().cos()
         });
-        placed && stable && upright
+        placed && released && at_rest && upright
     }
 
     pub fn step_index(&self) -> u32 {
@@ -346,6 +418,45 @@ impl Env {
 
     pub fn target_pos(&self) -> [f64; 3] {
         self.data.site_xpos()[self.sim.target_site]
+    }
+
+    /// The fingertips' separation (m).
+    pub fn gripper_opening(&self) -> f64 {
+        let qpos = self.data.qpos();
+        self.sim.finger_qpos_adr.iter().map(|&adr| qpos[adr]).sum()
+    }
+
+    /// The simulator's full state (for [`Env::restore`]).
+    pub fn save_state(&self) -> InitialState {
+        InitialState { qpos: self.data.qpos().to_vec(), qvel: self.data.qvel().to_vec() }
+    }
+
+    /// Puts the simulator into a saved start state (an episode's recorded `InitialState`): the
+    /// episode then replays exactly from its recorded actions. The controls hold the arm where
+    /// it is and the gripper at its opening, as after [`Env::reset`].
+    pub fn restore(&mut self, state: &InitialState) -> Result<(), SimError> {
+        let (nq, nv) = self.sim.state_sizes();
+        if state.qpos.len() != nq || state.qvel.len() != nv || state.qpos.iter().chain(&state.qvel).any(|v| !v.is_finite()) {
+            return Err(SimError::BadState(format!(
+                "an initial state needs {nq} qpos and {nv} qvel values, all finite; got {} and {}",
+                state.qpos.len(),
+                state.qvel.len()
+            )));
+        }
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(&state.qpos);
+        self.data.qvel_mut().copy_from_slice(&state.qvel);
+        let sim = &*self.sim;
+        let mut hold = [0.0f32; ACTION_DIM];
+        for i in 0..ARM_JOINTS {
+            hold[i] = state.qpos[sim.arm_qpos_adr[i]] as f32;
+        }
+        hold[ARM_JOINTS] = sim.finger_qpos_adr.iter().map(|&adr| state.qpos[adr]).sum::<f64>() as f32;
+        self.apply_action(&hold);
+        self.data.forward();
+        self.step = 0;
+        self.tracker = OutcomeTracker::default();
+        Ok(())
     }
 
     pub fn state(&self) -> Vec<f32> {
@@ -362,7 +473,15 @@ impl Env {
         for i in 0..ARM_JOINTS {
             arm_qpos[i] = qpos[self.sim.arm_qpos_adr[i]];
         }
-        Privileged { object_pos_m: self.object_pos(), target_pos_m: self.target_pos(), tcp_pos_m: self.data.site_xpos()[self.sim.tcp_site], arm_qpos }
+        let o = self.sim.object_qpos_adr;
+        Privileged {
+            object_pos_m: self.object_pos(),
+            object_quat: [qpos[o + 3], qpos[o + 4], qpos[o + 5], qpos[o + 6]],
+            target_pos_m: self.target_pos(),
+            tcp_pos_m: self.data.site_xpos()[self.sim.tcp_site],
+            tcp_quat: quat_of_matrix(&self.data.site_xmat()[self.sim.tcp_site]),
+            arm_qpos,
+        }
     }
 
     /// The current observation, rendering through `cameras` when given (else no images).
@@ -386,6 +505,20 @@ impl Env {
             success_step: if success { self.tracker.success_since } else { None },
         }
     }
+}
+
+/// Whether `action` is one this robot takes: [`ACTION_DIM`] finite values.
+pub fn check_action(action: &[f32]) -> Result<(), SimError> {
+    if action.len() != ACTION_DIM {
+        return Err(SimError::BadAction(format!(
+            "an action has {} values; this robot takes {ACTION_DIM} ({ARM_JOINTS} joint targets in rad, then the gripper opening in m)",
+            action.len()
+        )));
+    }
+    if let Some(i) = action.iter().position(|v| !v.is_finite()) {
+        return Err(SimError::BadAction(format!("action value {i} is {}, not a finite number", action[i])));
+    }
+    Ok(())
 }
 
 fn norm3(v: &[f64]) -> f64 {

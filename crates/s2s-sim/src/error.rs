@@ -23,4 +23,10 @@ pub enum SimError {
     Renderer(String),
     #[error("the controller failed: {0}")]
     Controller(String),
+    #[error("bad action: {0}")]
+    BadAction(String),
+    #[error("bad simulator state: {0}")]
+    BadState(String),
+    #[error("an environment thread stopped unexpectedly ({0}); this is a bug in seed2scale, please report it")]
+    WorkerStopped(String),
 }

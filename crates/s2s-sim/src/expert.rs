@@ -75,7 +75,7 @@ impl Expert {
             // Hold still so the object settles (stability checks need it).
             Segment { steps: steps(1.2, &mut rng), tcp_end_m: above_target, gripper_end_m: open, tremor_scale: 0.3 },
         ];
-        let ik = Ik::new(&sim);
+        let ik = Ik::new(sim.model.clone(), sim.arm_chain());
         Expert {
             segment_start_tcp: start,
             segment_start_gripper: f64::from(first.state[ARM_JOINTS]),

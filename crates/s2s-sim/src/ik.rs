@@ -4,7 +4,18 @@ use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
 
-use crate::env::{ARM_JOINTS, SimModel};
+use crate::robot::ARM_JOINTS;
+
+/// What the solver needs of the arm: its joints' addresses and limits, the tool centre point's
+/// site, and the posture redundant motion is pulled toward.
+#[derive(Debug, Clone, Copy)]
+pub struct ArmChain {
+    pub qpos_adr: [usize; ARM_JOINTS],
+    pub dof_adr: [usize; ARM_JOINTS],
+    pub range: [[f64; 2]; ARM_JOINTS],
+    pub tcp_site: usize,
+    pub posture: [f64; ARM_JOINTS],
+}
 
 /// Damping of the least-squares step (larger: slower but safer near singularities).
 const DAMPING: f64 = 0.05;
@@ -26,15 +37,16 @@ pub struct Ik {
 }
 
 impl Ik {
-    pub fn new(sim: &SimModel) -> Ik {
+    pub fn new(model: Arc<MjModel>, arm: ArmChain) -> Ik {
+        let nv = model.ffi().nv as usize;
         Ik {
-            data: MjData::new(sim.model.clone()),
-            qpos_adr: sim.arm_qpos_adr,
-            dof_adr: sim.arm_dof_adr,
-            range: sim.arm_range,
-            posture: sim.home_qpos,
-            tcp_site: sim.tcp_site,
-            nv: sim.model.ffi().nv as usize,
+            data: MjData::new(model),
+            qpos_adr: arm.qpos_adr,
+            dof_adr: arm.dof_adr,
+            range: arm.range,
+            posture: arm.posture,
+            tcp_site: arm.tcp_site,
+            nv,
         }
     }
 

@@ -9,11 +9,11 @@ mod error;
 pub mod expert;
 pub mod ik;
 pub mod pool;
-
+pub mod robot;
 pub mod rollout;
 pub mod task;
 
-pub use env::{ACTION_DIM, CAMERAS, Cameras, Env, Observation, STATE_DIM, SimModel};
+pub use env::{ACTION_DIM, CAMERAS, Cameras, ENVIRONMENT_STATE_NAMES, Env, InitialState, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
 pub use pool::{EnvPool, PoolConfig};
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, run_episodes};

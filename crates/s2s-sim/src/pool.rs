@@ -8,7 +8,7 @@ use std::thread::JoinHandle;
 use s2s_data::Outcome;
 
 use crate::SimError;
-use crate::env::{Cameras, Env, Observation, SimModel};
+use crate::env::{Cameras, Env, InitialState, Observation, SimModel, check_action};
 
 /// How many environments, over how many threads, rendering at what size.
 #[derive(Debug, Clone, Copy)]
@@ -22,12 +22,15 @@ pub struct PoolConfig {
 enum Job {
     Reset(Vec<(usize, [f64; 2])>),
     Step(Vec<(usize, Vec<f32>)>),
+    Restore(Vec<(usize, InitialState)>),
+    States(Vec<usize>),
     Outcomes(Vec<usize>),
 }
 
 enum Reply {
     Observations(Vec<(usize, Observation)>),
     Outcomes(Vec<(usize, Outcome)>),
+    States(Vec<(usize, InitialState)>),
 }
 
 struct Worker {
@@ -66,7 +69,7 @@ impl EnvPool {
             match worker.replies.recv() {
                 Ok(Ok(_)) => {}
                 Ok(Err(error)) => return Err(error),
-                Err(_) => return Err(SimError::Renderer("an environment thread stopped at start".into())),
+                Err(_) => return Err(SimError::WorkerStopped(stop_reason(worker))),
             }
         }
         Ok(pool)
@@ -91,7 +94,9 @@ impl EnvPool {
     fn dispatch<T>(&mut self, items: Vec<(usize, T)>, make: impl Fn(Vec<(usize, T)>) -> Job) -> Result<Vec<Reply>, SimError> {
         let mut per_worker: Vec<Vec<(usize, T)>> = (0..self.workers.len()).map(|_| Vec::new()).collect();
         for (env, item) in items {
-            assert!(env < self.envs, "environment {env} is outside the pool");
+            if env >= self.envs {
+                return Err(SimError::Controller(format!("environment {env} is outside the pool of {}", self.envs)));
+            }
             per_worker[self.worker_of(env)].push((env, item));
         }
         let mut busy = Vec::new();
@@ -101,13 +106,17 @@ impl EnvPool {
             }
             let sent = self.workers[index].jobs.as_ref().is_some_and(|jobs| jobs.send(make(items)).is_ok());
             if !sent {
-                return Err(SimError::Renderer("an environment thread has stopped".into()));
+                return Err(SimError::WorkerStopped(stop_reason(&mut self.workers[index])));
             }
             busy.push(index);
         }
         let mut replies = Vec::with_capacity(busy.len());
         for index in busy {
-            let reply = self.workers[index].replies.recv().map_err(|_| SimError::Renderer("an environment thread has stopped".into()))??;
+            let worker = &mut self.workers[index];
+            let reply = match worker.replies.recv() {
+                Ok(reply) => reply?,
+                Err(_) => return Err(SimError::WorkerStopped(stop_reason(worker))),
+            };
             replies.push(reply);
         }
         Ok(replies)
@@ -118,7 +127,7 @@ impl EnvPool {
             .into_iter()
             .flat_map(|reply| match reply {
                 Reply::Observations(observations) => observations,
-                Reply::Outcomes(_) => Vec::new(),
+                Reply::Outcomes(_) | Reply::States(_) => Vec::new(),
             })
             .collect();
         all.sort_by_key(|(env, _)| *env);
@@ -135,8 +144,34 @@ impl EnvPool {
     /// Steps each listed environment with its action, in parallel; returns the new
     /// observations, sorted by environment index.
     pub fn step(&mut self, actions: Vec<(usize, Vec<f32>)>) -> Result<Vec<(usize, Observation)>, SimError> {
+        // Checked here, before any environment moves, so a bad action stops nothing half-way.
+        for (env, action) in &actions {
+            check_action(action).map_err(|error| SimError::BadAction(format!("environment {env}: {error}")))?;
+        }
         let replies = self.dispatch(actions, Job::Step)?;
         Ok(Self::observations(replies))
+    }
+
+    /// Puts each listed environment into a saved state (see [`Env::restore`]); returns their
+    /// observations, sorted by environment index.
+    pub fn restore(&mut self, states: Vec<(usize, InitialState)>) -> Result<Vec<(usize, Observation)>, SimError> {
+        let replies = self.dispatch(states, Job::Restore)?;
+        Ok(Self::observations(replies))
+    }
+
+    /// The simulator state of each listed environment (after a reset: its episode's start).
+    pub fn states(&mut self, envs: Vec<usize>) -> Result<Vec<(usize, InitialState)>, SimError> {
+        let items = envs.into_iter().map(|env| (env, ())).collect();
+        let replies = self.dispatch(items, |items: Vec<(usize, ())>| Job::States(items.into_iter().map(|(env, ())| env).collect()))?;
+        let mut all: Vec<(usize, InitialState)> = replies
+            .into_iter()
+            .flat_map(|reply| match reply {
+                Reply::States(states) => states,
+                Reply::Observations(_) | Reply::Outcomes(_) => Vec::new(),
+            })
+            .collect();
+        all.sort_by_key(|(env, _)| *env);
+        Ok(all)
     }
 
     /// The outcome of each listed environment's episode so far.
@@ -147,7 +182,7 @@ impl EnvPool {
             .into_iter()
             .flat_map(|reply| match reply {
                 Reply::Outcomes(outcomes) => outcomes,
-                Reply::Observations(_) => Vec::new(),
+                Reply::Observations(_) | Reply::States(_) => Vec::new(),
             })
             .collect();
         all.sort_by_key(|(env, _)| *env);
@@ -204,15 +239,42 @@ fn worker_main(
                 .into_iter()
                 .map(|(env, action)| {
                     let target = &mut envs[local(env)];
-                    target.step(&action);
+                    target.step(&action)?;
                     target.observe(cameras.as_mut()).map(|observation| (env, observation))
                 })
                 .collect::<Result<Vec<_>, _>>()
                 .map(Reply::Observations),
+            Job::Restore(states) => states
+                .into_iter()
+                .map(|(env, state)| {
+                    let target = &mut envs[local(env)];
+                    target.restore(&state)?;
+                    target.observe(cameras.as_mut()).map(|observation| (env, observation))
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(Reply::Observations),
+            Job::States(ids) => Ok(Reply::States(ids.into_iter().map(|env| (env, envs[local(env)].save_state())).collect())),
             Job::Outcomes(ids) => Ok(Reply::Outcomes(ids.into_iter().map(|env| (env, envs[local(env)].outcome())).collect())),
         };
         if replies.send(reply).is_err() {
             return;
         }
+    }
+}
+
+/// Why a worker thread is gone: its panic message when it panicked.
+fn stop_reason(worker: &mut Worker) -> String {
+    worker.jobs.take();
+    match worker.join.take().map(JoinHandle::join) {
+        Some(Err(payload)) => {
+            let message = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "no message".into());
+            format!("it panicked: {message}")
+        }
+        Some(Ok(())) => "it exited".into(),
+        None => "it had stopped before".into(),
     }
 }

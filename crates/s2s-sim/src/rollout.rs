@@ -83,8 +83,12 @@ pub fn run_episodes(
             started.push((env, index, request));
         }
         if !starts.is_empty() {
+            let envs: Vec<usize> = starts.iter().map(|(env, _)| *env).collect();
             let mut firsts: BTreeMap<usize, Observation> = pool.reset(starts)?.into_iter().collect();
-            for (env, index, request) in started {
+            // Each episode records the simulator's state at its start, for an exact replay.
+            let mut initial: BTreeMap<usize, _> = pool.states(envs)?.into_iter().collect();
+            for (env, index, mut request) in started {
+                request.provenance.initial_state = initial.remove(&env);
                 let observation = firsts.remove(&env).expect("the pool answers for every reset env");
                 controller.begin(env, &observation, request.seed);
                 live.insert(env, (index, Live { request, observation, frames: Vec::new() }));
@@ -109,6 +113,7 @@ pub fn run_episodes(
             l.frames.push(Frame {
                 images: std::mem::take(&mut observation.images),
                 state: observation.state.clone(),
+                environment_state: observation.privileged.environment_state(),
                 action: action.clone(),
                 timestamp_secs: observation.step as f32 / fps as f32,
             });

@@ -30,8 +30,15 @@ impl StartArea {
     }
 }
 
-/// The success predicate, after RealMirror's protocol: at the episode's end the object is within
-/// `xy_radius_m` of the target in xy and `dz_min_m < dz < dz_max_m` above it.
+/// The success predicate: what a person would call the task done, the same for every task. At
+/// the episode's end the object is
+/// - **placed**: within `xy_radius_m` of the target in xy and `dz_min_m < dz < dz_max_m` above it
+///   (RealMirror's protocol);
+/// - **released**: no part of the robot touches it and the gripper is open at least
+///   `min_gripper_opening_m` (wider than any object it can hold);
+/// - **at rest**: slower than `max_linear_speed_m_per_s` and `max_angular_speed_rad_per_s` for the
+///   last `stable_secs`;
+/// - and, when `upright_body` is named, that body stands upright (tilt below 20 degrees).
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct SuccessSpec {
@@ -41,8 +48,8 @@ pub struct SuccessSpec {
     pub dz_min_m: f64,
     #[serde(default = "default_dz_max")]
     pub dz_max_m: f64,
-    /// When positive, the object must also have stayed slow for this long at the end.
-    #[serde(default)]
+    /// How long the object must have been at rest at the end (s, > 0).
+    #[serde(default = "default_stable_secs")]
     pub stable_secs: f64,
     #[serde(default = "default_linear_speed")]
     pub max_linear_speed_m_per_s: f64,
@@ -51,6 +58,9 @@ pub struct SuccessSpec {
     /// A body (e.g. the base can) that must stay upright (tilt below 20 degrees).
     #[serde(default)]
     pub upright_body: Option<String>,
+    /// The gripper's opening (m) above which it counts as open (released).
+    #[serde(default = "default_min_gripper_opening")]
+    pub min_gripper_opening_m: f64,
 }
 
 fn default_xy_radius() -> f64 {
@@ -59,11 +69,17 @@ fn default_xy_radius() -> f64 {
 fn default_dz_max() -> f64 {
     0.2
 }
+fn default_stable_secs() -> f64 {
+    0.5
+}
 fn default_linear_speed() -> f64 {
-    0.2
+    0.05
 }
 fn default_angular_speed() -> f64 {
-    0.15
+    0.5
+}
+fn default_min_gripper_opening() -> f64 {
+    0.065
 }
 
 /// The fixed evaluation grid: `nx * ny` cell centres over the start area.
@@ -168,6 +184,7 @@ impl TaskSpec {
             ("success.stable-secs", s.stable_secs),
             ("success.max-linear-speed-m-per-s", s.max_linear_speed_m_per_s),
             ("success.max-angular-speed-rad-per-s", s.max_angular_speed_rad_per_s),
+            ("success.min-gripper-opening-m", s.min_gripper_opening_m),
         ] {
             finite(name, v)?;
         }
@@ -177,8 +194,15 @@ impl TaskSpec {
         if s.dz_min_m >= s.dz_max_m {
             return Err(format!("success.dz-min-m ({}) must be below dz-max-m ({})", s.dz_min_m, s.dz_max_m));
         }
-        if !(0.0..=MAX_EPISODE_SECS).contains(&s.stable_secs) || s.max_linear_speed_m_per_s <= 0.0 || s.max_angular_speed_rad_per_s <= 0.0 {
-            return Err("success.stable-secs must be 0-600 s and the speed limits positive".into());
+        if !(s.stable_secs > 0.0 && s.stable_secs <= MAX_EPISODE_SECS) || s.max_linear_speed_m_per_s <= 0.0 || s.max_angular_speed_rad_per_s <= 0.0 {
+            return Err("success.stable-secs must be within (0, 600] s (the object must be at rest at the end) and the speed limits positive".into());
+        }
+        if !(s.min_gripper_opening_m > 0.0 && s.min_gripper_opening_m <= crate::env::GRIPPER_MAX_OPENING_M) {
+            return Err(format!(
+                "success.min-gripper-opening-m must be within (0, {}] m (the gripper's full opening), got {}",
+                crate::env::GRIPPER_MAX_OPENING_M,
+                s.min_gripper_opening_m
+            ));
         }
         if !(1..=100).contains(&self.grid.nx) || !(1..=100).contains(&self.grid.ny) {
             return Err(format!("grid nx and ny must be 1-100, got {} and {}", self.grid.nx, self.grid.ny));

@@ -9,6 +9,7 @@ pub mod calibration;
 pub mod frames;
 pub mod local_server;
 pub mod parse;
+pub mod reference;
 pub mod vlm;
 
 use std::path::Path;
@@ -247,17 +248,10 @@ mod tests {
                 .map(|t| {
                     let x = t as f32 / len as f32;
                     let noise = if t % 2 == 0 { wiggle } else { -wiggle };
-                    Frame { images: vec![], state: vec![x], action: vec![x * x + noise], timestamp_secs: t as f32 / 15.0 }
+                    Frame { images: vec![], state: vec![x], environment_state: Vec::new(), action: vec![x * x + noise], timestamp_secs: t as f32 / 15.0 }
                 })
                 .collect(),
-            provenance: Provenance {
-                origin: Origin::Collector,
-                iteration: Some(0),
-                rollout_seed: 0,
-                start_xy_m: [0.0, 0.0],
-                verdict_score: None,
-                verdict_admitted: None,
-            },
+            provenance: Provenance::unverified(Origin::Collector, Some(0), 0, [0.0, 0.0]),
             outcome: success.map(|success| Outcome {
                 success,
                 final_object_pos_m: [0.0; 3],

@@ -280,7 +280,7 @@ impl VlmVerifier {
 
     fn reference_parts(&self, reference: &Episode) -> Result<Arc<Vec<Value>>, String> {
         let key =
-            format!("{}|{}|{}|{:?}", reference.instruction, reference.len(), reference.provenance.rollout_seed, reference.provenance.start_xy_m);
+            format!("{}|{}|{}|{:?}", reference.instruction, reference.len(), reference.provenance.rollout_index, reference.provenance.start_xy_m);
         if let Some(parts) = self.references.lock().expect("not poisoned").get(&key) {
             return Ok(parts.clone());
         }

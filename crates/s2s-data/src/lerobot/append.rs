@@ -10,6 +10,7 @@ use arrow_schema::{DataType, Field};
 use serde_json::Value;
 
 use super::episodes_table::{EpisodeMeta, VideoLocation, episodes_batch};
+use super::features::ENVIRONMENT_STATE;
 use super::{DatasetFeatures, LeRobotDataset};
 use crate::fsutil::{create_parent, rename_synced, sync_dir, sync_file, write_atomic};
 use crate::stats::FeatureStats;
@@ -99,6 +100,7 @@ impl LeRobotDataset {
                 meta_file_index: meta_file,
                 stats: episode_stats(episode, &self.features, next_episode, next_index, task_index),
                 provenance: Some(episode.provenance.clone()),
+                task_name: Some(episode.task.clone()),
                 outcome: episode.outcome.clone(),
             });
             next_index += length;
@@ -150,8 +152,9 @@ impl LeRobotDataset {
 
     fn frames_batch(&self, episode: &Episode, episode_index: u64, first_index: u64, task_index: i64) -> Result<RecordBatch, DataError> {
         let states: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.state).collect();
+        let environment: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.environment_state).collect();
         let actions: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.action).collect();
-        data_batch(&self.features, &states, &actions, episode_index, first_index, task_index)
+        data_batch(&self.features, &states, &environment, &actions, episode_index, first_index, task_index)
     }
 }
 
@@ -159,6 +162,7 @@ impl LeRobotDataset {
 pub(crate) fn data_batch(
     features: &DatasetFeatures,
     states: &[&Vec<f32>],
+    environment_states: &[&Vec<f32>],
     actions: &[&Vec<f32>],
     episode_index: u64,
     first_index: u64,
@@ -175,16 +179,19 @@ pub(crate) fn data_batch(
         };
         let n = states.len();
         let fps = features.fps as f32;
-        let columns: Vec<ArrayRef> = vec![
-            vector(features.state_names.len(), &mut states.iter().copied()),
+        let mut columns: Vec<ArrayRef> = vec![vector(features.state_names.len(), &mut states.iter().copied())];
+        if !features.environment_state_names.is_empty() {
+            columns.push(vector(features.environment_state_names.len(), &mut environment_states.iter().copied()));
+        }
+        columns.extend([
             vector(features.action_names.len(), &mut actions.iter().copied()),
             // Timestamps are frame_index / fps exactly, so they line up with the video frames.
             Arc::new(Float32Array::from((0..n).map(|i| i as f32 / fps).collect::<Vec<_>>())),
             Arc::new(Int64Array::from((0..n as i64).collect::<Vec<_>>())),
             Arc::new(Int64Array::from(vec![episode_index as i64; n])),
             Arc::new(Int64Array::from((0..n as i64).map(|i| first_index as i64 + i).collect::<Vec<_>>())),
-            Arc::new(Int64Array::from(vec![task_index; n])),
-        ];
+            Arc::new(Int64Array::from(vec![task_index; n])) as ArrayRef,
+        ]);
         RecordBatch::try_new(features.data_schema(), columns).map_err(|error| DataError::Invalid(error.to_string()))
     }
 }
@@ -226,6 +233,9 @@ fn episode_stats(
     let to_f64 = |rows: &mut dyn Iterator<Item = &Vec<f32>>| rows.map(|r| r.iter().map(|&v| f64::from(v)).collect()).collect::<Vec<Vec<f64>>>();
     stats.insert("observation.state".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.state))));
     stats.insert("action".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.action))));
+    if !features.environment_state_names.is_empty() {
+        stats.insert(ENVIRONMENT_STATE.into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.environment_state))));
+    }
     let fps = f64::from(episode.fps);
     stats.insert("timestamp".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| f64::from(i as f32 / fps as f32)))));
     stats.insert("frame_index".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| i as f64))));

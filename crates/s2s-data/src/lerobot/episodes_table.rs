@@ -8,7 +8,7 @@ use std::sync::Arc;
 use arrow_array::{ArrayRef, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{Field, Schema};
 
-use super::features::INDEX_FEATURES;
+use super::features::{ENVIRONMENT_STATE, INDEX_FEATURES};
 use super::{DatasetFeatures, LeRobotDataset};
 use crate::fsutil::collect_files;
 use crate::stats::{FeatureStats, QUANTILES};
@@ -42,6 +42,8 @@ pub struct EpisodeMeta {
     pub stats: BTreeMap<String, FeatureStats>,
     /// seed2scale's own columns (absent in datasets other writers made).
     pub provenance: Option<Provenance>,
+    /// The task's name (`s2s/task`, e.g. `cylinder-to-box`); `tasks` holds its instruction.
+    pub task_name: Option<String>,
     pub outcome: Option<Outcome>,
 }
 
@@ -99,7 +101,11 @@ pub(crate) fn episodes_batch(metas: &[EpisodeMeta], features: &DatasetFeatures) 
         push(format!("videos/{key}/to_timestamp"), floats(&|v| v.to_timestamp));
     }
     let mut stat_names: Vec<String> = features.camera_keys();
-    stat_names.extend(["observation.state", "action", "timestamp"].map(String::from));
+    stat_names.push("observation.state".into());
+    if !features.environment_state_names.is_empty() {
+        stat_names.push(ENVIRONMENT_STATE.into());
+    }
+    stat_names.extend(["action", "timestamp"].map(String::from));
     stat_names.extend(INDEX_FEATURES.map(String::from));
     for name in &stat_names {
         let per_episode: Vec<&FeatureStats> = metas
@@ -133,10 +139,19 @@ pub(crate) fn episodes_batch(metas: &[EpisodeMeta], features: &DatasetFeatures) 
         "s2s/iteration".into(),
         table::opt_i64(&metas.iter().map(|m| m.provenance.as_ref().and_then(|p| p.iteration.map(i64::from))).collect::<Vec<_>>()),
     );
+    push("s2s/task".into(), Arc::new(StringArray::from(metas.iter().map(|m| m.task_name.clone()).collect::<Vec<_>>())));
     push(
-        "s2s/rollout_seed".into(),
-        Arc::new(StringArray::from(metas.iter().map(|m| m.provenance.as_ref().map(|p| p.rollout_seed.to_string())).collect::<Vec<_>>())),
+        "s2s/rollout_index".into(),
+        table::opt_i64(&metas.iter().map(|m| m.provenance.as_ref().map(|p| p.rollout_index as i64)).collect::<Vec<_>>()),
     );
+    // The simulator's state at the start (empty lists when not recorded).
+    let initial = |pick: &dyn Fn(&crate::InitialState) -> Vec<f64>| {
+        table::list_f64(
+            &metas.iter().map(|m| m.provenance.as_ref().and_then(|p| p.initial_state.as_ref()).map(pick).unwrap_or_default()).collect::<Vec<_>>(),
+        )
+    };
+    push("s2s/initial_qpos".into(), initial(&|s| s.qpos.clone()));
+    push("s2s/initial_qvel".into(), initial(&|s| s.qvel.clone()));
     push("s2s/start_x_m".into(), provenance(&|p| Some(p.start_xy_m[0])));
     push("s2s/start_y_m".into(), provenance(&|p| Some(p.start_xy_m[1])));
     push("s2s/verdict_score".into(), provenance(&|p| p.verdict_score.map(f64::from)));
@@ -219,7 +234,7 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
         (
             table::str_values(batch, "s2s/origin", path)?,
             table::opt_i64_values(batch, "s2s/iteration", path)?,
-            table::str_values(batch, "s2s/rollout_seed", path)?,
+            rollout_indices(batch, path)?,
             table::f64_values(batch, "s2s/start_x_m", path)?,
             table::f64_values(batch, "s2s/start_y_m", path)?,
             table::opt_f64_values(batch, "s2s/verdict_score", path)?,
@@ -238,6 +253,8 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
     } else {
         Default::default()
     };
+    let task_names = if table::has_column(batch, "s2s/task") { table::str_values(batch, "s2s/task", path)? } else { vec![None; batch.num_rows()] };
+    let initial_states = initial_states(batch, path)?;
     let mut final_pos = Vec::new();
     let mut target_pos = Vec::new();
     if has_s2s {
@@ -268,10 +285,11 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
             origin[r].as_deref().and_then(Origin::parse).map(|origin| Provenance {
                 origin,
                 iteration: iteration[r].map(|i| i as u32),
-                rollout_seed: seed[r].as_deref().and_then(|s| s.parse().ok()).unwrap_or(0),
+                rollout_index: seed[r],
                 start_xy_m: [start_x[r], start_y[r]],
                 verdict_score: score[r].map(|s| s as f32),
                 verdict_admitted: admitted[r],
+                initial_state: initial_states[r].clone(),
             })
         } else {
             None
@@ -309,8 +327,59 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
             meta_file_index: meta_file[r] as u64,
             stats: stats_columns.iter().map(|(name, rows)| (name.clone(), rows[r].clone())).collect(),
             provenance,
+            task_name: task_names[r].clone(),
             outcome,
         });
     }
     Ok(metas)
+}
+
+/// `s2s/rollout_index`, or in datasets written before it was named so, `s2s/rollout_seed` (which
+/// held the same index as text).
+fn rollout_indices(batch: &RecordBatch, path: &Path) -> Result<Vec<u64>, DataError> {
+    let values: Vec<Option<i64>> = if table::has_column(batch, "s2s/rollout_index") {
+        table::opt_i64_values(batch, "s2s/rollout_index", path)?
+    } else if table::has_column(batch, "s2s/rollout_seed") {
+        table::str_values(batch, "s2s/rollout_seed", path)?.into_iter().map(|s| s.and_then(|s| s.parse().ok())).collect()
+    } else {
+        vec![None; batch.num_rows()]
+    };
+    values
+        .into_iter()
+        .map(|v| match v {
+            Some(v) if !(0..=1 << 40).contains(&v) => {
+                Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("s2s/rollout_index {v} is not an index 0-2^40") })
+            }
+            v => Ok(v.unwrap_or(0) as u64),
+        })
+        .collect()
+}
+
+/// Largest simulator state a dataset may record (values of qpos or qvel).
+const MAX_STATE_VALUES: usize = 100_000;
+
+/// `s2s/initial_qpos` and `s2s/initial_qvel`: finite, of plausible size; none when both are empty
+/// or the columns are absent.
+fn initial_states(batch: &RecordBatch, path: &Path) -> Result<Vec<Option<crate::InitialState>>, DataError> {
+    if !table::has_column(batch, "s2s/initial_qpos") {
+        return Ok(vec![None; batch.num_rows()]);
+    }
+    let qpos = table::nested_f64_rows(batch, "s2s/initial_qpos", path)?;
+    let qvel = table::nested_f64_rows(batch, "s2s/initial_qvel", path)?;
+    qpos.into_iter()
+        .zip(qvel)
+        .enumerate()
+        .map(|(row, (qpos, qvel))| {
+            if qpos.is_empty() && qvel.is_empty() {
+                return Ok(None);
+            }
+            if qpos.len() > MAX_STATE_VALUES || qvel.len() > MAX_STATE_VALUES || qpos.iter().chain(&qvel).any(|v| !v.is_finite()) {
+                return Err(DataError::Corrupt {
+                    path: path.to_path_buf(),
+                    message: format!("row {row}: s2s/initial_qpos or s2s/initial_qvel is not a finite state of at most {MAX_STATE_VALUES} values"),
+                });
+            }
+            Ok(Some(crate::InitialState { qpos, qvel }))
+        })
+        .collect()
 }

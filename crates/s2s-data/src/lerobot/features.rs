@@ -29,18 +29,25 @@ pub struct DatasetFeatures {
     pub image_width: u32,
     pub state_names: Vec<String>,
     pub action_names: Vec<String>,
+    /// Names of `observation.environment_state` (the world state the simulator knows: object
+    /// and tool poses, the target); empty when the dataset has no such feature.
+    pub environment_state_names: Vec<String>,
 }
+
+/// LeRobot's name for non-image state that is not the robot's own.
+pub const ENVIRONMENT_STATE: &str = "observation.environment_state";
 
 impl DatasetFeatures {
     /// One line: cameras, image size, state and action widths, rate.
     pub fn describe(&self) -> String {
         format!(
-            "cameras [{}] at {}x{}, state/action {}/{}, {} fps",
+            "cameras [{}] at {}x{}, state/action {}/{}, environment state {}, {} fps",
             self.cameras.join(", "),
             self.image_width,
             self.image_height,
             self.state_names.len(),
             self.action_names.len(),
+            self.environment_state_names.len(),
             self.fps
         )
     }
@@ -77,6 +84,12 @@ impl DatasetFeatures {
             );
         }
         features.insert("observation.state".into(), json!({"dtype": "float32", "shape": [self.state_names.len()], "names": self.state_names}));
+        if !self.environment_state_names.is_empty() {
+            features.insert(
+                ENVIRONMENT_STATE.into(),
+                json!({"dtype": "float32", "shape": [self.environment_state_names.len()], "names": self.environment_state_names}),
+            );
+        }
         features.insert("action".into(), json!({"dtype": "float32", "shape": [self.action_names.len()], "names": self.action_names}));
         features.insert("timestamp".into(), json!({"dtype": "float32", "shape": [1], "names": null}));
         for name in INDEX_FEATURES {
@@ -142,24 +155,28 @@ impl DatasetFeatures {
             image_width: width,
             state_names: names("observation.state")?,
             action_names: names("action")?,
+            environment_state_names: if info.features.contains_key(ENVIRONMENT_STATE) { names(ENVIRONMENT_STATE)? } else { Vec::new() },
         })
     }
 
     /// The arrow schema of the data files, with the `huggingface` metadata datasets writes.
     pub(crate) fn data_schema(&self) -> Arc<Schema> {
         let vector = |dims: usize| DataType::FixedSizeList(Arc::new(Field::new(ELEMENT, DataType::Float32, true)), dims as i32);
-        let fields = vec![
-            Field::new("observation.state", vector(self.state_names.len()), true),
+        let mut fields = vec![Field::new("observation.state", vector(self.state_names.len()), true)];
+        if !self.environment_state_names.is_empty() {
+            fields.push(Field::new(ENVIRONMENT_STATE, vector(self.environment_state_names.len()), true));
+        }
+        fields.extend([
             Field::new("action", vector(self.action_names.len()), true),
             Field::new("timestamp", DataType::Float32, true),
             Field::new("frame_index", DataType::Int64, true),
             Field::new("episode_index", DataType::Int64, true),
             Field::new("index", DataType::Int64, true),
             Field::new("task_index", DataType::Int64, true),
-        ];
+        ]);
         let value = |dtype: &str| json!({"dtype": dtype, "_type": "Value"});
         let list = |dims: usize| json!({"feature": value("float32"), "length": dims, "_type": "List"});
-        let hf = json!({"info": {"features": {
+        let mut hf = json!({"info": {"features": {
             "observation.state": list(self.state_names.len()),
             "action": list(self.action_names.len()),
             "timestamp": value("float32"),
@@ -168,6 +185,9 @@ impl DatasetFeatures {
             "index": value("int64"),
             "task_index": value("int64"),
         }}});
+        if !self.environment_state_names.is_empty() {
+            hf["info"]["features"][ENVIRONMENT_STATE] = list(self.environment_state_names.len());
+        }
         let metadata: std::collections::HashMap<String, String> = [("huggingface".to_string(), hf.to_string())].into_iter().collect();
         Arc::new(Schema::new(fields).with_metadata(metadata))
     }
@@ -194,6 +214,13 @@ impl DatasetFeatures {
                     frame.action.len(),
                     self.state_names.len(),
                     self.action_names.len()
+                )));
+            }
+            if frame.environment_state.len() != self.environment_state_names.len() {
+                return Err(mismatch(format!(
+                    "has an environment state of {} values, the dataset {} ({ENVIRONMENT_STATE})",
+                    frame.environment_state.len(),
+                    self.environment_state_names.len()
                 )));
             }
             if frame.images.len() != self.cameras.len()

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use super::{EpisodeMeta, LeRobotDataset};
+use super::{ENVIRONMENT_STATE, EpisodeMeta, LeRobotDataset};
 use crate::table;
 use crate::{DataError, Episode, Frame, Image, Origin, Provenance};
 
@@ -10,6 +10,8 @@ use crate::{DataError, Episode, Frame, Image, Origin, Provenance};
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeFrames {
     pub state: Vec<Vec<f32>>,
+    /// `observation.environment_state` per frame (empty rows when the dataset has none).
+    pub environment_state: Vec<Vec<f32>>,
     pub action: Vec<Vec<f32>>,
     pub timestamp: Vec<f32>,
     pub frame_index: Vec<i64>,
@@ -38,6 +40,19 @@ impl LeRobotDataset {
                     ),
                 });
             }
+            let environment_width = self.features.environment_state_names.len();
+            let environment = if environment_width > 0 {
+                let rows = to_f32(table::nested_f64_rows(&batch, ENVIRONMENT_STATE, &path)?);
+                if let Some(row) = rows.iter().position(|r| r.len() != environment_width) {
+                    return Err(DataError::Corrupt {
+                        path: path.clone(),
+                        message: format!("row {row} has {} {ENVIRONMENT_STATE} values, info.json says {environment_width}", rows[row].len()),
+                    });
+                }
+                rows
+            } else {
+                vec![Vec::new(); batch.num_rows()]
+            };
             let timestamp = table::f64_values(&batch, "timestamp", &path)?;
             let frame_index = table::i64_values(&batch, "frame_index", &path)?;
             let episode_index = table::i64_values(&batch, "episode_index", &path)?;
@@ -45,12 +60,14 @@ impl LeRobotDataset {
             for row in 0..batch.num_rows() {
                 let frames = out.entry(episode_index[row] as u64).or_insert_with(|| EpisodeFrames {
                     state: Vec::new(),
+                    environment_state: Vec::new(),
                     action: Vec::new(),
                     timestamp: Vec::new(),
                     frame_index: Vec::new(),
                     task_index: Vec::new(),
                 });
                 frames.state.push(state[row].clone());
+                frames.environment_state.push(environment[row].clone());
                 frames.action.push(action[row].clone());
                 frames.timestamp.push(timestamp[row] as f32);
                 frames.frame_index.push(frame_index[row]);
@@ -101,6 +118,7 @@ impl LeRobotDataset {
             .map(|i| Frame {
                 images: images.iter().map(|camera| camera[i].clone()).collect(),
                 state: frames.state[i].clone(),
+                environment_state: frames.environment_state[i].clone(),
                 action: frames.action[i].clone(),
                 timestamp_secs: frames.timestamp[i],
             })
@@ -108,14 +126,17 @@ impl LeRobotDataset {
         let provenance = meta.provenance.clone().unwrap_or(Provenance {
             origin: Origin::Expert,
             iteration: None,
-            rollout_seed: 0,
+            rollout_index: 0,
             start_xy_m: [f64::NAN, f64::NAN],
             verdict_score: None,
             verdict_admitted: None,
+            initial_state: None,
         });
+        let instruction = meta.tasks.first().cloned().unwrap_or_default();
         Ok(Episode {
-            task: meta.tasks.first().cloned().unwrap_or_default(),
-            instruction: meta.tasks.first().cloned().unwrap_or_default(),
+            // Datasets other writers made name no task: their instruction stands in for it.
+            task: meta.task_name.clone().unwrap_or_else(|| instruction.clone()),
+            instruction,
             fps: self.info.fps,
             cameras: self.features.cameras.clone(),
             frames: episode_frames,

@@ -3,7 +3,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use s2s_data::{Episode, LeRobotDataset, Origin};
+use s2s_data::{Episode, LeRobotDataset};
 use s2s_verify::{Judgement, Verifier, VerifierKind, VlmConfig};
 
 #[derive(clap::Args)]
@@ -234,18 +234,9 @@ fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The first successful seed episode per instruction: the reference a rollout is judged against.
+/// The reference seed per instruction (see [`s2s_verify::reference`]).
 pub fn reference_seeds(dataset: &LeRobotDataset, with_images: bool) -> anyhow::Result<Vec<Episode>> {
-    let mut references: Vec<Episode> = Vec::new();
-    for meta in dataset.episodes() {
-        let is_seed = meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed);
-        let success = meta.outcome.as_ref().is_none_or(|o| o.success);
-        let task = meta.tasks.first().cloned().unwrap_or_default();
-        if is_seed && success && !references.iter().any(|r| r.instruction == task) {
-            references.push(dataset.read_episode(meta.episode_index, with_images)?);
-        }
-    }
-    Ok(references)
+    Ok(s2s_verify::reference::reference_seeds(dataset, with_images)?)
 }
 
 pub fn judge(verifier: &dyn Verifier, episode: &Episode, references: &[Episode]) -> Judgement {

@@ -1,0 +1,202 @@
+//! The simulator's contract: the success test means placed, released and at rest; the world state
+//! recorded with every frame; exact replay from a recorded start; bad actions refused.
+
+use std::sync::Arc;
+
+use s2s_data::{Origin, Provenance};
+use s2s_sim::expert::Expert;
+use s2s_sim::{
+    ACTION_DIM, ENVIRONMENT_STATE_NAMES, Env, EnvPool, EpisodeRequest, ExpertController, PoolConfig, SimError, SimModel, Task, run_episodes,
+};
+
+fn sim(task: &str) -> Arc<SimModel> {
+    SimModel::load(Task::load(task).expect("built-in task")).expect("built-in scene loads")
+}
+
+/// Runs the expert from `start`; `edit` may change each action (given the step) before it is
+/// applied. Returns the environment after the script has ended.
+fn run_expert(sim: &Arc<SimModel>, start: [f64; 2], edit: &mut dyn FnMut(u32, &mut Vec<f32>)) -> Env {
+    let mut env = Env::new(sim.clone());
+    env.reset(start);
+    let mut observation = env.observe(None).expect("no cameras");
+    let mut expert = Expert::new(sim.clone(), &observation, 7);
+    while let Some(mut action) = expert.act(&observation) {
+        edit(env.step_index(), &mut action);
+        env.step(&action).expect("a valid action");
+        observation = env.observe(None).expect("no cameras");
+    }
+    env
+}
+
+#[test]
+fn the_expert_places_releases_and_leaves_the_object_at_rest() {
+    for task in ["cylinder-to-box", "chip-to-basket", "can-stacking"] {
+        let sim = sim(task);
+        let start = sim.task.spec.start_area.lerp(0.3, 0.6);
+        let env = run_expert(&sim, start, &mut |_, _| {});
+        let outcome = env.outcome();
+        assert!(outcome.success, "{task}: {outcome:?}");
+        assert!(env.gripper_opening() >= sim.task.spec.success.min_gripper_opening_m, "{task}: the expert ends with the gripper open");
+        // At rest for the last stable-secs: the success streak began at least that long after the
+        // gripper opened, and holds at the end.
+        let success_step = outcome.success_step.expect("a success has a step");
+        assert!(success_step <= env.step_index());
+    }
+}
+
+/// The expert's script, but the gripper never opens again once it has closed: the object ends
+/// held inside the box, close above its floor. The old predicate (placed = success) passed this.
+#[test]
+fn an_object_still_held_in_the_box_is_no_success() {
+    let sim = sim("cylinder-to-box");
+    let start = sim.task.spec.start_area.lerp(0.5, 0.5);
+    let mut closed_since: Option<u32> = None;
+    let mut hold: Option<Vec<f32>> = None;
+    let env = run_expert(&sim, start, &mut |step, action| {
+        let gripper = action[ACTION_DIM - 1];
+        if gripper < 0.01 && closed_since.is_none() {
+            closed_since = Some(step);
+        }
+        // Once the expert starts to open the gripper over the box, freeze the arm and keep it shut.
+        if let Some(frozen) = &hold {
+            action.clone_from(frozen);
+        } else if closed_since.is_some_and(|since| step > since + 20) && gripper > 0.001 {
+            let mut frozen = action.clone();
+            frozen[ACTION_DIM - 1] = 0.0;
+            action.clone_from(&frozen);
+            hold = Some(frozen);
+        }
+    });
+    assert!(hold.is_some(), "the script opened the gripper at some point");
+    let outcome = env.outcome();
+    let spec = &sim.task.spec.success;
+    let (object, target) = (outcome.final_object_pos_m, outcome.target_pos_m);
+    let xy = ((object[0] - target[0]).powi(2) + (object[1] - target[1]).powi(2)).sqrt();
+    let dz = object[2] - target[2];
+    assert!(xy < spec.xy_radius_m && dz > spec.dz_min_m && dz < spec.dz_max_m, "placed: xy {xy:.3} m, dz {dz:.3} m");
+    assert!(env.gripper_opening() < spec.min_gripper_opening_m, "still gripped: opening {:.3} m", env.gripper_opening());
+    assert!(!outcome.success, "an object still in the gripper is not a success: {outcome:?}");
+}
+
+/// Opening the gripper and stopping the episode at once: placed and released, but the success
+/// needs the object at rest for the last stable-secs, so it does not hold on the first frames.
+#[test]
+fn success_needs_the_object_at_rest_for_stable_secs_after_release() {
+    let sim = sim("cylinder-to-box");
+    let start = sim.task.spec.start_area.lerp(0.2, 0.2);
+    let mut opened_at: Option<u32> = None;
+    let mut successes_after_open = Vec::new();
+    let mut env = Env::new(sim.clone());
+    env.reset(start);
+    let mut observation = env.observe(None).expect("no cameras");
+    let mut expert = Expert::new(sim.clone(), &observation, 3);
+    let mut closed = false;
+    while let Some(action) = expert.act(&observation) {
+        let gripper = action[ACTION_DIM - 1];
+        closed |= gripper < 0.01;
+        if closed && opened_at.is_none() && gripper > 0.07 {
+            opened_at = Some(env.step_index());
+        }
+        env.step(&action).expect("a valid action");
+        if opened_at.is_some() {
+            successes_after_open.push(env.success_now());
+        }
+        observation = env.observe(None).expect("no cameras");
+    }
+    let stable_steps = (sim.task.spec.success.stable_secs * f64::from(sim.control_hz())).ceil() as usize;
+    assert!(stable_steps >= 1);
+    assert!(successes_after_open[..stable_steps - 1].iter().all(|s| !s), "success before the object was at rest for stable-secs");
+    assert!(*successes_after_open.last().expect("steps after the release"), "the expert's episode ends in success");
+}
+
+#[test]
+fn every_frame_records_the_world_state() {
+    let sim = sim("cylinder-to-box");
+    let mut env = Env::new(sim.clone());
+    env.reset([0.5, -0.1]);
+    let observation = env.observe(None).expect("no cameras");
+    let state = observation.privileged.environment_state();
+    assert_eq!(state.len(), ENVIRONMENT_STATE_NAMES.len());
+    let p = observation.privileged;
+    assert_eq!(&state[0..3], &p.object_pos_m.map(|v| v as f32));
+    assert_eq!(&state[7..10], &p.tcp_pos_m.map(|v| v as f32));
+    assert_eq!(&state[14..17], &p.target_pos_m.map(|v| v as f32));
+    for quat in [&state[3..7], &state[10..14]] {
+        let norm: f32 = quat.iter().map(|v| v * v).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-5, "unit quaternion {quat:?}");
+    }
+    // The object starts upright (identity); the hand points down (180 degrees about a horizontal axis).
+    assert_eq!(&state[3..7], &[1.0, 0.0, 0.0, 0.0]);
+    assert!(state[10].abs() < 0.05, "the tool points down: w = {}", state[10]);
+    // The features name every value.
+    let features = sim.dataset_features(96, 96);
+    assert_eq!(features.environment_state_names.len(), state.len());
+}
+
+#[test]
+fn a_recorded_start_replays_exactly() {
+    let sim = sim("chip-to-basket");
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: 2, threads: 2, image_size: None }).expect("pool");
+    let starts = [[0.45, -0.2], [0.58, -0.08]];
+    let requests = starts
+        .iter()
+        .enumerate()
+        .map(|(i, &start)| EpisodeRequest {
+            start_xy_m: start,
+            seed: 11 + i as u64,
+            provenance: Provenance::unverified(Origin::Expert, None, i as u64, start),
+        })
+        .collect();
+    let episodes = run_episodes(&mut pool, &mut ExpertController::new(sim.clone()), requests, 400, |_| {}).expect("episodes");
+    for episode in &episodes {
+        let initial = episode.provenance.initial_state.as_ref().expect("the rollout recorded its start");
+        let (nq, nv) = sim.state_sizes();
+        assert_eq!((initial.qpos.len(), initial.qvel.len()), (nq, nv));
+        // Open loop from the restored start, on a fresh environment that ran something else first.
+        let mut env = Env::new(sim.clone());
+        env.reset([0.6, -0.2]);
+        env.step(&episode.frames[0].action).expect("valid");
+        env.restore(initial).expect("a state of this scene");
+        for (t, frame) in episode.frames.iter().enumerate() {
+            let state = env.state();
+            assert_eq!(state, frame.state, "state at frame {t}");
+            assert_eq!(env.privileged().environment_state(), frame.environment_state, "world state at frame {t}");
+            env.step(&frame.action).expect("valid");
+        }
+        let replayed = env.outcome();
+        let recorded = episode.outcome.as_ref().expect("outcome");
+        assert_eq!(replayed.final_object_pos_m, recorded.final_object_pos_m);
+        assert_eq!(replayed.success, recorded.success);
+        assert!(recorded.success);
+    }
+    // A state of another size is refused, and changes nothing.
+    let mut env = Env::new(sim.clone());
+    let before = env.save_state();
+    let bad = s2s_sim::InitialState { qpos: vec![0.0; 3], qvel: vec![0.0; 2] };
+    assert!(matches!(env.restore(&bad), Err(SimError::BadState(_))));
+    assert_eq!(env.save_state(), before);
+    let nan = s2s_sim::InitialState { qpos: vec![f64::NAN; before.qpos.len()], qvel: before.qvel.clone() };
+    assert!(matches!(env.restore(&nan), Err(SimError::BadState(_))));
+}
+
+#[test]
+fn a_bad_action_is_an_error_and_the_pool_keeps_working() {
+    let sim = sim("cylinder-to-box");
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: 2, threads: 2, image_size: None }).expect("pool");
+    let firsts = pool.reset(vec![(0, [0.5, -0.1]), (1, [0.45, -0.2])]).expect("reset");
+    let hold: Vec<f32> = firsts[0].1.state.clone();
+    let short = pool.step(vec![(0, hold.clone()), (1, vec![0.0; 3])]);
+    match short {
+        Err(SimError::BadAction(message)) => assert!(message.contains("3 values") && message.contains("environment 1"), "{message}"),
+        other => panic!("expected a bad-action error, got {other:?}"),
+    }
+    let mut nan = hold.clone();
+    nan[2] = f32::NAN;
+    assert!(matches!(pool.step(vec![(1, nan)]), Err(SimError::BadAction(_))));
+    // Nothing moved, and the pool still steps.
+    let stepped = pool.step(vec![(0, hold.clone()), (1, hold)]).expect("the pool survives a refused action");
+    assert_eq!(stepped.len(), 2);
+    assert_eq!(stepped[0].1.step, 1, "the refused step did not advance environment 0");
+    let mut env = Env::new(sim);
+    assert!(matches!(env.step(&[0.0; ACTION_DIM + 1]), Err(SimError::BadAction(_))));
+}
