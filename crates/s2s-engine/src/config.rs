@@ -5,6 +5,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use s2s_policy::Preset;
+use s2s_verify::VerifierKind;
+
 use crate::EngineError;
 
 /// The resolved settings of one run; saved as RUN_DIR/config.toml.
@@ -27,10 +30,10 @@ pub struct RunConfig {
     /// `oracle` (default), `success-only` (every success scores 10), `none` (admit all), `vlm`
     /// (a vision-language model over OpenAI-compatible HTTP, set up in `[vlm]`).
     #[serde(default = "default_verifier")]
-    pub verifier: String,
+    pub verifier: VerifierKind,
     /// Collector preset, `cpu` (default) or `paper`.
     #[serde(default = "default_preset")]
-    pub preset: String,
+    pub preset: Preset,
     /// Optimiser steps per training. Default 800.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
@@ -44,6 +47,11 @@ pub struct RunConfig {
     /// Default true.
     #[serde(default = "default_true")]
     pub warm_start: bool,
+    /// With warm start, the state and action normalisers: `refit` (default) fits them again on
+    /// each iteration's D(i); `keep` keeps those of the checkpoint the training starts from
+    /// (fitted on D(0), the seeds), so warm weights see the same input and target scales.
+    #[serde(default)]
+    pub warm_normalizer: WarmNormalizer,
     /// Admitted successes end as long after their success step as the reference seed does
     /// after its own (the rest of the time limit, the collector idling, is dropped). Every
     /// rollout is kept whole in iterations/iter-i/rollouts either way. Default true.
@@ -88,11 +96,20 @@ fn default_rollouts() -> u32 {
 fn default_gamma() -> f32 {
     6.0
 }
-fn default_verifier() -> String {
-    "oracle".into()
+fn default_verifier() -> VerifierKind {
+    VerifierKind::Oracle
 }
-fn default_preset() -> String {
-    "cpu".into()
+fn default_preset() -> Preset {
+    Preset::Cpu
+}
+
+/// How a warm-started training sets its normalisers (see [`RunConfig::warm_normalizer`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WarmNormalizer {
+    #[default]
+    Refit,
+    Keep,
 }
 fn default_train_steps() -> u64 {
     800
@@ -176,14 +193,10 @@ impl RunConfig {
         if self.tasks.iter().any(|t| t.trim().is_empty()) {
             return bad("tasks must not hold an empty name".into());
         }
-        match s2s_verify::VerifierKind::parse(&self.verifier) {
-            None => return bad(format!("verifier '{}' is not one of {}", self.verifier, s2s_verify::VerifierKind::NAMES)),
-            Some(s2s_verify::VerifierKind::Vlm) => self.vlm.validate().map_err(EngineError::Config)?,
-            Some(_) => {}
+        if self.verifier == VerifierKind::Vlm {
+            self.vlm.validate().map_err(EngineError::Config)?;
         }
-        let Some(model) = s2s_policy::SuperTinyConfig::preset(&self.preset, 1, 1, 1) else {
-            return bad(format!("preset '{}' is not one of cpu, paper", self.preset));
-        };
+        let model = self.preset.config(1, 1, 1);
         crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda }
             .validate(model.chunk_len)
             .map_err(EngineError::Config)?;

@@ -5,13 +5,22 @@ use std::time::Instant;
 
 use s2s_data::{Origin, Provenance};
 use s2s_policy::CollectorPolicy;
-use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, run_episodes};
+use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, for_each_episode};
 
 use crate::collector::{EnsembleSettings, PolicyController};
 
+/// How one evaluation episode ended (its frames are not kept: `evaluate`'s callback sees them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalEpisode {
+    pub start_xy_m: [f64; 2],
+    pub success: bool,
+    pub steps: usize,
+}
+
 /// Success of `policy` on the task's evaluation grid.
 pub struct EvalResult {
-    pub episodes: Vec<s2s_data::Episode>,
+    /// In grid order.
+    pub episodes: Vec<EvalEpisode>,
     pub success_rate: f64,
     pub secs: f64,
     pub forwards: u64,
@@ -45,9 +54,15 @@ pub fn evaluate(
         .collect();
     let mut controller = PolicyController::new(policy, &sim.task.spec.instruction, settings);
     let started = Instant::now();
-    let episodes = run_episodes(&mut pool, &mut controller, requests, sim.task.spec.max_steps, &mut on_done)?;
+    let mut episodes: Vec<Option<EvalEpisode>> = vec![None; requests.len()];
+    for_each_episode(&mut pool, &mut controller, requests, sim.task.spec.max_steps, |index, episode| {
+        on_done(&episode);
+        episodes[index] =
+            Some(EvalEpisode { start_xy_m: episode.provenance.start_xy_m, success: episode.success() == Some(true), steps: episode.len() });
+    })?;
+    let episodes: Vec<EvalEpisode> = episodes.into_iter().map(|e| e.expect("every request ran")).collect();
     let secs = started.elapsed().as_secs_f64();
-    let successes = episodes.iter().filter(|e| e.success() == Some(true)).count();
+    let successes = episodes.iter().filter(|e| e.success).count();
     Ok(EvalResult {
         success_rate: successes as f64 / episodes.len().max(1) as f64,
         episodes,

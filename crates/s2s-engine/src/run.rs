@@ -15,14 +15,14 @@ use std::time::Instant;
 
 use s2s_data::lerobot::write_atomic;
 use s2s_data::{Episode, LeRobotDataset, Origin, Provenance, TrajectoryMetrics};
-use s2s_policy::{Checkpoint, CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train};
+use s2s_policy::{Checkpoint, CollectorPolicy, TextEncoder, TrainConfig, TrainingSet, train};
 use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, Task, run_episodes};
 use s2s_verify::{Judgement, VerifierKind};
 use serde::{Deserialize, Serialize};
 
 use crate::EngineError;
 use crate::collector::{EnsembleSettings, PolicyController};
-use crate::config::RunConfig;
+use crate::config::{RunConfig, WarmNormalizer};
 use crate::evaluation::evaluate;
 use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
@@ -151,7 +151,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // Everything the config names is loaded and checked before the run directory is touched, so
     // a mistake leaves nothing behind that would block the corrected rerun.
     config.validate()?;
-    let kind = VerifierKind::parse(&config.verifier).ok_or_else(|| EngineError::Config(format!("unknown verifier '{}'", config.verifier)))?;
+    let kind = config.verifier;
     kind.build(Some(&config.vlm), None).map_err(EngineError::Config)?;
     let text_encoder = match &config.t5 {
         Some(path) => TextEncoder::t5_from_dir(path)?,
@@ -207,15 +207,18 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         if !checkpoint_dir.join("checkpoint.json").is_file() {
             let started = Instant::now();
             let dataset_root = dir.dataset();
-            let set = TrainingSet::load(&[dataset_root.as_path()], |_, _| {})?;
-            let mut model = SuperTinyConfig::preset(&config.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-                .expect("validated preset");
+            let mut set = TrainingSet::load(&[dataset_root.as_path()], |_, _| {})?;
+            let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
             model.text_dim = text_encoder.dim();
             let warm = if config.warm_start && iteration > 0 {
-                Some(Checkpoint::load(&dir.checkpoint(iteration - 1), &s2s_policy::train::device(), Some(&config.preset))?)
+                Some(Checkpoint::load(&dir.checkpoint(iteration - 1), &s2s_policy::train::device(), Some(config.preset.as_str()))?)
             } else {
                 None
             };
+            if let (Some(warm), WarmNormalizer::Keep) = (&warm, config.warm_normalizer) {
+                set.state_norm = warm.meta.state_norm.clone();
+                set.action_norm = warm.meta.action_norm.clone();
+            }
             let train_config = TrainConfig {
                 steps: config.train_steps,
                 batch_size: config.batch_size,
@@ -465,7 +468,7 @@ fn roll_out_task(
             admitted_actions.push(meta.episode_index);
         }
     }
-    if config.verifier != "oracle" && stats.admitted > 0 {
+    if config.verifier != VerifierKind::Oracle && stats.admitted > 0 {
         stats.precision = Some(f64::from(admitted_true) / f64::from(stats.admitted));
     }
     if !admitted_actions.is_empty() {

@@ -17,7 +17,7 @@ pub mod train;
 pub use checkpoint::{Checkpoint, CheckpointMeta};
 pub use ensemble::TemporalEnsembler;
 pub use error::PolicyError;
-pub use model::{SuperTiny, SuperTinyConfig};
+pub use model::{Preset, SuperTiny, SuperTinyConfig};
 pub use policy::{CollectorPolicy, PolicyInput};
 pub use samples::{Normalizer, TrainingEpisode, TrainingSet};
 pub use text::{T5Encoder, TextEncoder, UnigramTokenizer};

@@ -91,11 +91,7 @@ impl SuperTinyConfig {
     }
 
     pub fn preset(name: &str, cameras: usize, state_dim: usize, action_dim: usize) -> Option<Self> {
-        match name {
-            "paper" => Some(Self::paper(cameras, state_dim, action_dim)),
-            "cpu" => Some(Self::cpu(cameras, state_dim, action_dim)),
-            _ => None,
-        }
+        Preset::parse(name).map(|preset| preset.config(cameras, state_dim, action_dim))
     }
 
     /// Rejects sizes that cannot build a model (a checkpoint.json may come from anyone), naming
@@ -390,5 +386,48 @@ impl SuperTiny {
 
     pub fn cameras(&self) -> usize {
         self.cameras
+    }
+}
+
+/// The built-in collector sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Small enough to train on a laptop-class CPU (the default).
+    Cpu,
+    /// The paper's sizes.
+    Paper,
+}
+
+impl Preset {
+    /// The names [`Preset::parse`] accepts, for messages.
+    pub const NAMES: &'static str = "cpu, paper";
+
+    pub fn parse(text: &str) -> Option<Preset> {
+        match text {
+            "cpu" => Some(Preset::Cpu),
+            "paper" => Some(Preset::Paper),
+            _ => None,
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Preset::Cpu => "cpu",
+            Preset::Paper => "paper",
+        }
+    }
+
+    pub fn config(self, cameras: usize, state_dim: usize, action_dim: usize) -> SuperTinyConfig {
+        match self {
+            Preset::Cpu => SuperTinyConfig::cpu(cameras, state_dim, action_dim),
+            Preset::Paper => SuperTinyConfig::paper(cameras, state_dim, action_dim),
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
     }
 }

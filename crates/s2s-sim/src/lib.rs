@@ -16,6 +16,6 @@ pub mod task;
 pub use env::{ACTION_DIM, CAMERAS, Cameras, ENVIRONMENT_STATE_NAMES, Env, InitialState, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
 pub use pool::{EnvPool, PoolConfig};
-pub use rollout::{BatchController, EpisodeRequest, ExpertController, run_episodes};
+pub use rollout::{BatchController, EpisodeRequest, ExpertController, for_each_episode, run_episodes};
 pub use s2s_data::Rng;
 pub use task::{BUILTIN_TASKS, Task, TaskSpec};

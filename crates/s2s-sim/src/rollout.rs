@@ -64,13 +64,28 @@ pub fn run_episodes(
     max_steps: u32,
     mut on_done: impl FnMut(&Episode),
 ) -> Result<Vec<Episode>, SimError> {
+    let mut done: Vec<Option<Episode>> = (0..requests.len()).map(|_| None).collect();
+    for_each_episode(pool, controller, requests, max_steps, |index, episode| {
+        on_done(&episode);
+        done[index] = Some(episode);
+    })?;
+    Ok(done.into_iter().map(|episode| episode.expect("every request ran")).collect())
+}
+
+/// [`run_episodes`] without keeping anything: each finished episode is handed to `on_done`
+/// with its request's index (in the order they finish), so memory holds only live episodes.
+pub fn for_each_episode(
+    pool: &mut EnvPool,
+    controller: &mut dyn BatchController,
+    requests: Vec<EpisodeRequest>,
+    max_steps: u32,
+    mut on_done: impl FnMut(usize, Episode),
+) -> Result<(), SimError> {
     let sim = pool.sim().clone();
     let spec = &sim.task.spec;
     let fps = spec.control_hz;
-    let total = requests.len();
     let mut queue: VecDeque<(usize, EpisodeRequest)> = requests.into_iter().enumerate().collect();
     let mut live: BTreeMap<usize, (usize, Live)> = BTreeMap::new();
-    let mut done: Vec<Option<Episode>> = (0..total).map(|_| None).collect();
     let mut free: Vec<usize> = (0..pool.len()).rev().collect();
     loop {
         // Start queued episodes on free environments.
@@ -135,11 +150,10 @@ pub fn run_episodes(
                     provenance: l.request.provenance,
                     outcome: Some(outcome),
                 };
-                on_done(&episode);
-                done[index] = Some(episode);
+                on_done(index, episode);
                 free.push(env);
             }
         }
     }
-    Ok(done.into_iter().map(|episode| episode.expect("every request ran")).collect())
+    Ok(())
 }

@@ -108,6 +108,15 @@ impl VerifierKind {
     /// The names [`VerifierKind::parse`] accepts, for messages.
     pub const NAMES: &'static str = "oracle, success-only, none, vlm";
 
+    pub fn as_str(self) -> &'static str {
+        match self {
+            VerifierKind::Oracle => "oracle",
+            VerifierKind::SuccessOnly => "success-only",
+            VerifierKind::None => "none",
+            VerifierKind::Vlm => "vlm",
+        }
+    }
+
     /// Builds the verifier; `vlm` uses `vlm` (or the defaults) and keeps its answers in
     /// `cache_dir` when given.
     pub fn build(self, vlm: Option<&VlmConfig>, cache_dir: Option<&Path>) -> Result<Box<dyn Verifier>, String> {
@@ -117,6 +126,12 @@ impl VerifierKind {
             VerifierKind::None => Box::new(AdmitAllVerifier),
             VerifierKind::Vlm => Box::new(VlmVerifier::new(vlm.cloned().unwrap_or_default(), cache_dir)?),
         })
+    }
+}
+
+impl std::fmt::Display for VerifierKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
     }
 }
 

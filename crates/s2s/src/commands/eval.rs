@@ -54,27 +54,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         super::ensure_writable_dir(dir)?;
     }
     let bar = super::progress_bar(sim.task.evaluation_grid().len() as u64, "eval", args.quiet || args.json);
-    let result = evaluate(&policy, &sim, args.envs, super::default_threads(), settings, None, |_| bar.inc(1))?;
-    bar.finish_and_clear();
     if let Some(dir) = &args.videos {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        for (index, episode) in result.episodes.iter().enumerate() {
-            let first = &episode.frames[0].images[0];
-            let path = dir.join(format!("episode-{index:03}-{}.mp4", if episode.success() == Some(true) { "success" } else { "failure" }));
-            let mut encoder = VideoEncoder::create(&path, first.width * 2, first.height, episode.fps)?;
-            for frame in &episode.frames {
-                let views: Vec<&Image> = frame.images.iter().collect();
-                encoder.push(&Image::side_by_side(&views))?;
-            }
-            encoder.finish()?;
-        }
     }
-    let successes = result.episodes.iter().filter(|e| e.success() == Some(true)).count();
+    // Each episode's video is written as it finishes; no frames are kept beyond that.
+    let mut video_error: Option<anyhow::Error> = None;
+    let result = evaluate(&policy, &sim, args.envs, super::default_threads(), settings, None, |episode| {
+        bar.inc(1);
+        if let (Some(dir), None) = (&args.videos, &video_error) {
+            video_error = write_video(dir, episode).err();
+        }
+    })?;
+    bar.finish_and_clear();
+    if let Some(error) = video_error {
+        return Err(error);
+    }
+    let successes = result.episodes.iter().filter(|e| e.success).count();
     if args.json {
         let per_episode: Vec<_> = result
             .episodes
             .iter()
-            .map(|e| serde_json::json!({"start_xy_m": e.provenance.start_xy_m, "success": e.success(), "steps": e.len()}))
+            .map(|e| serde_json::json!({"start_xy_m": e.start_xy_m, "success": e.success, "steps": e.steps}))
             .collect();
         println!(
             "{}",
@@ -99,5 +99,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             result.secs
         );
     }
+    Ok(())
+}
+
+/// `DIR/episode-NNN-{success,failure}.mp4`: the cameras side by side (NNN is the grid index).
+fn write_video(dir: &std::path::Path, episode: &s2s_data::Episode) -> anyhow::Result<()> {
+    let Some(first) = episode.frames.first().and_then(|frame| frame.images.first()) else { return Ok(()) };
+    let outcome = if episode.success() == Some(true) { "success" } else { "failure" };
+    let path = dir.join(format!("episode-{:03}-{outcome}.mp4", episode.provenance.rollout_index));
+    let mut encoder = VideoEncoder::create(&path, first.width * episode.cameras.len() as u32, first.height, episode.fps)?;
+    for frame in &episode.frames {
+        let views: Vec<&Image> = frame.images.iter().collect();
+        encoder.push(&Image::side_by_side(&views))?;
+    }
+    encoder.finish()?;
     Ok(())
 }

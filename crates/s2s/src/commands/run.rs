@@ -101,8 +101,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(v) = args.gamma {
                 config.gamma = v;
             }
-            if let Some(v) = args.verifier.clone() {
-                config.verifier = v;
+            if let Some(v) = args.verifier.as_deref() {
+                config.verifier = s2s_verify::VerifierKind::parse(v)
+                    .ok_or_else(|| super::bad_input(format!("--verifier '{v}' is not one of {}", s2s_verify::VerifierKind::NAMES)))?;
             }
             if let Some(v) = args.vlm_endpoint.clone() {
                 config.vlm.endpoint = v;
