@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use s2s_data::{DatasetFeatures, Episode, Frame, Image, LeRobotDataset, Origin, Provenance};
+use s2s_policy::Policy;
 use s2s_sim::{ACTION_DIM, Cameras, Env, EnvPool, PoolConfig, SimModel, Task};
 
 #[derive(Parser)]

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use s2s_policy::{CollectorPolicy, PolicyInput, TemporalEnsembler};
+use s2s_policy::{Policy, PolicyInput, TemporalEnsembler};
 use s2s_sim::{BatchController, Observation, SimError};
 
 /// How the collector turns chunks into actions.
@@ -39,7 +39,7 @@ impl Default for EnsembleSettings {
 
 /// Refuses a collector that does not fit `sim`'s cameras, state and action (before any
 /// environment starts, so the message names the checkpoint and the task, not a failed step).
-pub fn check_policy_fits(policy: &CollectorPolicy, sim: &s2s_sim::SimModel) -> Result<(), s2s_policy::PolicyError> {
+pub fn check_policy_fits(policy: &dyn Policy, sim: &s2s_sim::SimModel) -> Result<(), s2s_policy::PolicyError> {
     policy.check_compatible(&s2s_sim::CAMERAS, s2s_sim::STATE_DIM, s2s_sim::ACTION_DIM).map_err(|error| match error {
         s2s_policy::PolicyError::Checkpoint { path, message } => {
             s2s_policy::PolicyError::Checkpoint { path, message: format!("{message} ({})", sim.task.name()) }
@@ -49,7 +49,7 @@ pub fn check_policy_fits(policy: &CollectorPolicy, sim: &s2s_sim::SimModel) -> R
 }
 
 pub struct PolicyController<'a> {
-    policy: &'a CollectorPolicy,
+    policy: &'a dyn Policy,
     instruction: String,
     settings: EnsembleSettings,
     ensemblers: BTreeMap<usize, TemporalEnsembler>,
@@ -59,15 +59,14 @@ pub struct PolicyController<'a> {
 }
 
 impl<'a> PolicyController<'a> {
-    pub fn new(policy: &'a CollectorPolicy, instruction: &str, settings: EnsembleSettings) -> Self {
+    pub fn new(policy: &'a dyn Policy, instruction: &str, settings: EnsembleSettings) -> Self {
         PolicyController { policy, instruction: instruction.to_string(), settings, ensemblers: BTreeMap::new(), forwards: 0, queried_envs: 0 }
     }
 }
 
 impl BatchController for PolicyController<'_> {
     fn begin(&mut self, env: usize, _first: &Observation, _seed: u64) {
-        let config = self.policy.config();
-        self.ensemblers.insert(env, TemporalEnsembler::new(config.chunk_len, config.action_dim, self.settings.lambda));
+        self.ensemblers.insert(env, TemporalEnsembler::new(self.policy.chunk_len(), self.policy.action_dim(), self.settings.lambda));
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {

@@ -4,7 +4,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use s2s_data::{Origin, Provenance};
-use s2s_policy::CollectorPolicy;
+use s2s_policy::Policy;
 use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, SimModel, for_each_episode};
 
 use crate::collector::{EnsembleSettings, PolicyController};
@@ -28,7 +28,7 @@ pub struct EvalResult {
 }
 
 pub fn evaluate(
-    policy: &CollectorPolicy,
+    policy: &dyn Policy,
     sim: &Arc<SimModel>,
     envs: usize,
     threads: usize,
@@ -37,7 +37,7 @@ pub fn evaluate(
     mut on_done: impl FnMut(&s2s_data::Episode),
 ) -> anyhow::Result<EvalResult> {
     crate::collector::check_policy_fits(policy, sim)?;
-    let size = policy.checkpoint().meta.source_size();
+    let size = policy.image_size();
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some(size) })?;
     let grid = sim.task.evaluation_grid();
     // An evenly spread subset when limited (the same points every time).

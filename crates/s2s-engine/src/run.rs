@@ -3,8 +3,8 @@
 //! admitted.
 //!
 //! Crash safety and resume: every stage writes its outputs first and records completion last
-//! (a checkpoint's `checkpoint.json`, `eval.json`, per-batch appends to datasets, `state.json`,
-//! all atomic). A rerun skips what is complete and redoes at most the cut stage; rollouts resume
+//! (a checkpoint's `checkpoint.json`, `eval.json`, per-batch appends to datasets, `report.json`,
+//! all atomic); there is no separate state file, the markers are the state. A rerun skips what is complete and redoes at most the cut stage; rollouts resume
 //! at the granularity of a batch of `envs` episodes. Every random draw derives from (seed,
 //! iteration, task, index), so the result equals an uninterrupted run's.
 
@@ -43,16 +43,6 @@ pub enum Event<'a> {
     Stage { iteration: u32, stage: &'a str, total: u64 },
     Progress { done: u64 },
     StageDone { iteration: u32, stage: &'a str, secs: f64, summary: String },
-}
-
-/// Where the run is; written last by every stage.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct RunState {
-    /// The iteration in progress (or the last one, when `finished`).
-    pub iteration: u32,
-    /// The last stage completed in it.
-    pub stage: String,
-    pub finished: bool,
 }
 
 pub struct RunDir {
@@ -242,7 +232,6 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                 secs,
                 summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
             });
-            write_json(&dir.root.join("state.json"), &RunState { iteration, stage: "train".into(), finished: false })?;
         }
         let policy = CollectorPolicy::load(&checkpoint_dir)?;
 
@@ -270,7 +259,6 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                 timed("eval", secs, &mut stage_secs)?;
                 let summary = rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
                 events(Event::StageDone { iteration, stage: "eval", secs, summary });
-                write_json(&dir.root.join("state.json"), &RunState { iteration, stage: "eval".into(), finished: false })?;
                 rates
             }
         };
@@ -308,7 +296,6 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             let summary =
                 rollout_stats.iter().map(|s| format!("{}: {} of {} admitted", s.task, s.admitted, s.rollouts)).collect::<Vec<_>>().join(", ");
             events(Event::StageDone { iteration, stage: "rollouts", secs, summary });
-            write_json(&dir.root.join("state.json"), &RunState { iteration, stage: "rollouts".into(), finished: false })?;
         }
 
         // The iteration's figures.
@@ -331,7 +318,6 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
         report.write(&dir.root)?;
     }
-    write_json(&dir.root.join("state.json"), &RunState { iteration: config.iterations - 1, stage: "report".into(), finished: true })?;
     Ok(report)
 }
 

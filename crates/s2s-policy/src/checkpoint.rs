@@ -15,10 +15,55 @@ use crate::text::{TextEncoder, hashed_embedding};
 
 const FORMAT: &str = "s2s-supertiny-checkpoint-v1";
 
+/// The kinds of policy a checkpoint may hold (`family` in checkpoint.json).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyFamily {
+    /// The SuperTiny collector (ResNet-18 features, text and state encoders, a transformer
+    /// decoder of action chunks). Checkpoints written before families were named hold one.
+    #[default]
+    SuperTiny,
+}
+
+impl PolicyFamily {
+    pub const NAMES: &'static str = "super-tiny";
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PolicyFamily::SuperTiny => "super-tiny",
+        }
+    }
+}
+
+/// Largest checkpoint.json read (the instruction embeddings make it a few MB at most).
+const MAX_META_BYTES: u64 = 256 << 20;
+
+/// The family `dir`'s checkpoint.json names, read before anything else is: an unknown family is
+/// an error naming the known ones, never a guess.
+pub fn read_family(dir: &Path) -> Result<PolicyFamily, PolicyError> {
+    let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
+    let meta_path = dir.join("checkpoint.json");
+    let size = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a policy checkpoint".into()))?.len();
+    if size > MAX_META_BYTES {
+        return Err(bad(format!("checkpoint.json is {size} bytes, too large to be one")));
+    }
+    let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
+    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
+    match value.get("family") {
+        None => Ok(PolicyFamily::SuperTiny),
+        Some(family) => serde_json::from_value(family.clone()).map_err(|_| {
+            bad(format!("checkpoint.json names the policy family {family}, which this build does not know (known: {})", PolicyFamily::NAMES))
+        }),
+    }
+}
+
 /// What `checkpoint.json` holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
     pub format: String,
+    /// Which kind of policy the weights are (absent in older checkpoints: SuperTiny).
+    #[serde(default)]
+    pub family: PolicyFamily,
     pub model: SuperTinyConfig,
     pub state_norm: Normalizer,
     pub action_norm: Normalizer,
@@ -141,13 +186,14 @@ impl Checkpoint {
         Ok(())
     }
 
-    /// Loads a checkpoint onto `device`; with `expected_preset`, refuses one of another preset.
+    /// Loads a SuperTiny checkpoint onto `device`; refuses one of another family, and with
+    /// `expected_preset`, one of another preset.
     pub fn load(dir: &Path, device: &Device, expected_preset: Option<&str>) -> Result<Checkpoint, PolicyError> {
         let meta_path = dir.join("checkpoint.json");
         let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
-        let size = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a collector checkpoint".into()))?.len();
-        if size > 256 << 20 {
-            return Err(bad(format!("checkpoint.json is {size} bytes, too large to be one")));
+        let family = read_family(dir)?;
+        if family != PolicyFamily::SuperTiny {
+            return Err(bad(format!("it holds a {} policy; a super-tiny collector is needed here", family.as_str())));
         }
         let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
         let meta: CheckpointMeta = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;

@@ -14,11 +14,11 @@ pub mod samples;
 pub mod text;
 pub mod train;
 
-pub use checkpoint::{Checkpoint, CheckpointMeta};
+pub use checkpoint::{Checkpoint, CheckpointMeta, PolicyFamily};
 pub use ensemble::TemporalEnsembler;
 pub use error::PolicyError;
 pub use model::{Preset, SuperTiny, SuperTinyConfig};
-pub use policy::{CollectorPolicy, PolicyInput};
+pub use policy::{CollectorPolicy, Policy, PolicyInput, load_policy};
 pub use samples::{Normalizer, TrainingEpisode, TrainingSet};
 pub use text::{T5Encoder, TextEncoder, UnigramTokenizer};
 pub use train::{TrainConfig, TrainProgress, train};

@@ -1,4 +1,7 @@
-//! Batched inference: one forward for every live environment, denormalised action chunks out.
+//! The policy seam: [`Policy`] is "a trained policy" to the engine, the evaluation and `s2s eval`
+//! (its cameras, image size, state and action sizes, chunk length, a batched predict), whatever
+//! family it is. [`load_policy`] opens a checkpoint of any family; [`CollectorPolicy`] is the
+//! SuperTiny collector (one forward for every live environment, denormalised chunks out).
 
 use std::path::Path;
 
@@ -6,7 +9,7 @@ use burn::prelude::*;
 use s2s_data::Image;
 
 use crate::PolicyError;
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{Checkpoint, PolicyFamily};
 use crate::model::SuperTinyConfig;
 use crate::train::{SampleInput, build_input, device};
 
@@ -19,7 +22,52 @@ pub struct PolicyInput<'a> {
     pub instruction: &'a str,
 }
 
-/// A trained collector ready to act.
+/// A trained policy, ready to act, of any family.
+pub trait Policy {
+    fn family(&self) -> PolicyFamily;
+    /// Camera names, in the order `PolicyInput::images` must follow.
+    fn camera_names(&self) -> &[String];
+    /// (width, height) of the images it was trained on: what environments must render.
+    fn image_size(&self) -> (u32, u32);
+    fn state_dim(&self) -> usize;
+    fn action_dim(&self) -> usize;
+    /// Actions per predicted chunk.
+    fn chunk_len(&self) -> usize;
+    /// One chunk (`chunk_len` x `action_dim` values, row-major, in the dataset's units) per
+    /// input, in one batched forward.
+    fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError>;
+    /// Where it was loaded from (empty when built in memory), for messages.
+    fn source(&self) -> &Path;
+
+    /// Whether this policy can act in an environment with `cameras` (in order), `state_dim`
+    /// and `action_dim`: a clear error naming both sides if not.
+    fn check_compatible(&self, cameras: &[&str], state_dim: usize, action_dim: usize) -> Result<(), PolicyError> {
+        let ours: Vec<&str> = self.camera_names().iter().map(String::as_str).collect();
+        if ours != cameras || self.state_dim() != state_dim || self.action_dim() != action_dim {
+            return Err(PolicyError::Checkpoint {
+                path: self.source().to_path_buf(),
+                message: format!(
+                    "it was trained on cameras [{}] with state/action {}/{}; this task has cameras [{}] with {state_dim}/{action_dim}",
+                    ours.join(", "),
+                    self.state_dim(),
+                    self.action_dim(),
+                    cameras.join(", ")
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Opens the checkpoint in `dir`, whichever family `checkpoint.json` names (one written before
+/// families were named holds a SuperTiny collector).
+pub fn load_policy(dir: &Path) -> Result<Box<dyn Policy>, PolicyError> {
+    match crate::checkpoint::read_family(dir)? {
+        PolicyFamily::SuperTiny => Ok(Box::new(CollectorPolicy::load(dir)?)),
+    }
+}
+
+/// A trained SuperTiny collector ready to act.
 pub struct CollectorPolicy {
     checkpoint: Checkpoint,
     device: Device,
@@ -41,26 +89,6 @@ impl CollectorPolicy {
         CollectorPolicy { checkpoint: Checkpoint::new(checkpoint.meta, model), device, dir: Default::default() }
     }
 
-    /// Whether this collector can act in an environment with `cameras` (in order), `state_dim`
-    /// and `action_dim`: a clear error naming both sides if not.
-    pub fn check_compatible(&self, cameras: &[&str], state_dim: usize, action_dim: usize) -> Result<(), PolicyError> {
-        let meta = &self.checkpoint.meta;
-        let ours: Vec<&str> = meta.camera_names.iter().map(String::as_str).collect();
-        if ours != cameras || meta.model.state_dim != state_dim || meta.model.action_dim != action_dim {
-            return Err(PolicyError::Checkpoint {
-                path: self.dir.clone(),
-                message: format!(
-                    "it was trained on cameras [{}] with state/action {}/{}; this task has cameras [{}] with {state_dim}/{action_dim}",
-                    ours.join(", "),
-                    meta.model.state_dim,
-                    meta.model.action_dim,
-                    cameras.join(", ")
-                ),
-            });
-        }
-        Ok(())
-    }
-
     pub fn config(&self) -> &SuperTinyConfig {
         &self.checkpoint.meta.model
     }
@@ -70,7 +98,7 @@ impl CollectorPolicy {
     }
 
     /// Predicts one chunk (K x A values, row-major, denormalised) per input, in one forward.
-    pub fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError> {
+    pub fn predict_chunks(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError> {
         if inputs.is_empty() {
             return Ok(Vec::new());
         }
@@ -112,5 +140,39 @@ impl CollectorPolicy {
             .chunks(per_chunk)
             .map(|chunk| chunk.chunks(config.action_dim).flat_map(|row| meta.action_norm.denormalize(row)).collect())
             .collect())
+    }
+}
+
+impl Policy for CollectorPolicy {
+    fn family(&self) -> PolicyFamily {
+        PolicyFamily::SuperTiny
+    }
+
+    fn camera_names(&self) -> &[String] {
+        &self.checkpoint.meta.camera_names
+    }
+
+    fn image_size(&self) -> (u32, u32) {
+        self.checkpoint.meta.source_size()
+    }
+
+    fn state_dim(&self) -> usize {
+        self.checkpoint.meta.model.state_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.checkpoint.meta.model.action_dim
+    }
+
+    fn chunk_len(&self) -> usize {
+        self.checkpoint.meta.model.chunk_len
+    }
+
+    fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError> {
+        self.predict_chunks(inputs)
+    }
+
+    fn source(&self) -> &Path {
+        &self.dir
     }
 }

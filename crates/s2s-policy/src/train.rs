@@ -267,6 +267,7 @@ pub fn train(
         progress(TrainProgress { step, loss: last_loss, learning_rate });
     }
     let meta = CheckpointMeta {
+        family: crate::PolicyFamily::SuperTiny,
         format: Checkpoint::format().into(),
         model: model_config.clone(),
         state_norm: set.state_norm.clone(),

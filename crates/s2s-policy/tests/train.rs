@@ -2,7 +2,7 @@
 //! a save/load round trip, and clear errors on mismatches.
 
 use s2s_data::{DatasetFeatures, Image};
-use s2s_policy::{Checkpoint, CollectorPolicy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet, train};
+use s2s_policy::{Checkpoint, CollectorPolicy, Policy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet, train};
 
 const SIZE: u32 = 32;
 
@@ -82,7 +82,7 @@ fn training_is_deterministic_under_a_seed_and_checkpoints_round_trip() {
     assert!(error.contains("model.bpk"), "{error}");
     let empty = tempfile::tempdir().unwrap();
     let error = Checkpoint::load(empty.path(), &device, None).err().unwrap().to_string();
-    assert!(error.contains("not a collector checkpoint"), "{error}");
+    assert!(error.contains("not a policy checkpoint"), "{error}");
 }
 
 #[test]

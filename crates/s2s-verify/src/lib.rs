@@ -7,6 +7,7 @@
 
 pub mod calibration;
 pub mod frames;
+#[cfg(feature = "local-server")]
 pub mod local_server;
 pub mod parse;
 pub mod reference;

@@ -120,6 +120,7 @@ fn checkpoint_template() -> &'static Path {
         let model = tiny_model();
         let norm = Normalizer { mean: vec![0.0; 8], std: vec![1.0; 8] };
         let meta = CheckpointMeta {
+            family: s2s_policy::PolicyFamily::SuperTiny,
             format: Checkpoint::format().into(),
             model: model.clone(),
             state_norm: norm.clone(),
@@ -259,6 +260,27 @@ fn a_mismatched_checkpoint_is_bad_input_naming_both_sides() {
     let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
     assert_bad_input(&output, "trained on cameras [top, side]");
     assert!(!stderr(&output).contains("controller failed"));
+}
+
+/// checkpoint.json names its policy family; one written before families existed (no `family`)
+/// is a SuperTiny collector; an unknown family is bad input naming the known ones.
+#[test]
+fn checkpoints_name_their_family_and_old_ones_load_as_super_tiny() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    copy_dir(checkpoint_template(), &path);
+    let meta_path = path.join("checkpoint.json");
+    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    assert_eq!(meta["family"], "super-tiny");
+    let policy = s2s_policy::load_policy(&path).unwrap();
+    assert_eq!((policy.family(), policy.chunk_len(), policy.image_size()), (s2s_policy::PolicyFamily::SuperTiny, tiny_model().chunk_len, (16, 16)));
+    meta.as_object_mut().unwrap().remove("family");
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    assert_eq!(s2s_policy::load_policy(&path).unwrap().family(), s2s_policy::PolicyFamily::SuperTiny);
+    meta["family"] = serde_json::json!("flow-matching");
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
+    assert_bad_input(&output, "policy family \"flow-matching\", which this build does not know (known: super-tiny)");
 }
 
 #[test]

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use s2s_data::Image;
 use s2s_data::video::VideoEncoder;
-use s2s_policy::CollectorPolicy;
+use s2s_policy::load_policy;
 use s2s_sim::{SimModel, Task};
 
 use s2s_engine::collector::EnsembleSettings;
@@ -47,8 +47,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
-    let policy = CollectorPolicy::load(&args.policy)?;
-    settings.validate(policy.config().chunk_len).map_err(super::bad_input)?;
+    let policy = load_policy(&args.policy)?;
+    settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
         super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
         super::ensure_writable_dir(dir)?;
@@ -59,7 +59,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     // Each episode's video is written as it finishes; no frames are kept beyond that.
     let mut video_error: Option<anyhow::Error> = None;
-    let result = evaluate(&policy, &sim, args.envs, super::default_threads(), settings, None, |episode| {
+    let result = evaluate(policy.as_ref(), &sim, args.envs, super::default_threads(), settings, None, |episode| {
         bar.inc(1);
         if let (Some(dir), None) = (&args.videos, &video_error) {
             video_error = write_video(dir, episode).err();
