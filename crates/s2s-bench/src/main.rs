@@ -165,7 +165,8 @@ fn synthetic_episode(index: usize, frames: usize, size: u32) -> Episode {
             .map(|t| Frame {
                 images: vec![image(t, 0), image(t, 1)],
                 state: vec![t as f32; 8],
-                environment_state: Vec::new(), action: vec![index as f32; 8],
+                environment_state: Vec::new(),
+                action: vec![index as f32; 8],
                 timestamp_secs: t as f32 / 15.0,
             })
             .collect(),

@@ -37,7 +37,7 @@ fn episode(seed: u32, frames: usize, instruction: &str) -> Episode {
                 images: vec![Image::new(16, 16, vec![(seed as u8).wrapping_mul(40).wrapping_add(t as u8); 16 * 16 * 3])],
                 state: vec![seed as f32, t as f32],
                 environment_state: Vec::new(),
-        action: vec![t as f32, seed as f32],
+                action: vec![t as f32, seed as f32],
                 timestamp_secs: t as f32 / 15.0,
             })
             .collect(),

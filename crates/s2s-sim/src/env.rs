@@ -223,9 +223,23 @@ pub struct Privileged {
 
 /// Names of the values of `observation.environment_state`, in order.
 pub const ENVIRONMENT_STATE_NAMES: [&str; 17] = [
-    "object_x_m", "object_y_m", "object_z_m", "object_qw", "object_qx", "object_qy", "object_qz",
-    "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_qw", "tcp_qx", "tcp_qy", "tcp_qz",
-    "target_x_m", "target_y_m", "target_z_m",
+    "object_x_m",
+    "object_y_m",
+    "object_z_m",
+    "object_qw",
+    "object_qx",
+    "object_qy",
+    "object_qz",
+    "tcp_x_m",
+    "tcp_y_m",
+    "tcp_z_m",
+    "tcp_qw",
+    "tcp_qx",
+    "tcp_qy",
+    "tcp_qz",
+    "target_x_m",
+    "target_y_m",
+    "target_z_m",
 ];
 
 impl Privileged {

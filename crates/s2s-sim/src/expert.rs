@@ -23,7 +23,9 @@ struct Segment {
     tremor_scale: f64,
 }
 
-/// A closed-loop scripted expert for one episode.
+/// A scripted expert for one episode. It is open loop: the whole path is planned from the first
+/// observation's ground truth (object, target and hand positions) and then followed; later
+/// observations are not consulted (a push or slip is not corrected).
 pub struct Expert {
     sim: Arc<SimModel>,
     ik: Ik,
@@ -95,7 +97,8 @@ impl Expert {
         self.segments.iter().map(|segment| segment.steps).sum()
     }
 
-    /// The next action, or `None` when the script has ended.
+    /// The next action, or `None` when the script has ended. (Open loop: the observation is
+    /// part of the controller interface but the script does not read it.)
     pub fn act(&mut self, _observation: &Observation) -> Option<Vec<f32>> {
         let segment = *self.segments.get(self.segment_index)?;
         self.step_in_segment += 1;

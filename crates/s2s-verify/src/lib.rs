@@ -264,7 +264,13 @@ mod tests {
                 .map(|t| {
                     let x = t as f32 / len as f32;
                     let noise = if t % 2 == 0 { wiggle } else { -wiggle };
-                    Frame { images: vec![], state: vec![x], environment_state: Vec::new(), action: vec![x * x + noise], timestamp_secs: t as f32 / 15.0 }
+                    Frame {
+                        images: vec![],
+                        state: vec![x],
+                        environment_state: Vec::new(),
+                        action: vec![x * x + noise],
+                        timestamp_secs: t as f32 / 15.0,
+                    }
                 })
                 .collect(),
             provenance: Provenance::unverified(Origin::Collector, Some(0), 0, [0.0, 0.0]),

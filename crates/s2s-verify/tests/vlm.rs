@@ -27,7 +27,8 @@ fn episode(instruction: &str, len: usize, shade: u8) -> Episode {
             .map(|t| Frame {
                 images: vec![image(t, 0), image(t, 1)],
                 state: vec![0.0; 8],
-                environment_state: Vec::new(), action: vec![t as f32; 8],
+                environment_state: Vec::new(),
+                action: vec![t as f32; 8],
                 timestamp_secs: t as f32 / 15.0,
             })
             .collect(),

@@ -71,11 +71,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let successes = result.episodes.iter().filter(|e| e.success).count();
     if args.json {
-        let per_episode: Vec<_> = result
-            .episodes
-            .iter()
-            .map(|e| serde_json::json!({"start_xy_m": e.start_xy_m, "success": e.success, "steps": e.steps}))
-            .collect();
+        let per_episode: Vec<_> =
+            result.episodes.iter().map(|e| serde_json::json!({"start_xy_m": e.start_xy_m, "success": e.success, "steps": e.steps})).collect();
         println!(
             "{}",
             serde_json::json!({

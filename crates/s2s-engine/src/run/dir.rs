@@ -1,0 +1,94 @@
+//! The run directory: where each iteration's outputs live, its saved config, and resume.
+
+use std::path::{Path, PathBuf};
+
+use s2s_data::lerobot::write_atomic;
+use serde::{Deserialize, Serialize};
+
+use crate::EngineError;
+use crate::config::RunConfig;
+
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+impl RunDir {
+    pub fn dataset(&self) -> PathBuf {
+        self.root.join("dataset")
+    }
+    pub fn iteration(&self, i: u32) -> PathBuf {
+        self.root.join("iterations").join(format!("iter-{i:03}"))
+    }
+    pub fn checkpoint(&self, i: u32) -> PathBuf {
+        self.iteration(i).join("checkpoint")
+    }
+    pub fn rollouts(&self, i: u32) -> PathBuf {
+        self.iteration(i).join("rollouts")
+    }
+    pub fn eval(&self, i: u32) -> PathBuf {
+        self.iteration(i).join("eval.json")
+    }
+    pub fn verdicts(&self, i: u32) -> PathBuf {
+        self.iteration(i).join("verdicts.jsonl")
+    }
+    pub fn stage_times(&self, i: u32) -> PathBuf {
+        self.iteration(i).join("stages.json")
+    }
+    /// The `vlm` verifier's answers by request hash (what makes a resumed run free).
+    pub fn verifier_cache(&self) -> PathBuf {
+        self.root.join("verifier-cache")
+    }
+}
+
+/// Opens RUN_DIR for `config`: a new directory gets the config; an existing one must hold the
+/// same config (else resuming would mix runs).
+pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
+    let config_path = root.join("config.toml");
+    if config_path.is_file() {
+        let text = std::fs::read_to_string(&config_path).map_err(|e| EngineError::io(&config_path, e))?;
+        let saved = RunConfig::from_toml(&text, &config_path.display().to_string())?;
+        // How to reach the VLM server may change between sessions (a new host, more
+        // concurrency); what it is asked, and everything else, may not.
+        let comparable = RunConfig { vlm: saved.vlm.with_transport_of(&config.vlm), ..saved.clone() };
+        if &comparable != config {
+            return Err(EngineError::Config(format!(
+                "{} was started with other settings; resume it with `s2s run --resume {}` or choose a new --out",
+                root.display(),
+                root.display()
+            )));
+        }
+        if &saved != config {
+            write_atomic(&config_path, config.to_toml().as_bytes())?;
+        }
+    } else {
+        if std::fs::read_dir(root).is_ok_and(|mut entries| entries.next().is_some()) {
+            return Err(EngineError::Config(format!(
+                "{} exists and is not a run directory (no config.toml); choose a new or empty --out",
+                root.display()
+            )));
+        }
+        std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;
+        write_atomic(&config_path, config.to_toml().as_bytes())?;
+    }
+    Ok(RunDir { root: root.to_path_buf() })
+}
+
+/// Reads the config of an existing run directory (for `--resume`).
+pub fn saved_config(root: &Path) -> Result<RunConfig, EngineError> {
+    let path = root.join("config.toml");
+    let text =
+        std::fs::read_to_string(&path).map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())))?;
+    RunConfig::from_toml(&text, &path.display().to_string())
+}
+
+pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), EngineError> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| EngineError::io(parent, e))?;
+    }
+    write_atomic(path, &serde_json::to_vec_pretty(value).expect("serialises"))?;
+    Ok(())
+}
+
+pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
+    std::fs::read(path).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok())
+}

@@ -1,0 +1,195 @@
+//! The self-evolving loop (the paper's equations 6-8): train the collector on D(i), evaluate it
+//! on the grid, roll it out from random starts, verify, admit score >= gamma, D(i+1) = D(i) +
+//! admitted.
+//!
+//! Crash safety and resume: every stage writes its outputs first and records completion last
+//! (a checkpoint's `checkpoint.json`, `eval.json`, per-batch appends to datasets, `report.json`,
+//! all atomic); there is no separate state file, the markers are the state. A rerun skips what is complete and redoes at most the cut stage; rollouts resume
+//! at the granularity of a batch of `envs` episodes. Every random draw derives from (seed,
+//! iteration, task, index), so the result equals an uninterrupted run's.
+//!
+//! One module per part: `dir` (the run directory, its config and resume), `train_stage`,
+//! `eval_stage`, `rollouts` (roll out, verify, admit); this file orders them.
+
+mod dir;
+mod eval_stage;
+mod rollouts;
+mod train_stage;
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use s2s_data::{Episode, LeRobotDataset, Origin};
+use s2s_policy::{CollectorPolicy, TextEncoder};
+use s2s_sim::{Rng, SimModel, Task};
+
+pub use dir::{RunDir, prepare, saved_config};
+pub(crate) use dir::{read_json, write_json};
+pub use rollouts::trim_after_success;
+
+use crate::EngineError;
+use crate::collector::EnsembleSettings;
+use crate::config::RunConfig;
+use crate::report::{IterationReport, Report, TaskIteration};
+use crate::seeds::record_seeds;
+use eval_stage::eval_stage;
+use rollouts::roll_out_task;
+use train_stage::train_stage;
+
+/// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts>` the loop stops in the
+/// middle of that stage (half-way through training, after the first evaluation episode, after
+/// the first rollout batch is stored but before it is admitted), says so on stderr and waits,
+/// so a test can SIGKILL it exactly there.
+fn debug_pause(stage: &str) {
+    if std::env::var("S2S_DEBUG_PAUSE_STAGE").is_ok_and(|s| s == stage) {
+        eprintln!("paused in stage {stage}");
+        std::thread::sleep(std::time::Duration::from_secs(600));
+    }
+}
+
+/// What the loop tells its caller as it goes (for progress bars and logs).
+pub enum Event<'a> {
+    Stage { iteration: u32, stage: &'a str, total: u64 },
+    Progress { done: u64 },
+    StageDone { iteration: u32, stage: &'a str, secs: f64, summary: String },
+}
+
+/// One task's loaded model and reference seed.
+pub(crate) struct TaskContext {
+    pub(crate) sim: Arc<SimModel>,
+    pub(crate) reference: Episode,
+}
+
+/// Runs (or resumes) the loop to completion; returns the report.
+pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
+    let mut events = |event: Event| events(event);
+    // Everything the config names is loaded and checked before the run directory is touched, so
+    // a mistake leaves nothing behind that would block the corrected rerun.
+    config.validate()?;
+    let kind = config.verifier;
+    kind.build(Some(&config.vlm), None).map_err(EngineError::Config)?;
+    let text_encoder = match &config.t5 {
+        Some(path) => TextEncoder::t5_from_dir(path)?,
+        None => TextEncoder::Hashed { dim: 512 },
+    };
+    let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
+    for sim in &sims {
+        sim.check_image_size(config.image_size, config.image_size)?;
+    }
+    let features = sims[0].dataset_features(config.image_size, config.image_size);
+    let dir = prepare(root, config)?;
+    let verifier = kind.build(Some(&config.vlm), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
+
+    // D(0): the 4 corner seeds of every task, one append per task (a rerun adds what is missing).
+    let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;
+    for (task_index, sim) in sims.iter().enumerate() {
+        let has_seeds = dataset
+            .episodes()
+            .iter()
+            .any(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed));
+        if !has_seeds {
+            let started = Instant::now();
+            events(Event::Stage { iteration: 0, stage: "seeds", total: 4 });
+            let seeds = record_seeds(sim, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?;
+            dataset.append(&seeds)?;
+            events(Event::StageDone {
+                iteration: 0,
+                stage: "seeds",
+                secs: started.elapsed().as_secs_f64(),
+                summary: format!("{} seeds of {}", seeds.len(), sim.task.name()),
+            });
+        }
+    }
+    let mut tasks = Vec::new();
+    for sim in &sims {
+        let reference_index = s2s_verify::reference::reference_seed_index(&dataset, &sim.task.spec.instruction)
+            .ok_or_else(|| EngineError::Config(format!("no successful seed episode of {} in {}", sim.task.name(), dir.dataset().display())))?;
+        let reference = dataset.read_episode(reference_index, verifier.needs_images())?;
+        tasks.push(TaskContext { sim: sim.clone(), reference });
+    }
+
+    let settings = EnsembleSettings { query_every: config.query_every, lambda: config.lambda };
+    let mut report = Report::new(config.clone());
+    for iteration in 0..config.iterations {
+        let mut stage_secs: Vec<(String, f64)> = read_json(&dir.stage_times(iteration)).unwrap_or_default();
+        let timed = |name: &str, secs: f64, stage_secs: &mut Vec<(String, f64)>| -> Result<(), EngineError> {
+            stage_secs.retain(|(n, _)| n != name);
+            stage_secs.push((name.to_string(), secs));
+            write_json(&dir.stage_times(iteration), stage_secs)
+        };
+        // Train on D(i).
+        let checkpoint_dir = dir.checkpoint(iteration);
+        if !checkpoint_dir.join("checkpoint.json").is_file() {
+            let secs = train_stage(&dir, config, iteration, &features, &text_encoder, &mut events)?;
+            timed("train", secs, &mut stage_secs)?;
+        }
+        let policy = CollectorPolicy::load(&checkpoint_dir)?;
+
+        // Evaluate on every task's grid.
+        let eval: Vec<(String, f64)> = match read_json(&dir.eval(iteration)) {
+            Some(eval) => eval,
+            None => {
+                let (rates, secs) = eval_stage(&dir, config, iteration, &tasks, &policy, settings, threads, &mut events)?;
+                timed("eval", secs, &mut stage_secs)?;
+                rates
+            }
+        };
+
+        // Roll out, verify, admit (not after the last training: nothing would learn from it).
+        let mut rollout_stats = Vec::new();
+        if iteration + 1 < config.iterations {
+            let started = Instant::now();
+            let total = u64::from(config.rollouts_per_iteration) * tasks.len() as u64;
+            events(Event::Stage { iteration, stage: "rollouts", total });
+            let mut rollouts = LeRobotDataset::open_or_create(&dir.rollouts(iteration), features.clone())?;
+            let mut done = rollouts.episodes().len() as u64;
+            for (task_index, task) in tasks.iter().enumerate() {
+                let stats = roll_out_task(
+                    &dir,
+                    iteration,
+                    task_index,
+                    task,
+                    config,
+                    &policy,
+                    settings,
+                    threads,
+                    verifier.as_ref(),
+                    &mut rollouts,
+                    &mut dataset,
+                    &mut |n| {
+                        done += n;
+                        events(Event::Progress { done });
+                    },
+                )?;
+                rollout_stats.push(stats);
+            }
+            let secs = started.elapsed().as_secs_f64();
+            timed("rollouts", secs, &mut stage_secs)?;
+            let summary =
+                rollout_stats.iter().map(|s| format!("{}: {} of {} admitted", s.task, s.admitted, s.rollouts)).collect::<Vec<_>>().join(", ");
+            events(Event::StageDone { iteration, stage: "rollouts", secs, summary });
+        }
+
+        // The iteration's figures.
+        let dataset_episodes = dataset.episodes().len() as u64;
+        let mut per_task = Vec::new();
+        for (task, (name, rate)) in tasks.iter().zip(&eval) {
+            let stats = rollout_stats.iter().find(|s| &s.task == name);
+            per_task.push(TaskIteration {
+                iteration,
+                task: name.clone(),
+                success_rate: *rate,
+                rollouts: stats.map_or(0, |s| s.rollouts),
+                admitted: stats.map_or(0, |s| s.admitted),
+                rollout_successes: stats.map_or(0, |s| s.successes),
+                verifier_precision: stats.and_then(|s| s.precision),
+                admitted_metrics: stats.and_then(|s| s.admitted_metrics),
+                dataset_episodes: dataset.episodes().iter().filter(|e| e.tasks.first() == Some(&task.sim.task.spec.instruction)).count() as u64,
+            });
+        }
+        report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
+        report.write(&dir.root)?;
+    }
+    Ok(report)
+}

@@ -1,0 +1,60 @@
+//! The training stage: the collector on D(i), warm-started from the previous iteration.
+
+use std::time::Instant;
+
+use s2s_data::DatasetFeatures;
+use s2s_policy::{Checkpoint, TextEncoder, TrainConfig, TrainingSet, train};
+use s2s_sim::Rng;
+
+use super::{Event, RunDir, debug_pause};
+use crate::EngineError;
+use crate::config::{RunConfig, WarmNormalizer};
+
+/// Trains iteration `iteration`'s checkpoint on the run's dataset; returns the seconds it took.
+pub(super) fn train_stage(
+    dir: &RunDir,
+    config: &RunConfig,
+    iteration: u32,
+    features: &DatasetFeatures,
+    text_encoder: &TextEncoder,
+    events: &mut dyn FnMut(Event),
+) -> Result<f64, EngineError> {
+    let checkpoint_dir = dir.checkpoint(iteration);
+    let started = Instant::now();
+    let dataset_root = dir.dataset();
+    let mut set = TrainingSet::load(&[dataset_root.as_path()], |_, _| {})?;
+    let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
+    model.text_dim = text_encoder.dim();
+    let warm = if config.warm_start && iteration > 0 {
+        Some(Checkpoint::load(&dir.checkpoint(iteration - 1), &s2s_policy::train::device(), Some(config.preset.as_str()))?)
+    } else {
+        None
+    };
+    if let (Some(warm), WarmNormalizer::Keep) = (&warm, config.warm_normalizer) {
+        set.state_norm = warm.meta.state_norm.clone();
+        set.action_norm = warm.meta.action_norm.clone();
+    }
+    let train_config = TrainConfig {
+        steps: config.train_steps,
+        batch_size: config.batch_size,
+        learning_rate: config.learning_rate,
+        seed: Rng::derive(&[config.seed, u64::from(iteration), 0x7A1E]),
+        ..TrainConfig::default()
+    };
+    events(Event::Stage { iteration, stage: "train", total: config.train_steps });
+    let checkpoint = train(&set, &model, text_encoder, &train_config, warm, |p| {
+        events(Event::Progress { done: p.step + 1 });
+        if p.step + 1 == config.train_steps / 2 {
+            debug_pause("train");
+        }
+    })?;
+    checkpoint.save(&checkpoint_dir)?;
+    let secs = started.elapsed().as_secs_f64();
+    events(Event::StageDone {
+        iteration,
+        stage: "train",
+        secs,
+        summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+    });
+    Ok(secs)
+}
