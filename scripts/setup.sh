@@ -71,9 +71,11 @@ make_venv() {
 }
 
 find_python312() {
+    # A candidate must run (a pyenv shim for a version that is not selected exists but fails).
     for candidate in python3.12 "$HOME/.pyenv/versions/"3.12*/bin/python3.12 /usr/bin/python3.12; do
-        if command -v "$candidate" >/dev/null 2>&1; then command -v "$candidate"; return; fi
-        if [ -x "$candidate" ]; then echo "$candidate"; return; fi
+        local path
+        path=$(command -v "$candidate" 2>/dev/null) || continue
+        if "$path" -c 'import sys; sys.exit(sys.version_info < (3, 12))' >/dev/null 2>&1; then echo "$path"; return; fi
     done
     return 1
 }

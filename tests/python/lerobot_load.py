@@ -35,6 +35,7 @@ def main(root):
         "cameras": cameras,
         "decoded_frames": decoded,
         "state_shape": list(dataset[0]["observation.state"].shape),
+        "environment_state_shape": list(dataset[0]["observation.environment_state"].shape) if "observation.environment_state" in dataset[0] else None,
         "episodes": summary,
     }, indent=1))
 

@@ -87,6 +87,11 @@ fn seeds_are_four_successful_corner_episodes_in_a_sound_dataset() {
     assert_eq!(info["cameras"], serde_json::json!(["front", "wrist"]));
     assert_eq!(info["origins"]["seed"], 4);
     assert!(info["frames"].as_u64().unwrap() > 400);
+    // The world state is a feature of every frame, with its names in info.json.
+    let environment = info["features"].as_array().unwrap().iter().find(|f| f["name"] == "observation.environment_state").cloned();
+    assert_eq!(environment, Some(serde_json::json!({"name": "observation.environment_state", "dtype": "float32", "shape": [17]})), "{info}");
+    let info_json: serde_json::Value = serde_json::from_slice(&std::fs::read(seeds.join("meta/info.json")).unwrap()).unwrap();
+    assert_eq!(info_json["features"]["observation.environment_state"]["names"][0], "object_x_m");
 }
 
 #[test]
@@ -99,7 +104,10 @@ fn seeds_pass_an_independent_pyarrow_and_ffprobe_check() {
     assert_eq!(report["episodes"], 4);
     assert_eq!(report["problems"], serde_json::json!([]));
     assert_eq!(report["video_frames"].as_object().unwrap().len(), 2);
-    assert!(report["s2s_columns"].as_array().unwrap().iter().any(|c| c == "s2s/origin"));
+    let columns = report["s2s_columns"].as_array().unwrap();
+    for column in ["s2s/origin", "s2s/task", "s2s/rollout_index", "s2s/initial_qpos", "s2s/initial_qvel"] {
+        assert!(columns.iter().any(|c| c == column), "{column} missing: {report}");
+    }
 }
 
 #[test]
@@ -260,4 +268,5 @@ fn lerobot_loads_our_datasets_and_decodes_every_camera() {
     assert_eq!(report["lerobot_total_episodes"], 8);
     assert_eq!(report["cameras"].as_array().unwrap().len(), 2);
     assert!(report["decoded_frames"].as_u64().unwrap() >= 8 * 2 * 3);
+    assert_eq!(report["environment_state_shape"], serde_json::json!([17]));
 }
