@@ -227,7 +227,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
     let mut step_started = Vec::new();
     let checkpoint = s2s_policy::train(&set, &model, &encoder, &config, None, |_| step_started.push(Instant::now()))?;
     let timed = &step_started[warmup as usize..];
-    let train_secs = timed.last().unwrap().duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64;
+    let train_secs = timed.last().expect("at least two timed steps").duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64;
     let policy = CollectorPolicy::from_checkpoint(checkpoint);
     let image = Image::new(size, size, vec![128; (size * size * 3) as usize]);
     let images = vec![image.clone(), image];

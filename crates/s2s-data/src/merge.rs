@@ -65,8 +65,8 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
     let mut metas = Vec::new();
     for episode in &source.episodes {
         let data_key = (episode.data_chunk_index, episode.data_file_index);
-        if !data_map.contains_key(&data_key) {
-            data_map.insert(data_key, merged.chunk_file(data_counter));
+        if let std::collections::btree_map::Entry::Vacant(e) = data_map.entry(data_key) {
+            e.insert(merged.chunk_file(data_counter));
             data_counter += 1;
         }
         for (camera, location) in episode.videos.iter().enumerate() {

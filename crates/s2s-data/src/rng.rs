@@ -14,7 +14,7 @@ impl Rng {
 
     /// A seed derived from several parts (e.g. run seed, iteration, rollout index).
     pub fn derive(parts: &[u64]) -> u64 {
-        let mut rng = Rng::new(0x5EED_2_5CA1E);
+        let mut rng = Rng::new(0x005E_ED25_CA1E);
         for &part in parts {
             rng.state ^= part.wrapping_mul(0xBF58_476D_1CE4_E5B9);
             rng.next_u64();

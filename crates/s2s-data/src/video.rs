@@ -22,7 +22,7 @@ pub struct VideoEncoder {
 
 impl VideoEncoder {
     pub fn create(path: &Path, width: u32, height: u32, fps: u32) -> Result<VideoEncoder, DataError> {
-        if width % 2 != 0 || height % 2 != 0 {
+        if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
             return Err(DataError::Video { path: path.to_path_buf(), message: format!("yuv420p needs even sizes, got {width}x{height}") });
         }
         // Open the file ourselves first, so an unwritable path is reported as what it is.

@@ -1,5 +1,6 @@
 //! The LeRobot writer and reader on synthetic episodes: round trip, crash recovery, merge, bad
 //! input.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::path::Path;
 
@@ -61,7 +62,7 @@ fn episode(seed: u32, frames: usize, size: u32, instruction: &str) -> Episode {
             }),
         },
         outcome: Some(Outcome {
-            success: seed % 2 == 0,
+            success: seed.is_multiple_of(2),
             final_object_pos_m: [0.5, 0.2, 0.05],
             target_pos_m: [0.5, 0.2, 0.01],
             dropped: false,

@@ -2,6 +2,7 @@
 //! and the append journal. Properties: no panic; an error names the file; nothing outside the
 //! dataset is touched; reading leaves the directory byte-identical; recovery deletes only
 //! files no committed episode refers to.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -184,7 +184,7 @@ impl RunConfig {
         if self.batch_size > 4096 || self.envs > 256 {
             return bad(format!("batch-size must be 1-4096 and envs 1-256, got {} and {}", self.batch_size, self.envs));
         }
-        if !(16..=480).contains(&self.image_size) || self.image_size % 2 != 0 {
+        if !(16..=480).contains(&self.image_size) || !self.image_size.is_multiple_of(2) {
             return bad(format!("image-size must be even and 16-480 (the scenes' offscreen buffer is 640x480), got {}", self.image_size));
         }
         if self.eval_episodes == Some(0) {

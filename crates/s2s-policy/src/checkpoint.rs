@@ -201,10 +201,10 @@ impl Checkpoint {
             return Err(bad(format!("format '{}' is not {FORMAT}", meta.format.chars().take(60).collect::<String>())));
         }
         meta.validate().map_err(|message| bad(format!("checkpoint.json: {message}")))?;
-        if let Some(preset) = expected_preset {
-            if meta.model.preset != preset {
-                return Err(bad(format!("it is a '{}' checkpoint, expected preset '{preset}'", meta.model.preset)));
-            }
+        if let Some(preset) = expected_preset
+            && meta.model.preset != preset
+        {
+            return Err(bad(format!("it is a '{}' checkpoint, expected preset '{preset}'", meta.model.preset)));
         }
         let weights = dir.join("model.bpk");
         let model = meta

@@ -106,7 +106,7 @@ impl SuperTinyConfig {
         range("stem-stride", self.stem_stride, 1, 8)?;
         range("d-model", self.d_model, 1, 4096)?;
         range("heads", self.heads, 1, 64)?;
-        if self.d_model % self.heads != 0 {
+        if !self.d_model.is_multiple_of(self.heads) {
             return Err(format!("heads = {} does not divide d-model = {}", self.heads, self.d_model));
         }
         range("decoder-layers", self.decoder_layers, 1, 64)?;

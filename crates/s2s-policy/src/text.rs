@@ -10,6 +10,7 @@ use serde::Deserialize;
 use crate::PolicyError;
 
 /// How instructions become memory tokens.
+#[allow(clippy::large_enum_variant, reason = "one encoder per process; boxing the T5 weights buys nothing")]
 pub enum TextEncoder {
     /// A pre-trained T5 encoder and tokenizer.
     T5 { encoder: T5Encoder, tokenizer: UnigramTokenizer },
@@ -351,10 +352,10 @@ impl UnigramTokenizer {
                         None if end - start == 1 => Some((prefix - 100.0, start, self.unk_id)),
                         None => None,
                     };
-                    if let Some(candidate) = candidate {
-                        if best[end].is_none_or(|(score, _, _)| candidate.0 > score) {
-                            best[end] = Some(candidate);
-                        }
+                    if let Some(candidate) = candidate
+                        && best[end].is_none_or(|(score, _, _)| candidate.0 > score)
+                    {
+                        best[end] = Some(candidate);
                     }
                 }
             }

@@ -1,5 +1,6 @@
 //! The T5 encoder and tokenizer against reference outputs that Hugging Face `transformers` and
 //! `tokenizers` computed once for a tiny random T5 (tests/python/make_t5_fixture.py).
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::path::Path;
 

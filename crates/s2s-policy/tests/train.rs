@@ -1,5 +1,6 @@
 //! Training, checkpoints and inference on a small synthetic set: determinism under a seed,
 //! a save/load round trip, and clear errors on mismatches.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use s2s_data::{DatasetFeatures, Image};
 use s2s_policy::{Checkpoint, CollectorPolicy, Policy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet, train};

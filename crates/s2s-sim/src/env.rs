@@ -178,7 +178,13 @@ impl SimModel {
     pub fn check_image_size(&self, width: u32, height: u32) -> Result<(), SimError> {
         let global = &self.model.vis().global;
         let (max_width, max_height) = (global.offwidth.max(0) as u32, global.offheight.max(0) as u32);
-        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE || width % 2 != 0 || height % 2 != 0 || width > max_width || height > max_height {
+        if width < MIN_IMAGE_SIDE
+            || height < MIN_IMAGE_SIDE
+            || !width.is_multiple_of(2)
+            || !height.is_multiple_of(2)
+            || width > max_width
+            || height > max_height
+        {
             return Err(SimError::BadImageSize { width, height, max_width, max_height });
         }
         Ok(())

@@ -1,5 +1,6 @@
 //! The simulator's contract: the success test means placed, released and at rest; the world state
 //! recorded with every frame; exact replay from a recorded start; bad actions refused.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::sync::Arc;
 

@@ -137,6 +137,7 @@ impl Default for VlmConfig {
 
 impl VlmConfig {
     /// Rejects impossible values, naming the key.
+    #[allow(clippy::nonminimal_bool, reason = "NaN-safe checks: !(x > 0.0) holds for NaN, x <= 0.0 does not")]
     pub fn validate(&self) -> Result<(), String> {
         if !(self.endpoint.starts_with("http://") || self.endpoint.starts_with("https://")) {
             return Err(format!("vlm endpoint '{}' must start with http:// or https://", self.endpoint));
@@ -147,7 +148,7 @@ impl VlmConfig {
         if self.frames == 0 || self.frames > 64 {
             return Err(format!("vlm frames must be 1-64, got {}", self.frames));
         }
-        if !(16..=1024).contains(&self.image_size) || self.image_size % 2 != 0 {
+        if !(16..=1024).contains(&self.image_size) || !self.image_size.is_multiple_of(2) {
             return Err(format!("vlm image-size must be even and 16-1024, got {}", self.image_size));
         }
         if !(1..=100).contains(&self.jpeg_quality) {

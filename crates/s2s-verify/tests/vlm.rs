@@ -1,6 +1,7 @@
 //! The `vlm` verifier against a real HTTP server on loopback that checks every request's shape
 //! (model, messages, number and order of images, each a JPEG of the configured size) and answers
 //! from a script keyed by the case name in the instruction.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};

@@ -19,6 +19,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant, reason = "parsed once per process")]
 enum Command {
     /// Run the self-evolving loop: seeds -> collector -> rollouts -> verifier -> dataset, repeated.
     Run(commands::run::Args),

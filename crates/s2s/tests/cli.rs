@@ -1,4 +1,5 @@
 //! Integration tests: the real `s2s` binary on the built-in tasks, real MuJoCo, real files.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

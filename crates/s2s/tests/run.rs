@@ -1,5 +1,6 @@
 //! `s2s run` end to end on a tiny configuration: it finishes, reports, and after a SIGKILL in
 //! the middle of each stage a rerun finishes with exactly the result of an uninterrupted run.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -147,7 +148,7 @@ fn verify_the_curated_dataset(dataset: &Path) {
     assert_eq!(oracle["unscored"], 0);
     let verdicts = oracle["verdicts"].as_array().unwrap();
     let successes = verdicts.iter().filter(|v| v["predicate_success"] == true).count();
-    assert!(successes >= 4 && successes < 8, "{oracle}");
+    assert!((4..8).contains(&successes), "{oracle}");
     for verdict in verdicts {
         assert_eq!(verdict["success"], verdict["predicate_success"], "{verdict}");
         let score = verdict["score"].as_f64().unwrap();

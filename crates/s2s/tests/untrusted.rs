@@ -1,6 +1,7 @@
 //! Bad input never deletes, panics or hangs. Bounded fuzzing of the readers of task.toml, run
 //! configs, checkpoint.json and VLM answers, and the example commands of each class of fault
 //! found by probing the binary: each gives one clear line and the right exit code.
+#![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

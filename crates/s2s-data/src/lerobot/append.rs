@@ -69,12 +69,12 @@ impl LeRobotDataset {
             }
         };
         let mut next_index = self.info.total_frames;
-        let mut next_episode = self.info.total_episodes;
         let mut metas = Vec::with_capacity(episodes.len());
         let mut batches = Vec::with_capacity(episodes.len());
         let mut video_offsets_secs = vec![0.0f64; camera_keys.len()];
         let fps = f64::from(self.info.fps);
-        for episode in episodes {
+        for (offset, episode) in episodes.iter().enumerate() {
+            let next_episode = self.info.total_episodes + offset as u64;
             let task_index = task_index_of(&episode.instruction);
             let length = episode.len() as u64;
             batches.push(self.frames_batch(episode, next_episode, next_index, task_index)?);
@@ -104,7 +104,6 @@ impl LeRobotDataset {
                 outcome: episode.outcome.clone(),
             });
             next_index += length;
-            next_episode += 1;
         }
 
         for (camera, path) in video_paths.iter().enumerate() {

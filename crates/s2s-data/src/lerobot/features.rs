@@ -194,7 +194,7 @@ impl DatasetFeatures {
 
     pub(crate) fn check_episode(&self, episode: &Episode) -> Result<(), DataError> {
         let mismatch = |what: String| DataError::Mismatch(format!("episode of task '{}' {what}", episode.task));
-        if self.image_width % 2 != 0 || self.image_height % 2 != 0 {
+        if !self.image_width.is_multiple_of(2) || !self.image_height.is_multiple_of(2) {
             return Err(mismatch(format!("is to be stored as {}x{} video; H.264 (yuv420p) needs even sides", self.image_width, self.image_height)));
         }
         if episode.fps != self.fps {

@@ -32,7 +32,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         values.sort_by(f64::total_cmp);
         let mean = values.iter().sum::<f64>() / values.len() as f64;
         let mid = values.len() / 2;
-        let median = if values.len() % 2 == 0 { 0.5 * (values[mid - 1] + values[mid]) } else { values[mid] };
+        let median = if values.len().is_multiple_of(2) { 0.5 * (values[mid - 1] + values[mid]) } else { values[mid] };
         (mean, median)
     };
     let tv = column(|m| m.total_variation);

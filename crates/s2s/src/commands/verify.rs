@@ -147,15 +147,13 @@ pub struct CalibrateArgs {
     vlm: VlmArgs,
 }
 
+/// Each episode's index in its dataset, the episode and its judgement.
+type Judged = Vec<(u64, Episode, Judgement)>;
+
 /// Every episode of `data` with its index, judged by `verifier` (in batches, so a server sees
 /// concurrent requests), with a progress bar. Images are dropped once judged.
 /// Also returns the reference seeds it judged against.
-fn judge_all(
-    verifier: &dyn Verifier,
-    data: &Path,
-    reference: Option<&Path>,
-    quiet: bool,
-) -> anyhow::Result<(Vec<(u64, Episode, Judgement)>, Vec<Episode>)> {
+fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, quiet: bool) -> anyhow::Result<(Judged, Vec<Episode>)> {
     let dataset = LeRobotDataset::open(data)?;
     let images = verifier.needs_images();
     let references = match reference {
