@@ -5,6 +5,7 @@
 pub mod collector;
 pub mod config;
 pub mod evaluation;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod seeds;

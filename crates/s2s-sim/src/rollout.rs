@@ -11,7 +11,9 @@ use crate::env::{CAMERAS, Observation, SimModel};
 use crate::expert::Expert;
 use crate::pool::EnvPool;
 
-/// One episode to run: where the object starts and the seed of everything random in it.
+/// One episode to run: where the object starts and the seed of everything random in it. When
+/// `provenance.initial_state` is given, the environment is restored to it instead of reset
+/// (an exact replay of a recorded start).
 #[derive(Debug, Clone)]
 pub struct EpisodeRequest {
     pub start_xy_m: [f64; 2],
@@ -90,16 +92,26 @@ pub fn for_each_episode(
     loop {
         // Start queued episodes on free environments.
         let mut starts = Vec::new();
+        let mut restores = Vec::new();
         let mut started = Vec::new();
         while let (Some(env), false) = (free.last().copied(), queue.is_empty()) {
             free.pop();
             let (index, request) = queue.pop_front().expect("queue is not empty");
-            starts.push((env, request.start_xy_m));
+            match &request.provenance.initial_state {
+                Some(state) => restores.push((env, state.clone())),
+                None => starts.push((env, request.start_xy_m)),
+            }
             started.push((env, index, request));
         }
-        if !starts.is_empty() {
-            let envs: Vec<usize> = starts.iter().map(|(env, _)| *env).collect();
-            let mut firsts: BTreeMap<usize, Observation> = pool.reset(starts)?.into_iter().collect();
+        if !started.is_empty() {
+            let envs: Vec<usize> = started.iter().map(|(env, _, _)| *env).collect();
+            let mut firsts: BTreeMap<usize, Observation> = BTreeMap::new();
+            if !starts.is_empty() {
+                firsts.extend(pool.reset(starts)?);
+            }
+            if !restores.is_empty() {
+                firsts.extend(pool.restore(restores)?);
+            }
             // Each episode records the simulator's state at its start, for an exact replay.
             let mut initial: BTreeMap<usize, _> = pool.states(envs)?.into_iter().collect();
             for (env, index, mut request) in started {

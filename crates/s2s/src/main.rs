@@ -39,8 +39,11 @@ enum Command {
     /// Train a model.
     #[command(subcommand)]
     Train(commands::train::Command),
-    /// Evaluate a collector checkpoint on a task's evaluation grid.
+    /// Evaluate a policy checkpoint (any family) on a task's evaluation grid.
     Eval(commands::eval::Args),
+    /// Replay each episode's recorded actions open loop from its recorded start; report how many
+    /// still succeed (optionally with the object's start shifted).
+    Replay(commands::replay::Args),
     /// Score every episode of a dataset with a verifier.
     Verify(commands::verify::Args),
     /// Model presets.
@@ -76,6 +79,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Model(command) => commands::model::run(command),
         Command::Verify(args) => commands::verify::run(args),
+        Command::Replay(args) => commands::replay::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -111,6 +111,30 @@ fn seeds_pass_an_independent_pyarrow_and_ffprobe_check() {
     }
 }
 
+/// Every recorded start restores exactly: the seeds' actions, replayed open loop, succeed again;
+/// a dataset another writer made has no recorded starts and says so.
+#[test]
+fn replay_of_the_seeds_succeeds_and_foreign_data_is_not_replayable() {
+    let seeds = shared_seeds();
+    let exact = stdout_json(&run(&["replay", "--data", seeds.to_str().unwrap(), "--json"]));
+    assert_eq!(
+        (exact["episodes"].as_u64(), exact["replayable"].as_u64(), exact["successes"].as_u64(), exact["lost_successes"].as_u64()),
+        (Some(4), Some(4), Some(4), Some(0)),
+        "{exact}"
+    );
+    assert_eq!(exact["success_rate"], 1.0);
+    let perturbed = stdout_json(&run(&["replay", "--data", seeds.to_str().unwrap(), "--perturb-mm", "30", "--json"]));
+    assert_eq!(perturbed["replayable"], 4);
+    assert_eq!(perturbed["perturb_mm"], 30.0);
+    assert!(perturbed["successes"].as_u64().unwrap() <= 4);
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-two-cameras");
+    let foreign = stdout_json(&run(&["replay", "--data", fixture.to_str().unwrap(), "--json"]));
+    assert_eq!(foreign["replayable"], 0);
+    assert_eq!(foreign["not_replayable"], foreign["episodes"]);
+    let bad = run(&["replay", "--data", seeds.to_str().unwrap(), "--perturb-mm", "nan"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+}
+
 #[test]
 fn metrics_of_the_seeds_are_smooth_like_human_demonstrations() {
     let json = stdout_json(&run(&["metrics", shared_seeds().to_str().unwrap(), "--json"]));

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod expert;
 pub mod metrics;
 pub mod model;
+pub mod replay;
 pub mod run;
 pub mod seeds;
 pub mod sim;
