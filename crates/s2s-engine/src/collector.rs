@@ -48,11 +48,16 @@ pub fn check_policy_fits(policy: &dyn Policy, sim: &s2s_sim::SimModel) -> Result
     })
 }
 
+/// Runs any policy over the pool: one batched forward for every environment that needs a new
+/// chunk. A collector's chunks are ensembled (`settings`); a receding-horizon policy (the target
+/// model) executes the first n actions of each chunk, then predicts again.
 pub struct PolicyController<'a> {
     policy: &'a dyn Policy,
     instruction: String,
     settings: EnsembleSettings,
     ensemblers: BTreeMap<usize, TemporalEnsembler>,
+    /// Receding horizon: per environment, the step its chunk was predicted at and the chunk.
+    plans: BTreeMap<usize, (u32, Vec<f32>)>,
     /// Forward passes run and environments they served (for latency reports).
     pub forwards: u64,
     pub queried_envs: u64,
@@ -60,16 +65,28 @@ pub struct PolicyController<'a> {
 
 impl<'a> PolicyController<'a> {
     pub fn new(policy: &'a dyn Policy, instruction: &str, settings: EnsembleSettings) -> Self {
-        PolicyController { policy, instruction: instruction.to_string(), settings, ensemblers: BTreeMap::new(), forwards: 0, queried_envs: 0 }
+        PolicyController {
+            policy,
+            instruction: instruction.to_string(),
+            settings,
+            ensemblers: BTreeMap::new(),
+            plans: BTreeMap::new(),
+            forwards: 0,
+            queried_envs: 0,
+        }
     }
 }
 
 impl BatchController for PolicyController<'_> {
     fn begin(&mut self, env: usize, _first: &Observation, _seed: u64) {
+        self.plans.remove(&env);
         self.ensemblers.insert(env, TemporalEnsembler::new(self.policy.chunk_len(), self.policy.action_dim(), self.settings.lambda));
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {
+        if let Some(execute) = self.policy.receding_horizon() {
+            return self.act_receding(batch, execute.max(1) as u32);
+        }
         let query_every = self.settings.query_every.max(1);
         let due: Vec<&(usize, &Observation)> = batch.iter().filter(|(_, o)| o.step % query_every == 0).collect();
         if !due.is_empty() {
@@ -83,5 +100,31 @@ impl BatchController for PolicyController<'_> {
             }
         }
         Ok(batch.iter().map(|(env, observation)| self.ensemblers.get_mut(env).and_then(|ensembler| ensembler.action(observation.step))).collect())
+    }
+}
+
+impl PolicyController<'_> {
+    fn act_receding(&mut self, batch: &[(usize, &Observation)], execute: u32) -> Result<Vec<Option<Vec<f32>>>, SimError> {
+        let due: Vec<&(usize, &Observation)> =
+            batch.iter().filter(|(env, o)| self.plans.get(env).is_none_or(|(start, _)| o.step >= start + execute)).collect();
+        if !due.is_empty() {
+            let inputs: Vec<PolicyInput> =
+                due.iter().map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction }).collect();
+            let chunks = self.policy.predict(&inputs).map_err(|error| SimError::Controller(error.to_string()))?;
+            self.forwards += 1;
+            self.queried_envs += due.len() as u64;
+            for ((env, observation), chunk) in due.iter().zip(chunks) {
+                self.plans.insert(*env, (observation.step, chunk));
+            }
+        }
+        let action_dim = self.policy.action_dim();
+        Ok(batch
+            .iter()
+            .map(|(env, observation)| {
+                let (start, chunk) = self.plans.get(env)?;
+                let offset = (observation.step - start) as usize * action_dim;
+                chunk.get(offset..offset + action_dim).map(<[f32]>::to_vec)
+            })
+            .collect())
     }
 }

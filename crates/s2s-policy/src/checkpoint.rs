@@ -23,14 +23,17 @@ pub enum PolicyFamily {
     /// decoder of action chunks). Checkpoints written before families were named hold one.
     #[default]
     SuperTiny,
+    /// The flow-matching target model (SmolVLA-style; `crate::flow`).
+    FlowMatching,
 }
 
 impl PolicyFamily {
-    pub const NAMES: &'static str = "super-tiny";
+    pub const NAMES: &'static str = "super-tiny, flow-matching";
 
     pub fn as_str(self) -> &'static str {
         match self {
             PolicyFamily::SuperTiny => "super-tiny",
+            PolicyFamily::FlowMatching => "flow-matching",
         }
     }
 }
@@ -64,6 +67,9 @@ pub struct CheckpointMeta {
     /// Which kind of policy the weights are (absent in older checkpoints: SuperTiny).
     #[serde(default)]
     pub family: PolicyFamily,
+    /// The flow-matching family's own settings (`model` then holds its shared sizes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow: Option<crate::flow::FlowSettings>,
     pub model: SuperTinyConfig,
     pub state_norm: Normalizer,
     pub action_norm: Normalizer,
@@ -104,10 +110,30 @@ impl CheckpointMeta {
         (self.source_image_size, self.source_image_height.unwrap_or(self.source_image_size))
     }
 
+    /// The token embeddings of `instruction`: stored ones, or (for the hashed encoder) computed.
+    pub fn instruction_tokens(&self, instruction: &str) -> Result<Vec<Vec<f32>>, PolicyError> {
+        if let Some(tokens) = self.instructions.get(instruction) {
+            return Ok(tokens.clone());
+        }
+        if self.text_encoder == "hashed" {
+            return Ok(hashed_embedding(instruction, self.model.text_dim));
+        }
+        Err(PolicyError::Checkpoint {
+            path: PathBuf::new(),
+            message: format!("instruction '{instruction}' was not seen in training and the T5 encoder is not loaded"),
+        })
+    }
+
     /// Checks what checkpoint.json says before anything is built from it (it may come from
     /// anyone): the model's sizes, and that the normalisers and embeddings fit them.
     pub fn validate(&self) -> Result<(), String> {
-        self.model.validate()?;
+        match (self.family, &self.flow) {
+            (PolicyFamily::SuperTiny, None) => self.model.validate()?,
+            (PolicyFamily::FlowMatching, Some(flow)) => crate::flow::FlowConfig { base: self.model.clone(), flow: flow.clone() }.validate()?,
+            (family, _) => {
+                return Err(format!("a {} checkpoint with flow settings {}", family.as_str(), if self.flow.is_some() { "given" } else { "missing" }));
+            }
+        }
         let model = &self.model;
         for (name, norm, dims) in [("state-norm", &self.state_norm, model.state_dim), ("action-norm", &self.action_norm, model.action_dim)] {
             if norm.mean.len() != dims || norm.std.len() != dims {
@@ -152,16 +178,7 @@ impl Checkpoint {
 
     /// The token embeddings of `instruction`: stored ones, or (for the hashed encoder) computed.
     pub fn instruction_tokens(&self, instruction: &str) -> Result<Vec<Vec<f32>>, PolicyError> {
-        if let Some(tokens) = self.meta.instructions.get(instruction) {
-            return Ok(tokens.clone());
-        }
-        if self.meta.text_encoder == "hashed" {
-            return Ok(hashed_embedding(instruction, self.meta.model.text_dim));
-        }
-        Err(PolicyError::Checkpoint {
-            path: PathBuf::new(),
-            message: format!("instruction '{instruction}' was not seen in training and the T5 encoder is not loaded"),
-        })
+        self.meta.instruction_tokens(instruction)
     }
 
     /// Writes the weights, then `checkpoint.json` (the completion marker). burn writes
@@ -169,55 +186,72 @@ impl Checkpoint {
     /// goes the same way here, and the directory is fsynced last, so a crash leaves the old
     /// checkpoint or the new one, never a torn file.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir).map_err(|e| PolicyError::io(dir, e))?;
-        let weights = dir.join("model.bpk");
-        self.model
-            .clone()
-            .save_file(&weights)
-            .map_err(|error| PolicyError::Checkpoint { path: weights.clone(), message: format!("cannot write the weights: {error}") })?;
-        let synced = |path: &Path| std::fs::File::open(path).and_then(|f| f.sync_all()).map_err(|e| PolicyError::io(path, e));
-        let json = serde_json::to_vec_pretty(&self.meta).expect("checkpoint meta serialises");
-        let meta_path = dir.join("checkpoint.json");
-        let tmp = dir.join("checkpoint.json.tmp");
-        std::fs::write(&tmp, json).map_err(|e| PolicyError::io(&tmp, e))?;
-        synced(&tmp)?;
-        std::fs::rename(&tmp, &meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
-        synced(dir)?;
-        Ok(())
+        save_parts(dir, self.model.clone(), &self.meta)
     }
 
     /// Loads a SuperTiny checkpoint onto `device`; refuses one of another family, and with
     /// `expected_preset`, one of another preset.
     pub fn load(dir: &Path, device: &Device, expected_preset: Option<&str>) -> Result<Checkpoint, PolicyError> {
-        let meta_path = dir.join("checkpoint.json");
-        let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
-        let family = read_family(dir)?;
-        if family != PolicyFamily::SuperTiny {
-            return Err(bad(format!("it holds a {} policy; a super-tiny collector is needed here", family.as_str())));
-        }
-        let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
-        let meta: CheckpointMeta = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
-        if meta.format != FORMAT {
-            return Err(bad(format!("format '{}' is not {FORMAT}", meta.format.chars().take(60).collect::<String>())));
-        }
-        meta.validate().map_err(|message| bad(format!("checkpoint.json: {message}")))?;
-        if let Some(preset) = expected_preset
-            && meta.model.preset != preset
-        {
-            return Err(bad(format!("it is a '{}' checkpoint, expected preset '{preset}'", meta.model.preset)));
-        }
-        let weights = dir.join("model.bpk");
-        let model = meta
-            .model
-            .init(device)
-            .try_load_file(&weights)
-            .map_err(|error| bad(format!("model.bpk does not match its config ({})", first_line(&error.to_string()))))?;
+        let meta = load_meta(dir, PolicyFamily::SuperTiny, expected_preset)?;
+        let model = load_weights(dir, meta.model.init(device))?;
         Ok(Checkpoint { meta, model })
     }
 
     pub fn format() -> &'static str {
         FORMAT
     }
+}
+
+/// Reads and checks `dir`'s checkpoint.json for a checkpoint of `family` (and, when given, of
+/// `expected_preset`): the family first, so a checkpoint of another family is named as such.
+pub(crate) fn load_meta(dir: &Path, family: PolicyFamily, expected_preset: Option<&str>) -> Result<CheckpointMeta, PolicyError> {
+    let meta_path = dir.join("checkpoint.json");
+    let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
+    let found = read_family(dir)?;
+    if found != family {
+        return Err(bad(format!("it holds a {} policy; a {} checkpoint is needed here", found.as_str(), family.as_str())));
+    }
+    let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
+    let meta: CheckpointMeta = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
+    if meta.format != FORMAT {
+        return Err(bad(format!("format '{}' is not {FORMAT}", meta.format.chars().take(60).collect::<String>())));
+    }
+    meta.validate().map_err(|message| bad(format!("checkpoint.json: {message}")))?;
+    if let Some(preset) = expected_preset
+        && meta.model.preset != preset
+    {
+        return Err(bad(format!("it is a '{}' checkpoint, expected preset '{preset}'", meta.model.preset)));
+    }
+    Ok(meta)
+}
+
+/// Loads `dir/model.bpk` into `model` (built from the checkpoint's own config).
+pub(crate) fn load_weights<M: burn::module::Module>(dir: &Path, model: M) -> Result<M, PolicyError> {
+    let weights = dir.join("model.bpk");
+    model.try_load_file(&weights).map_err(|error| PolicyError::Checkpoint {
+        path: dir.to_path_buf(),
+        message: format!("model.bpk does not match its config ({})", first_line(&error.to_string())),
+    })
+}
+
+/// Writes the weights, then `checkpoint.json` (the completion marker). burn writes `model.bpk`
+/// to a scratch file, fsyncs it and renames it into place; `checkpoint.json` goes the same way
+/// here, and the directory is fsynced last, so a crash leaves the old checkpoint or the new one.
+pub(crate) fn save_parts<M: burn::module::Module>(dir: &Path, model: M, meta: &CheckpointMeta) -> Result<(), PolicyError> {
+    std::fs::create_dir_all(dir).map_err(|e| PolicyError::io(dir, e))?;
+    let weights = dir.join("model.bpk");
+    model
+        .save_file(&weights)
+        .map_err(|error| PolicyError::Checkpoint { path: weights.clone(), message: format!("cannot write the weights: {error}") })?;
+    let synced = |path: &Path| std::fs::File::open(path).and_then(|f| f.sync_all()).map_err(|e| PolicyError::io(path, e));
+    let json = serde_json::to_vec_pretty(meta).expect("checkpoint meta serialises");
+    let meta_path = dir.join("checkpoint.json");
+    let tmp = dir.join("checkpoint.json.tmp");
+    std::fs::write(&tmp, json).map_err(|e| PolicyError::io(&tmp, e))?;
+    synced(&tmp)?;
+    std::fs::rename(&tmp, &meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
+    synced(dir)?;
+    Ok(())
 }
 
 /// The first line of a (possibly very long) backend message, cut to a readable length.

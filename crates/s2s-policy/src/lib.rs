@@ -8,9 +8,11 @@
 pub mod checkpoint;
 pub mod ensemble;
 mod error;
+pub mod flow;
 pub mod model;
 pub mod policy;
 pub mod samples;
+pub mod target;
 pub mod text;
 pub mod train;
 
@@ -20,6 +22,7 @@ pub use error::PolicyError;
 pub use model::{Preset, SuperTiny, SuperTinyConfig};
 pub use policy::{CollectorPolicy, Policy, PolicyInput, load_policy};
 pub use samples::{Normalizer, TrainingEpisode, TrainingSet};
+pub use target::{FlowCheckpoint, TargetPolicy, train_target};
 pub use text::{T5Encoder, TextEncoder, UnigramTokenizer};
 pub use train::{TrainConfig, TrainProgress, train};
 
@@ -28,5 +31,10 @@ use burn::module::Module;
 /// Parameters of a model built from `config` (trainable and buffers), without building weights
 /// on a real device for long: counts come from the module tree.
 pub fn parameter_count(config: &SuperTinyConfig) -> usize {
+    config.init(&train::device()).num_params()
+}
+
+/// Parameters of a target model (the text encoder not included).
+pub fn flow_parameter_count(config: &flow::FlowConfig) -> usize {
     config.init(&train::device()).num_params()
 }

@@ -343,6 +343,15 @@ pub struct SuperTinyInput {
 impl SuperTiny {
     /// Predicts `[B, K, action_dim]` normalised actions.
     pub fn forward(&self, input: SuperTinyInput) -> Tensor<3> {
+        let batch = input.images.dims()[0];
+        let (memory, pad) = self.memory(input);
+        let queries = self.queries.val().unsqueeze_dim::<3>(0).repeat_dim(0, batch);
+        self.decode(queries, memory, pad)
+    }
+
+    /// The decoder's memory, `[B, tokens, d_model]`: image tokens of every camera, the
+    /// instruction's tokens and one state token; and its padding mask `[B, tokens]`.
+    pub(crate) fn memory(&self, input: SuperTinyInput) -> (Tensor<3>, Tensor<2, Bool>) {
         let [batch, cameras, channels, height, width] = input.images.dims();
         let d = self.image_position.val().dims()[1];
         let mut memory = Vec::with_capacity(cameras + 2);
@@ -371,9 +380,18 @@ impl SuperTiny {
             ],
             1,
         );
-        let queries = self.queries.val().unsqueeze_dim::<3>(0).repeat_dim(0, batch);
-        let decoded = self.decoder.forward(TransformerDecoderInput::new(queries, memory).memory_mask_pad(pad));
+        (memory, pad)
+    }
+
+    /// The decoder over `tokens` `[B, K, d_model]` cross-attending to `memory`, then the head.
+    pub(crate) fn decode(&self, tokens: Tensor<3>, memory: Tensor<3>, pad: Tensor<2, Bool>) -> Tensor<3> {
+        let decoded = self.decoder.forward(TransformerDecoderInput::new(tokens, memory).memory_mask_pad(pad));
         self.head.forward(decoded)
+    }
+
+    /// The learned query (position) embeddings, `[K, d_model]`.
+    pub(crate) fn queries(&self) -> Tensor<2> {
+        self.queries.val()
     }
 
     pub fn chunk_len(&self) -> usize {

@@ -38,6 +38,12 @@ pub trait Policy {
     fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError>;
     /// Where it was loaded from (empty when built in memory), for messages.
     fn source(&self) -> &Path;
+    /// `Some(n)`: execute the first n actions of each chunk, then predict again (receding
+    /// horizon, the target model); `None`: predict as often as the caller asks and blend the
+    /// overlapping chunks (temporal ensembling, the collector).
+    fn receding_horizon(&self) -> Option<usize> {
+        None
+    }
 
     /// Whether this policy can act in an environment with `cameras` (in order), `state_dim`
     /// and `action_dim`: a clear error naming both sides if not.
@@ -64,7 +70,31 @@ pub trait Policy {
 pub fn load_policy(dir: &Path) -> Result<Box<dyn Policy>, PolicyError> {
     match crate::checkpoint::read_family(dir)? {
         PolicyFamily::SuperTiny => Ok(Box::new(CollectorPolicy::load(dir)?)),
+        PolicyFamily::FlowMatching => Ok(Box::new(crate::target::TargetPolicy::load(dir)?)),
     }
+}
+
+/// Refuses observations that do not fit: the number of images and state values, and images
+/// that are not all one size of RGB.
+pub(crate) fn check_inputs(inputs: &[PolicyInput], cameras: usize, state_dim: usize) -> Result<(), PolicyError> {
+    for input in inputs {
+        if input.images.len() != cameras || input.state.len() != state_dim || cameras == 0 {
+            return Err(PolicyError::Data(format!(
+                "an observation has {} images and {} state values; the checkpoint expects {cameras} and {state_dim}",
+                input.images.len(),
+                input.state.len(),
+            )));
+        }
+        let (width, height) = (input.images[0].width, input.images[0].height);
+        if input
+            .images
+            .iter()
+            .any(|i| i.width != width || i.height != height || i.rgb.len() != (width * height * 3) as usize || width == 0 || height == 0)
+        {
+            return Err(PolicyError::Data(format!("an observation's images are not all {width}x{height} RGB")));
+        }
+    }
+    Ok(())
 }
 
 /// A trained SuperTiny collector ready to act.
@@ -106,24 +136,9 @@ impl CollectorPolicy {
         let config = &meta.model;
         let texts: Vec<Vec<Vec<f32>>> = inputs.iter().map(|i| self.checkpoint.instruction_tokens(i.instruction)).collect::<Result<_, _>>()?;
         let mut samples = Vec::with_capacity(inputs.len());
+        check_inputs(inputs, config.cameras, config.state_dim)?;
         for (input, text) in inputs.iter().zip(&texts) {
-            if input.images.len() != config.cameras || input.state.len() != config.state_dim {
-                return Err(PolicyError::Data(format!(
-                    "an observation has {} images and {} state values; the checkpoint expects {} and {}",
-                    input.images.len(),
-                    input.state.len(),
-                    config.cameras,
-                    config.state_dim
-                )));
-            }
             let (width, height) = (input.images[0].width, input.images[0].height);
-            if input
-                .images
-                .iter()
-                .any(|i| i.width != width || i.height != height || i.rgb.len() != (width * height * 3) as usize || width == 0 || height == 0)
-            {
-                return Err(PolicyError::Data(format!("an observation's images are not all {width}x{height} RGB")));
-            }
             samples.push(SampleInput {
                 images: input.images.iter().map(|i| i.rgb.as_slice()).collect(),
                 source_width: width as usize,

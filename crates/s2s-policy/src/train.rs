@@ -165,15 +165,13 @@ pub struct TrainProgress {
     pub learning_rate: f64,
 }
 
-/// Trains a collector on `set` (from scratch, or continuing `warm_start`).
-pub fn train(
+/// Refuses a model that does not fit the data, the text encoder or sane settings.
+pub(crate) fn check_fits(
     set: &TrainingSet,
     model_config: &SuperTinyConfig,
     text_encoder: &TextEncoder,
     config: &TrainConfig,
-    warm_start: Option<Checkpoint>,
-    mut progress: impl FnMut(TrainProgress),
-) -> Result<Checkpoint, PolicyError> {
+) -> Result<(), PolicyError> {
     if set.features.state_names.len() != model_config.state_dim || set.features.action_names.len() != model_config.action_dim {
         return Err(PolicyError::Data(format!(
             "the data has state/action dimensions {}/{}, the model {}/{}",
@@ -195,6 +193,124 @@ pub fn train(
             model_config.text_dim
         )));
     }
+    Ok(())
+}
+
+/// Linear warm-up then cosine decay to 5 % of the peak.
+pub(crate) struct Schedule {
+    warmup: u64,
+    peak: f64,
+    cosine: burn::lr_scheduler::module_lr_scheduler::ModuleLrScheduler,
+}
+
+impl Schedule {
+    pub(crate) fn new(config: &TrainConfig) -> Result<Schedule, PolicyError> {
+        let warmup = config.warmup_steps.min(config.steps.saturating_sub(1));
+        let cosine = CosineAnnealingLrSchedulerConfig::new(config.learning_rate, (config.steps - warmup).max(1) as usize)
+            .with_min_lr(config.learning_rate * 0.05)
+            .init()
+            .map_err(PolicyError::Config)?;
+        Ok(Schedule { warmup, peak: config.learning_rate, cosine })
+    }
+
+    pub(crate) fn rate(&mut self, step: u64) -> f64 {
+        if step < self.warmup { self.peak * (step + 1) as f64 / (self.warmup + 1) as f64 } else { self.cosine.step().base() }
+    }
+}
+
+/// One training batch drawn from `set`: the model input, the normalised target chunks
+/// `[batch * chunk_len * action_dim]` and their validity `[batch * chunk_len]`.
+pub(crate) struct Batch {
+    pub input: SuperTinyInput,
+    pub targets: Vec<f32>,
+    pub mask: Vec<f32>,
+}
+
+pub(crate) fn draw_batch(
+    set: &TrainingSet,
+    index: &[(usize, usize)],
+    instructions: &std::collections::BTreeMap<String, Vec<Vec<f32>>>,
+    model_config: &SuperTinyConfig,
+    config: &TrainConfig,
+    rng: &mut Rng,
+    device: &Device,
+) -> Batch {
+    let (source_width, source_height) = (set.features.image_width as usize, set.features.image_height as usize);
+    let picks: Vec<(usize, usize)> = (0..config.batch_size).map(|_| index[(rng.uniform() * index.len() as f64) as usize % index.len()]).collect();
+    let samples: Vec<SampleInput> = picks
+        .iter()
+        .map(|&(e, t)| {
+            let episode = &set.episodes[e];
+            SampleInput {
+                images: episode.images[t].iter().map(Vec::as_slice).collect(),
+                source_width,
+                source_height,
+                state: set.state_norm.normalize(&episode.states[t]),
+                text: &instructions[&episode.instruction],
+            }
+        })
+        .collect();
+    let input = build_input(&samples, model_config, device, Some((rng, config.shift_pixels)));
+    let mut targets = Vec::with_capacity(config.batch_size * model_config.chunk_len * model_config.action_dim);
+    let mut mask = Vec::with_capacity(config.batch_size * model_config.chunk_len);
+    for &(e, t) in &picks {
+        let (values, valid) = set.chunk(e, t, model_config.chunk_len);
+        targets.extend(values);
+        mask.extend(valid);
+    }
+    Batch { input, targets, mask }
+}
+
+/// checkpoint.json for weights trained on `set` with these settings.
+#[expect(clippy::too_many_arguments, reason = "the fields of one record")]
+pub(crate) fn checkpoint_meta(
+    set: &TrainingSet,
+    family: crate::PolicyFamily,
+    model_config: &SuperTinyConfig,
+    flow: Option<crate::flow::FlowSettings>,
+    text_encoder: &TextEncoder,
+    instructions: std::collections::BTreeMap<String, Vec<Vec<f32>>>,
+    config: &TrainConfig,
+    final_loss: f32,
+    secs: f64,
+) -> CheckpointMeta {
+    CheckpointMeta {
+        family,
+        flow,
+        format: Checkpoint::format().into(),
+        model: model_config.clone(),
+        state_norm: set.state_norm.clone(),
+        action_norm: set.action_norm.clone(),
+        text_encoder: match text_encoder {
+            TextEncoder::T5 { .. } => "t5".into(),
+            TextEncoder::Hashed { .. } => "hashed".into(),
+        },
+        instructions,
+        camera_names: set.features.cameras.clone(),
+        source_image_size: set.features.image_width,
+        source_image_height: (set.features.image_height != set.features.image_width).then_some(set.features.image_height),
+        training: TrainingSummary {
+            steps: config.steps,
+            batch_size: config.batch_size,
+            episodes: set.episodes.len(),
+            frames: set.frames(),
+            final_loss,
+            seed: config.seed,
+            secs,
+        },
+    }
+}
+
+/// Trains a collector on `set` (from scratch, or continuing `warm_start`).
+pub fn train(
+    set: &TrainingSet,
+    model_config: &SuperTinyConfig,
+    text_encoder: &TextEncoder,
+    config: &TrainConfig,
+    warm_start: Option<Checkpoint>,
+    mut progress: impl FnMut(TrainProgress),
+) -> Result<Checkpoint, PolicyError> {
+    check_fits(set, model_config, text_encoder, config)?;
     let started = Instant::now();
     let device = device().autodiff();
     device.seed(config.seed);
@@ -215,50 +331,22 @@ pub fn train(
         .with_weight_decay(config.weight_decay as f32)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
         .init();
-    let warmup = config.warmup_steps.min(config.steps.saturating_sub(1));
-    let mut cosine = CosineAnnealingLrSchedulerConfig::new(config.learning_rate, (config.steps - warmup).max(1) as usize)
-        .with_min_lr(config.learning_rate * 0.05)
-        .init()
-        .map_err(PolicyError::Config)?;
+    let mut schedule = Schedule::new(config)?;
     let mut rng = Rng::new(config.seed ^ 0xA11CE);
     let index = set.sample_index();
-    let (source_width, source_height) = (set.features.image_width as usize, set.features.image_height as usize);
-    let chunk_len = model_config.chunk_len;
-    let action_dim = model_config.action_dim;
+    let (chunk_len, action_dim) = (model_config.chunk_len, model_config.action_dim);
     let mut last_loss = f32::NAN;
     for step in 0..config.steps {
-        let picks: Vec<(usize, usize)> = (0..config.batch_size).map(|_| index[(rng.uniform() * index.len() as f64) as usize % index.len()]).collect();
-        let samples: Vec<SampleInput> = picks
-            .iter()
-            .map(|&(e, t)| {
-                let episode = &set.episodes[e];
-                SampleInput {
-                    images: episode.images[t].iter().map(Vec::as_slice).collect(),
-                    source_width,
-                    source_height,
-                    state: set.state_norm.normalize(&episode.states[t]),
-                    text: &instructions[&episode.instruction],
-                }
-            })
-            .collect();
-        let input = build_input(&samples, model_config, &device, Some((&mut rng, config.shift_pixels)));
-        let mut targets = Vec::with_capacity(config.batch_size * chunk_len * action_dim);
-        let mut mask = Vec::with_capacity(config.batch_size * chunk_len);
-        for &(e, t) in &picks {
-            let (values, valid) = set.chunk(e, t, chunk_len);
-            targets.extend(values);
-            mask.extend(valid);
-        }
-        let valid_values = mask.iter().sum::<f32>().max(1.0) * action_dim as f32;
-        let targets = Tensor::<3>::from_data(TensorData::new(targets, [config.batch_size, chunk_len, action_dim]), &device);
-        let mask = Tensor::<3>::from_data(TensorData::new(mask, [config.batch_size, chunk_len, 1]), &device);
-        let prediction = model.forward(input);
+        let batch = draw_batch(set, &index, &instructions, model_config, config, &mut rng, &device);
+        let valid_values = batch.mask.iter().sum::<f32>().max(1.0) * action_dim as f32;
+        let targets = Tensor::<3>::from_data(TensorData::new(batch.targets, [config.batch_size, chunk_len, action_dim]), &device);
+        let mask = Tensor::<3>::from_data(TensorData::new(batch.mask, [config.batch_size, chunk_len, 1]), &device);
+        let prediction = model.forward(batch.input);
         let loss = ((prediction - targets).abs() * mask).sum().div_scalar(valid_values);
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let learning_rate = if step < warmup { config.learning_rate * (step + 1) as f64 / (warmup + 1) as f64 } else { cosine.step().base() };
+        let learning_rate = schedule.rate(step);
         model = optimizer.step(learning_rate, model, grads);
-        let log = step % 25 == 0 || step + 1 == config.steps;
-        if log {
+        if step % 25 == 0 || step + 1 == config.steps {
             last_loss = loss.into_scalar::<f32>();
             if !last_loss.is_finite() {
                 return Err(PolicyError::Diverged { step, loss: last_loss });
@@ -266,30 +354,17 @@ pub fn train(
         }
         progress(TrainProgress { step, loss: last_loss, learning_rate });
     }
-    let meta = CheckpointMeta {
-        family: crate::PolicyFamily::SuperTiny,
-        format: Checkpoint::format().into(),
-        model: model_config.clone(),
-        state_norm: set.state_norm.clone(),
-        action_norm: set.action_norm.clone(),
-        text_encoder: match text_encoder {
-            TextEncoder::T5 { .. } => "t5".into(),
-            TextEncoder::Hashed { .. } => "hashed".into(),
-        },
+    let meta = checkpoint_meta(
+        set,
+        crate::PolicyFamily::SuperTiny,
+        model_config,
+        None,
+        text_encoder,
         instructions,
-        camera_names: set.features.cameras.clone(),
-        source_image_size: set.features.image_width,
-        source_image_height: (set.features.image_height != set.features.image_width).then_some(set.features.image_height),
-        training: TrainingSummary {
-            steps: config.steps,
-            batch_size: config.batch_size,
-            episodes: set.episodes.len(),
-            frames: set.frames(),
-            final_loss: last_loss,
-            seed: config.seed,
-            secs: started.elapsed().as_secs_f64(),
-        },
-    };
+        config,
+        last_loss,
+        started.elapsed().as_secs_f64(),
+    );
     Ok(Checkpoint::new(meta, model.valid()))
 }
 

@@ -3,7 +3,11 @@
 #![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
 use s2s_data::{DatasetFeatures, Image};
-use s2s_policy::{Checkpoint, CollectorPolicy, Policy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet, train};
+use s2s_policy::flow::{FlowConfig, FlowSettings};
+use s2s_policy::{
+    Checkpoint, CollectorPolicy, FlowCheckpoint, Policy, PolicyFamily, PolicyInput, SuperTinyConfig, TargetPolicy, TextEncoder, TrainConfig,
+    TrainingEpisode, TrainingSet, load_policy, train, train_target,
+};
 
 const SIZE: u32 = 32;
 
@@ -44,7 +48,7 @@ fn train_once(seed: u64) -> Checkpoint {
     train(&set(), &small_config(), &TextEncoder::Hashed { dim: 16 }, &config, None, |_| {}).unwrap()
 }
 
-fn predict(policy: &CollectorPolicy) -> Vec<Vec<f32>> {
+fn predict(policy: &dyn Policy) -> Vec<Vec<f32>> {
     let image = Image::new(SIZE, SIZE, vec![90; (SIZE * SIZE * 3) as usize]);
     let images = vec![image.clone(), image];
     let state = vec![0.3, 1.0, 1.0];
@@ -60,6 +64,8 @@ fn training_is_deterministic_under_a_seed_and_checkpoints_round_trip() {
     let a = CollectorPolicy::from_checkpoint(train_once(7));
     let b = CollectorPolicy::from_checkpoint(train_once(7));
     let c = CollectorPolicy::from_checkpoint(train_once(8));
+    // Loading builds a model (drawing from burn's one generator): not while another test trains.
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let (pa, pb, pc) = (predict(&a), predict(&b), predict(&c));
     assert_eq!(pa, pb, "same seed, same weights");
     assert_ne!(pa, pc, "another seed, other weights");
@@ -102,4 +108,53 @@ fn mismatched_dimensions_are_refused() {
     let state = vec![0.0; 3];
     let error = policy.predict(&[PolicyInput { images: &images, state: &state, instruction: "place" }]).err().unwrap().to_string();
     assert!(error.contains("1 images"), "{error}");
+}
+
+fn small_target() -> FlowConfig {
+    FlowConfig { base: small_config(), flow: FlowSettings { context_layers: 1, n_action_steps: 3, euler_steps: 4 } }
+}
+
+fn train_target_once(seed: u64) -> FlowCheckpoint {
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, ..TrainConfig::default() };
+    train_target(&set(), &small_target(), &TextEncoder::Hashed { dim: 16 }, &config, |_| {}).unwrap()
+}
+
+#[test]
+fn the_target_model_trains_deterministically_and_round_trips() {
+    let a = TargetPolicy::from_checkpoint(train_target_once(5));
+    let b = TargetPolicy::from_checkpoint(train_target_once(5));
+    let c = TargetPolicy::from_checkpoint(train_target_once(6));
+    let collector_checkpoint = train_once(1);
+    // Loading builds a model (drawing from burn's one generator): not while another test trains.
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let (pa, pb, pc) = (predict(&a), predict(&b), predict(&c));
+    assert_eq!(pa, pb, "same seed, same weights, same noise");
+    assert_ne!(pa, pc);
+    assert_eq!((pa.len(), pa[0].len()), (2, 6 * 3));
+    assert!(pa.iter().flatten().all(|v| v.is_finite()));
+    assert_eq!(a.receding_horizon(), Some(3));
+    assert_eq!(a.family(), PolicyFamily::FlowMatching);
+    // Fresh noise on every call; reseeding restarts the sequence.
+    let again = predict(&a);
+    assert_ne!(again, pa);
+    a.reseed(0x7A26E7);
+    assert_eq!(predict(&a), pa);
+
+    let dir = tempfile::tempdir().unwrap();
+    a.checkpoint().save(dir.path()).unwrap();
+    let loaded = load_policy(dir.path()).unwrap();
+    assert_eq!(loaded.family(), PolicyFamily::FlowMatching);
+    assert_eq!(predict(loaded.as_ref()), pa, "a saved and loaded target predicts exactly as before");
+
+    // A target checkpoint where a collector is needed, and the other way round: named errors.
+    let device = s2s_policy::train::device();
+    let error = Checkpoint::load(dir.path(), &device, None).err().unwrap().to_string();
+    assert!(error.contains("holds a flow-matching policy; a super-tiny checkpoint is needed here"), "{error}");
+    let collector = tempfile::tempdir().unwrap();
+    collector_checkpoint.save(collector.path()).unwrap();
+    let error = FlowCheckpoint::load(collector.path(), &device, None).err().unwrap().to_string();
+    assert!(error.contains("holds a super-tiny policy; a flow-matching checkpoint is needed here"), "{error}");
+    let error = FlowCheckpoint::load(dir.path(), &device, Some("gpu")).err().unwrap().to_string();
+    assert!(error.contains("expected preset 'gpu'"), "{error}");
 }

@@ -122,6 +122,7 @@ fn checkpoint_template() -> &'static Path {
         let norm = Normalizer { mean: vec![0.0; 8], std: vec![1.0; 8] };
         let meta = CheckpointMeta {
             family: s2s_policy::PolicyFamily::SuperTiny,
+            flow: None,
             format: Checkpoint::format().into(),
             model: model.clone(),
             state_norm: norm.clone(),
@@ -278,10 +279,30 @@ fn checkpoints_name_their_family_and_old_ones_load_as_super_tiny() {
     meta.as_object_mut().unwrap().remove("family");
     std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
     assert_eq!(s2s_policy::load_policy(&path).unwrap().family(), s2s_policy::PolicyFamily::SuperTiny);
+    meta["family"] = serde_json::json!("diffusion");
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
+    assert_bad_input(&output, "policy family \"diffusion\", which this build does not know (known: super-tiny, flow-matching)");
+    // A family without the settings it needs, and a target where a collector is needed.
     meta["family"] = serde_json::json!("flow-matching");
     std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
     let output = run(&["eval", "--policy", path.to_str().unwrap(), "--task", "cylinder-to-box"]);
-    assert_bad_input(&output, "policy family \"flow-matching\", which this build does not know (known: super-tiny)");
+    assert_bad_input(&output, "flow settings missing");
+    let out = dir.path().join("out");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-two-cameras");
+    let output = run(&[
+        "train",
+        "collector",
+        "--data",
+        fixture.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--warm-start",
+        path.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_bad_input(&output, "holds a flow-matching policy; a super-tiny checkpoint is needed here");
+    assert!(!out.join("checkpoint.json").exists());
 }
 
 #[test]

@@ -78,6 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             serde_json::json!({
                 "task": sim.task.name(),
                 "policy": args.policy,
+                "family": policy.family().as_str(),
                 "episodes": result.episodes.len(),
                 "successes": successes,
                 "success_rate": result.success_rate,
@@ -89,8 +90,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "{}: collector succeeded on {successes}/{} grid points ({:.1}%) in {:.0} s",
+            "{}: {} policy succeeded on {successes}/{} grid points ({:.1}%) in {:.0} s",
             sim.task.name(),
+            policy.family().as_str(),
             result.episodes.len(),
             result.success_rate * 100.0,
             result.secs

@@ -8,7 +8,11 @@ pub enum Command {
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
-    /// `paper` or `cpu`.
+    /// `super-tiny` (the collector; presets paper, cpu) or `flow-matching` (the target model;
+    /// presets cpu, gpu).
+    #[arg(long, default_value = "super-tiny")]
+    family: String,
+    /// `paper` or `cpu` (collector), `cpu` or `gpu` (target).
     #[arg(long, default_value = "cpu")]
     preset: String,
     /// Print one JSON object (preset, parameters, ...).
@@ -22,6 +26,11 @@ pub const T5_SMALL_ENCODER_PARAMETERS: usize = 32128 * 512 + 6 * (4 * 512 * 512 
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     let Command::Info(args) = command;
+    match args.family.as_str() {
+        "super-tiny" => {}
+        "flow-matching" => return flow_info(&args),
+        other => return Err(super::bad_input(format!("--family '{other}' is not one of {}", s2s_policy::PolicyFamily::NAMES))),
+    }
     // The built-in tasks' shapes: 2 cameras, 8-dim state and action.
     let config = SuperTinyConfig::preset(&args.preset, 2, 8, 8).ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
     let trainable = s2s_policy::parameter_count(&config);
@@ -30,6 +39,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::json!({
+                "family": "super-tiny",
                 "preset": args.preset,
                 "parameters": total,
                 "trainable_parameters": trainable,
@@ -51,6 +61,52 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         );
         println!("image           {0}x{0}, {1} cameras, {2} memory tokens", config.image_size, config.cameras, config.memory_tokens());
         println!("decoder         d_model {}, {} layers, {} heads, K = {}", config.d_model, config.decoder_layers, config.heads, config.chunk_len);
+    }
+    Ok(())
+}
+
+fn flow_info(args: &InfoArgs) -> anyhow::Result<()> {
+    let config = s2s_policy::flow::FlowConfig::preset(&args.preset, 2, 8, 8).ok_or_else(|| {
+        super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, s2s_policy::flow::FlowConfig::PRESETS))
+    })?;
+    let trainable = s2s_policy::flow_parameter_count(&config);
+    let base = &config.base;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "family": "flow-matching",
+                "preset": args.preset,
+                "parameters": trainable + T5_SMALL_ENCODER_PARAMETERS,
+                "trainable_parameters": trainable,
+                "text_encoder_parameters": T5_SMALL_ENCODER_PARAMETERS,
+                "image_size": base.image_size,
+                "horizon": base.chunk_len,
+                "n_action_steps": config.flow.n_action_steps,
+                "euler_steps": config.flow.euler_steps,
+                "d_model": base.d_model,
+                "config": config,
+            })
+        );
+    } else {
+        println!("family          flow-matching (target model)");
+        println!("preset          {}", args.preset);
+        println!(
+            "parameters      {:.2}M trained (+ {:.2}M frozen t5-small encoder)",
+            trainable as f64 / 1e6,
+            T5_SMALL_ENCODER_PARAMETERS as f64 / 1e6
+        );
+        println!("image           {0}x{0}, {1} cameras", base.image_size, base.cameras);
+        println!(
+            "layers          context {}, action expert {} (d_model {}, {} heads); horizon H = {}, executes {}, {} Euler steps",
+            config.flow.context_layers,
+            base.decoder_layers,
+            base.d_model,
+            base.heads,
+            base.chunk_len,
+            config.flow.n_action_steps,
+            config.flow.euler_steps
+        );
     }
     Ok(())
 }

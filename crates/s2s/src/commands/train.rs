@@ -2,12 +2,45 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use s2s_policy::{Checkpoint, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train};
+use s2s_policy::flow::FlowConfig;
+use s2s_policy::{Checkpoint, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train, train_target};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
     /// Train the SuperTiny collector on one or more datasets.
     Collector(CollectorArgs),
+    /// Train the flow-matching target model (SmolVLA-style) on one or more datasets.
+    Target(TargetArgs),
+}
+
+#[derive(clap::Args)]
+pub struct TargetArgs {
+    /// Training datasets (LeRobot v3.0, same cameras and dimensions).
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Output checkpoint directory (must not exist, or be empty; see --force).
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace a checkpoint already at --out (never anything that is not a checkpoint).
+    #[arg(long)]
+    force: bool,
+    /// Model preset: `cpu` (default) or `gpu`.
+    #[arg(long, default_value = "cpu")]
+    preset: String,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 1000)]
+    steps: u64,
+    #[arg(long, default_value_t = 16)]
+    batch_size: usize,
+    #[arg(long, default_value_t = TrainConfig::default().learning_rate)]
+    lr: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// A Hugging Face T5 directory; without it a deterministic hashed word embedding stands in.
+    #[arg(long)]
+    t5: Option<PathBuf>,
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -47,6 +80,7 @@ pub struct CollectorArgs {
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Collector(args) => collector(args),
+        Command::Target(args) => target(args),
     }
 }
 
@@ -73,14 +107,7 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     if let Some(warm) = &args.warm_start {
         inputs.push(warm);
     }
-    super::guard_output(&args.out, &inputs, args.force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
-    super::ensure_writable_dir(&args.out)?;
-    let loading = super::progress_bar(0, "loading", args.quiet);
-    let set = TrainingSet::load(&paths, |done, total| {
-        loading.set_length(total as u64);
-        loading.set_position(done as u64);
-    })?;
-    loading.finish_and_clear();
+    let set = guard_and_load(&args.out, &paths, &inputs, args.force, args.quiet)?;
     let features = &set.features;
     let mut model = SuperTinyConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
         .ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
@@ -111,15 +138,89 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     checkpoint.save(&args.out)?;
-    let log_path = args.out.join("train_log.csv");
-    let mut file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
-    writeln!(file, "step,loss,learning_rate")?;
-    for (step, loss, lr) in &log {
-        writeln!(file, "{step},{loss},{lr}")?;
-    }
+    write_log(&args.out, &log)?;
     let summary = &checkpoint.meta.training;
     println!(
         "wrote {} ({} preset, final loss {:.4}, {:.0} s, {:.1} samples/s)",
+        args.out.display(),
+        args.preset,
+        summary.final_loss,
+        summary.secs,
+        (summary.steps as f64 * summary.batch_size as f64) / summary.secs
+    );
+    Ok(())
+}
+
+/// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
+/// training data behind a progress bar.
+fn guard_and_load(
+    out: &std::path::Path,
+    paths: &[&std::path::Path],
+    inputs: &[&std::path::Path],
+    force: bool,
+    quiet: bool,
+) -> anyhow::Result<TrainingSet> {
+    super::guard_output(out, inputs, force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+    super::ensure_writable_dir(out)?;
+    let loading = super::progress_bar(0, "loading", quiet);
+    let set = TrainingSet::load(paths, |done, total| {
+        loading.set_length(total as u64);
+        loading.set_position(done as u64);
+    })?;
+    loading.finish_and_clear();
+    Ok(set)
+}
+
+/// `DIR/train_log.csv`: step, loss, learning rate every 25 steps.
+fn write_log(dir: &std::path::Path, log: &[(u64, f32, f64)]) -> anyhow::Result<()> {
+    let log_path = dir.join("train_log.csv");
+    let mut file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
+    writeln!(file, "step,loss,learning_rate")?;
+    for (step, loss, lr) in log {
+        writeln!(file, "{step},{loss},{lr}")?;
+    }
+    Ok(())
+}
+
+fn target(args: TargetArgs) -> anyhow::Result<()> {
+    let paths: Vec<&std::path::Path> = args.data.iter().map(PathBuf::as_path).collect();
+    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
+    config.validate()?;
+    if FlowConfig::preset(&args.preset, 1, 1, 1).is_none() {
+        return Err(super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, FlowConfig::PRESETS)));
+    }
+    let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
+    let features = &set.features;
+    let mut model = FlowConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
+        .expect("the preset was checked above");
+    let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
+    model.base.text_dim = encoder.dim();
+    if !args.quiet {
+        eprintln!(
+            "training {} target model (flow matching, horizon {}) on {} episodes ({} frames) for {} steps of batch {}",
+            args.preset,
+            model.base.chunk_len,
+            set.episodes.len(),
+            set.frames(),
+            config.steps,
+            config.batch_size
+        );
+    }
+    let bar = super::progress_bar(config.steps, "train", args.quiet);
+    let mut log = Vec::new();
+    let checkpoint = train_target(&set, &model, &encoder, &config, |progress| {
+        bar.set_position(progress.step + 1);
+        if progress.step % 25 == 0 {
+            bar.set_message(format!("loss {:.4}", progress.loss));
+            log.push((progress.step, progress.loss, progress.learning_rate));
+        }
+    })?;
+    bar.finish_and_clear();
+    checkpoint.save(&args.out)?;
+    write_log(&args.out, &log)?;
+    let summary = &checkpoint.meta.training;
+    println!(
+        "wrote {} ({} target preset, final loss {:.4}, {:.0} s, {:.1} samples/s)",
         args.out.display(),
         args.preset,
         summary.final_loss,

@@ -1,0 +1,234 @@
+//! The flow-matching target model's checkpoint, training and inference (the model is in
+//! [`crate::flow`]).
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use s2s_data::Rng;
+
+use crate::PolicyError;
+use crate::checkpoint::{Checkpoint, CheckpointMeta, PolicyFamily, load_meta, load_weights, save_parts};
+use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss, noisy_and_target, sample_time, time_embedding};
+use crate::policy::{Policy, PolicyInput, check_inputs};
+use crate::samples::TrainingSet;
+use crate::text::TextEncoder;
+use crate::train::{SampleInput, Schedule, TrainConfig, TrainProgress, build_input, check_fits, checkpoint_meta, device, draw_batch};
+
+/// Flow-matching weights plus everything needed to use them.
+pub struct FlowCheckpoint {
+    pub meta: CheckpointMeta,
+    pub model: FlowMatching,
+}
+
+impl FlowCheckpoint {
+    /// The model's sizes (`meta.model` with `meta.flow`).
+    pub fn config(&self) -> FlowConfig {
+        FlowConfig { base: self.meta.model.clone(), flow: self.meta.flow.clone().expect("a flow-matching checkpoint has flow settings (validated)") }
+    }
+
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        save_parts(dir, self.model.clone(), &self.meta)
+    }
+
+    /// Loads a flow-matching checkpoint onto `device`; refuses one of another family, and with
+    /// `expected_preset`, one of another preset.
+    pub fn load(dir: &Path, device: &Device, expected_preset: Option<&str>) -> Result<FlowCheckpoint, PolicyError> {
+        let meta = load_meta(dir, PolicyFamily::FlowMatching, expected_preset)?;
+        let flow = meta.flow.clone().expect("validated: a flow-matching checkpoint has flow settings");
+        let model = load_weights(dir, FlowConfig { base: meta.model.clone(), flow }.init(device))?;
+        Ok(FlowCheckpoint { meta, model })
+    }
+}
+
+/// Trains the target model on `set` from scratch.
+pub fn train_target(
+    set: &TrainingSet,
+    model_config: &FlowConfig,
+    text_encoder: &TextEncoder,
+    config: &TrainConfig,
+    mut progress: impl FnMut(TrainProgress),
+) -> Result<FlowCheckpoint, PolicyError> {
+    model_config.validate().map_err(PolicyError::Config)?;
+    check_fits(set, &model_config.base, text_encoder, config)?;
+    let started = Instant::now();
+    let device = device().autodiff();
+    device.seed(config.seed);
+    let mut model = model_config.init(&device);
+    let instructions = Checkpoint::embed_instructions(text_encoder, &set.instructions());
+    let mut optimizer = AdamWConfig::new()
+        .with_weight_decay(config.weight_decay as f32)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
+        .init();
+    let mut schedule = Schedule::new(config)?;
+    let mut rng = Rng::new(config.seed ^ 0xF10E);
+    let index = set.sample_index();
+    let base = &model_config.base;
+    let (horizon, action_dim, d) = (base.chunk_len, base.action_dim, base.d_model);
+    let mut last_loss = f32::NAN;
+    for step in 0..config.steps {
+        let batch = draw_batch(set, &index, &instructions, base, config, &mut rng, &device);
+        let per_sample = horizon * action_dim;
+        let mut noisy = Vec::with_capacity(batch.targets.len());
+        let mut velocity = Vec::with_capacity(batch.targets.len());
+        let mut times = Vec::with_capacity(config.batch_size);
+        for actions in batch.targets.chunks(per_sample) {
+            let t = sample_time(&mut rng);
+            let noise: Vec<f32> = (0..per_sample).map(|_| rng.normal() as f32).collect();
+            let (x, u) = noisy_and_target(actions, &noise, t);
+            noisy.extend(x);
+            velocity.extend(u);
+            times.push(t);
+        }
+        let shape = [config.batch_size, horizon, action_dim];
+        let noisy = Tensor::<3>::from_data(TensorData::new(noisy, shape), &device);
+        let velocity = Tensor::<3>::from_data(TensorData::new(velocity, shape), &device);
+        let time = Tensor::<2>::from_data(TensorData::new(time_embedding(&times, d), [config.batch_size, d]), &device);
+        let mask = Tensor::<3>::from_data(TensorData::new(batch.mask, [config.batch_size, horizon, 1]), &device);
+        let (context, pad) = model.context(batch.input);
+        let loss = flow_loss(model.velocity(context, pad, noisy, time), velocity, mask);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let learning_rate = schedule.rate(step);
+        model = optimizer.step(learning_rate, model, grads);
+        if step % 25 == 0 || step + 1 == config.steps {
+            last_loss = loss.into_scalar::<f32>();
+            if !last_loss.is_finite() {
+                return Err(PolicyError::Diverged { step, loss: last_loss });
+            }
+        }
+        progress(TrainProgress { step, loss: last_loss, learning_rate });
+    }
+    let meta = checkpoint_meta(
+        set,
+        PolicyFamily::FlowMatching,
+        base,
+        Some(model_config.flow.clone()),
+        text_encoder,
+        instructions,
+        config,
+        last_loss,
+        started.elapsed().as_secs_f64(),
+    );
+    Ok(FlowCheckpoint { meta, model: model.valid() })
+}
+
+/// A trained target model ready to act: each call integrates fresh noise (drawn from a seeded
+/// generator, so a sequence of calls is reproducible) to a chunk of H actions.
+pub struct TargetPolicy {
+    checkpoint: FlowCheckpoint,
+    device: Device,
+    dir: PathBuf,
+    rng: RefCell<Rng>,
+}
+
+impl TargetPolicy {
+    pub fn load(dir: &Path) -> Result<TargetPolicy, PolicyError> {
+        let device = device();
+        let checkpoint = FlowCheckpoint::load(dir, &device, None)?;
+        Ok(TargetPolicy { checkpoint, device, dir: dir.to_path_buf(), rng: RefCell::new(Rng::new(0x7A26E7)) })
+    }
+
+    pub fn from_checkpoint(checkpoint: FlowCheckpoint) -> TargetPolicy {
+        let device = device();
+        let model = checkpoint.model.to_device(&device);
+        TargetPolicy {
+            checkpoint: FlowCheckpoint { meta: checkpoint.meta, model },
+            device,
+            dir: PathBuf::new(),
+            rng: RefCell::new(Rng::new(0x7A26E7)),
+        }
+    }
+
+    pub fn checkpoint(&self) -> &FlowCheckpoint {
+        &self.checkpoint
+    }
+
+    /// Restarts the noise sequence (so two evaluations of the same checkpoint agree).
+    pub fn reseed(&self, seed: u64) {
+        *self.rng.borrow_mut() = Rng::new(seed);
+    }
+}
+
+impl Policy for TargetPolicy {
+    fn family(&self) -> PolicyFamily {
+        PolicyFamily::FlowMatching
+    }
+
+    fn camera_names(&self) -> &[String] {
+        &self.checkpoint.meta.camera_names
+    }
+
+    fn image_size(&self) -> (u32, u32) {
+        self.checkpoint.meta.source_size()
+    }
+
+    fn state_dim(&self) -> usize {
+        self.checkpoint.meta.model.state_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.checkpoint.meta.model.action_dim
+    }
+
+    fn chunk_len(&self) -> usize {
+        self.checkpoint.meta.model.chunk_len
+    }
+
+    fn receding_horizon(&self) -> Option<usize> {
+        self.checkpoint.meta.flow.as_ref().map(|flow| flow.n_action_steps)
+    }
+
+    fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError> {
+        if inputs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let meta = &self.checkpoint.meta;
+        let config = self.checkpoint.config();
+        let base = &config.base;
+        let texts: Vec<Vec<Vec<f32>>> = inputs.iter().map(|i| meta.instruction_tokens(i.instruction)).collect::<Result<_, _>>()?;
+        check_inputs(inputs, base.cameras, base.state_dim)?;
+        let samples: Vec<SampleInput> = inputs
+            .iter()
+            .zip(&texts)
+            .map(|(input, text)| SampleInput {
+                images: input.images.iter().map(|i| i.rgb.as_slice()).collect(),
+                source_width: input.images[0].width as usize,
+                source_height: input.images[0].height as usize,
+                state: meta.state_norm.normalize(input.state),
+                text,
+            })
+            .collect();
+        let batch = inputs.len();
+        let (context, pad) = self.checkpoint.model.context(build_input(&samples, base, &self.device, None));
+        let shape = [batch, base.chunk_len, base.action_dim];
+        let noise: Vec<f32> = {
+            let mut rng = self.rng.borrow_mut();
+            (0..shape.iter().product::<usize>()).map(|_| rng.normal() as f32).collect()
+        };
+        let mut failure = None;
+        let chunks = euler(noise, config.flow.euler_steps, |x, t| {
+            let noisy = Tensor::<3>::from_data(TensorData::new(x.to_vec(), shape), &self.device);
+            let time = Tensor::<2>::from_data(TensorData::new(time_embedding(&vec![t; batch], base.d_model), [batch, base.d_model]), &self.device);
+            let velocity = self.checkpoint.model.velocity(context.clone(), pad.clone(), noisy, time);
+            match velocity.into_data().try_into_vec::<f32>() {
+                Ok(values) => values,
+                Err(error) => {
+                    failure = Some(format!("{error:?}"));
+                    vec![0.0; x.len()]
+                }
+            }
+        });
+        if let Some(error) = failure {
+            return Err(PolicyError::Inference(error));
+        }
+        let per_chunk = base.chunk_len * base.action_dim;
+        Ok(chunks.chunks(per_chunk).map(|chunk| chunk.chunks(base.action_dim).flat_map(|row| meta.action_norm.denormalize(row)).collect()).collect())
+    }
+
+    fn source(&self) -> &Path {
+        &self.dir
+    }
+}
