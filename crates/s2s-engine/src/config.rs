@@ -82,6 +82,41 @@ pub struct RunConfig {
     /// The `vlm` verifier's endpoint, model and client settings (used when verifier = "vlm").
     #[serde(default)]
     pub vlm: s2s_verify::VlmConfig,
+    /// The target model trained after the last iteration, on the seeds alone and on the curated
+    /// dataset (the paper's Table I).
+    #[serde(default)]
+    pub target: TargetSettings,
+}
+
+/// `[target]`: the flow-matching target model's training after the loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct TargetSettings {
+    /// Train and evaluate it (true) or stop after the collector loop. Default true.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// `cpu` (default) or `gpu`.
+    #[serde(default = "default_target_preset")]
+    pub preset: String,
+    /// Optimiser steps of each of the two trainings (same steps and seed). Default 1000.
+    #[serde(default = "default_target_steps")]
+    pub steps: u64,
+    /// Default 16.
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+}
+
+impl Default for TargetSettings {
+    fn default() -> Self {
+        TargetSettings { enabled: true, preset: default_target_preset(), steps: default_target_steps(), batch_size: default_batch_size() }
+    }
+}
+
+fn default_target_preset() -> String {
+    "cpu".into()
+}
+fn default_target_steps() -> u64 {
+    1000
 }
 
 fn default_tasks() -> Vec<String> {
@@ -197,6 +232,13 @@ impl RunConfig {
             self.vlm.validate().map_err(EngineError::Config)?;
         }
         let model = self.preset.config(1, 1, 1);
+        let target = &self.target;
+        if s2s_policy::flow::FlowConfig::preset(&target.preset, 1, 1, 1).is_none() {
+            return bad(format!("target.preset '{}' is not one of {}", target.preset, s2s_policy::flow::FlowConfig::PRESETS));
+        }
+        if !(1..=100_000_000).contains(&target.steps) || !(1..=4096).contains(&target.batch_size) {
+            return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
+        }
         crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda }
             .validate(model.chunk_len)
             .map_err(EngineError::Config)?;

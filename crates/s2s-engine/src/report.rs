@@ -45,11 +45,14 @@ pub struct IterationReport {
 pub struct Report {
     pub config: RunConfig,
     pub iterations: Vec<IterationReport>,
+    /// The target model's success trained on the seeds alone and on the curated data.
+    #[serde(default)]
+    pub target: Vec<crate::run::TargetRow>,
 }
 
 impl Report {
     pub fn new(config: RunConfig) -> Self {
-        Report { config, iterations: Vec::new() }
+        Report { config, iterations: Vec::new(), target: Vec::new() }
     }
 
     /// Rows for report.json's `iterations` (one per iteration and task).
@@ -79,7 +82,7 @@ impl Report {
     }
 
     pub fn write(&self, root: &Path) -> Result<(), EngineError> {
-        let json = serde_json::json!({ "config": self.config, "iterations": self.rows() });
+        let json = serde_json::json!({ "config": self.config, "iterations": self.rows(), "target": self.target });
         write_atomic(&root.join("report.json"), &serde_json::to_vec_pretty(&json).expect("serialises"))?;
         let plots = root.join("plots");
         std::fs::create_dir_all(&plots).map_err(|e| EngineError::io(&plots, e))?;
@@ -119,12 +122,29 @@ impl Report {
             c.tasks, c.verifier, c.gamma, c.iterations, c.rollouts_per_iteration, c.preset, c.train_steps, c.seed
         );
         out.push_str(&self.table());
+        if !self.target.is_empty() {
+            out.push_str(&self.target_table());
+        }
         out.push_str("\n## Stage times (s)\n\n| iteration | stage | seconds |\n|---|---|---|\n");
         for it in &self.iterations {
             for (stage, secs) in &it.stage_secs {
                 let _ = writeln!(out, "| {} | {stage} | {secs:.0} |", it.iteration);
             }
         }
+        out
+    }
+
+    /// Table I: the target model trained on the seeds alone and on the curated data, beside the
+    /// paper's averages (SmolVLA, 4 seeds -> Seed2Scale data).
+    pub fn target_table(&self) -> String {
+        let mut out = format!(
+            "\n## Table I: the target model ({} preset, {} steps, flow matching)\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
+            self.config.target.preset, self.config.target.steps
+        );
+        for row in &self.target {
+            let _ = writeln!(out, "| {} | {:.1}% | {:.1}% |", row.task, row.seeds_only * 100.0, row.curated * 100.0);
+        }
+        out.push_str("| (the paper, SmolVLA, mean of its tasks) | 22.18% | 68.57% |\n");
         out
     }
 

@@ -66,7 +66,16 @@ pub struct TrainingSet {
 
 impl TrainingSet {
     /// Loads every episode of `datasets` (which must share features), decoding the videos.
-    pub fn load(datasets: &[&Path], mut progress: impl FnMut(usize, usize)) -> Result<TrainingSet, PolicyError> {
+    pub fn load(datasets: &[&Path], progress: impl FnMut(usize, usize)) -> Result<TrainingSet, PolicyError> {
+        Self::load_where(datasets, |_| true, progress)
+    }
+
+    /// Loads the episodes of `datasets` that `keep` selects (e.g. only the seeds).
+    pub fn load_where(
+        datasets: &[&Path],
+        keep: impl Fn(&s2s_data::EpisodeMeta) -> bool,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<TrainingSet, PolicyError> {
         let opened: Vec<LeRobotDataset> = datasets.iter().map(|p| LeRobotDataset::open(p)).collect::<Result<_, _>>()?;
         let first = opened.first().ok_or_else(|| PolicyError::Data("no dataset given".into()))?;
         let features = first.features().clone();
@@ -90,10 +99,10 @@ impl TrainingSet {
                 )));
             }
         }
-        let total: usize = opened.iter().map(|d| d.episodes().len()).sum();
+        let total: usize = opened.iter().map(|d| d.episodes().iter().filter(|m| keep(m)).count()).sum();
         let mut episodes = Vec::with_capacity(total);
         for dataset in &opened {
-            for meta in dataset.episodes() {
+            for meta in dataset.episodes().iter().filter(|m| keep(m)) {
                 let episode = dataset.read_episode(meta.episode_index, true)?;
                 episodes.push(TrainingEpisode {
                     instruction: episode.instruction.clone(),

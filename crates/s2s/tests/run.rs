@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\n";
+const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\n[target]\nsteps = 4\nbatch-size = 4\n";
 
 fn s2s() -> Command {
     Command::new(env!("CARGO_BIN_EXE_s2s"))
@@ -38,7 +38,7 @@ fn result_of(run: &Path) -> serde_json::Value {
     assert_eq!(check["problems"], serde_json::json!([]), "{check}");
     let metrics = json(&["metrics", dataset.to_str().unwrap(), "--json"]);
     let info = json(&["data", "info", dataset.to_str().unwrap(), "--json"]);
-    serde_json::json!({"rows": rows, "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
+    serde_json::json!({"rows": rows, "target": report["target"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
 }
 
 #[test]
@@ -50,15 +50,27 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     run_to_end(&config, &reference);
     let expected = result_of(&reference);
     assert_eq!(expected["rows"].as_array().unwrap().len(), 2);
+    // Table I: the target trained on the seeds alone and on the curated data, both evaluated.
+    let target = expected["target"].as_array().unwrap();
+    assert_eq!(target.len(), 1, "{expected}");
+    assert_eq!(target[0]["task"], "cylinder-to-box");
+    assert!(target[0]["seeds_only"].is_f64() && target[0]["curated"].is_f64());
+    for variant in ["seeds-only", "curated"] {
+        let checkpoint = reference.join("target").join(variant).join("checkpoint/checkpoint.json");
+        let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&checkpoint).unwrap()).unwrap();
+        assert_eq!(meta["family"], "flow-matching");
+        let episodes = meta["training"]["episodes"].as_u64().unwrap();
+        assert_eq!(episodes, if variant == "seeds-only" { 4 } else { 8 }, "{variant}");
+    }
     // Seeds (4) plus every admitted rollout of iteration 0 (verifier none admits all 4).
     assert_eq!(expected["origins"], serde_json::json!({"collector": 4, "seed": 4}));
     let md = std::fs::read_to_string(reference.join("report.md")).unwrap();
-    assert!(md.contains("| 0 | cylinder-to-box |") && md.contains("plots/success.svg"));
+    assert!(md.contains("| 0 | cylinder-to-box |") && md.contains("plots/success.svg") && md.contains("Table I"));
     assert!(std::fs::read_to_string(reference.join("plots/success.svg")).unwrap().starts_with("<svg"));
 
     verify_the_curated_dataset(&reference.join("dataset"));
 
-    for stage in ["train", "eval", "rollouts"] {
+    for stage in ["train", "eval", "rollouts", "target"] {
         let out = dir.path().join(format!("killed-in-{stage}"));
         let mut child = s2s()
             .args(["run", "--config"])

@@ -14,6 +14,7 @@
 mod dir;
 mod eval_stage;
 mod rollouts;
+mod target_stage;
 mod train_stage;
 
 use std::path::Path;
@@ -35,11 +36,14 @@ use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
 use eval_stage::eval_stage;
 use rollouts::roll_out_task;
+pub use target_stage::TargetRow;
+use target_stage::target_stage;
 use train_stage::train_stage;
 
-/// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts>` the loop stops in the
-/// middle of that stage (half-way through training, after the first evaluation episode, after
-/// the first rollout batch is stored but before it is admitted), says so on stderr and waits,
+/// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts|target>` the loop stops in
+/// the middle of that stage (half-way through training, after the first evaluation episode,
+/// after the first rollout batch is stored but before it is admitted, half-way through the
+/// curated target's training), says so on stderr and waits,
 /// so a test can SIGKILL it exactly there.
 fn debug_pause(stage: &str) {
     if std::env::var("S2S_DEBUG_PAUSE_STAGE").is_ok_and(|s| s == stage) {
@@ -189,6 +193,10 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             });
         }
         report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
+        report.write(&dir.root)?;
+    }
+    if config.target.enabled {
+        report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut events)?;
         report.write(&dir.root)?;
     }
     Ok(report)
