@@ -24,9 +24,11 @@ pub struct TargetRow {
     pub curated: f64,
 }
 
-/// The two trainings: their directory name under RUN_DIR/target and whether an episode of D
-/// belongs to their data.
-const VARIANTS: [(&str, fn(&s2s_data::EpisodeMeta) -> bool); 2] =
+/// Whether an episode of D belongs to a training's data.
+type Keep = fn(&s2s_data::EpisodeMeta) -> bool;
+
+/// The two trainings: their directory name under RUN_DIR/target and their data.
+const VARIANTS: [(&str, Keep); 2] =
     [("seeds-only", |meta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed)), ("curated", |_| true)];
 
 /// Trains (or, resumed, reuses) both target models and evaluates them; returns the rows.
