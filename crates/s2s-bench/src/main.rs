@@ -38,6 +38,18 @@ enum Bench {
         #[arg(long, default_value_t = 16)]
         envs: usize,
     },
+    /// Target-model (flow matching) training samples/s and chunk latency (all Euler steps),
+    /// batch 1 and batched.
+    Target {
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        #[arg(long, default_value_t = 16)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 10)]
+        steps: u64,
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+    },
     /// The `vlm` verifier client: cost per rollout of frame sampling + JPEG (+ base64) encoding,
     /// and verdicts/s against a local OpenAI-compatible server that answers after a fixed delay,
     /// at several concurrency limits.
@@ -76,6 +88,7 @@ fn main() -> anyhow::Result<()> {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
         Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
+        Bench::Target { preset, batch_size, steps, envs } => bench_target(&preset, batch_size, steps, envs),
         Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
             bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
         }
@@ -202,11 +215,9 @@ fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
-    use s2s_policy::{CollectorPolicy, PolicyInput, SuperTinyConfig, TextEncoder, TrainConfig, TrainingEpisode, TrainingSet};
-    let model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
-    let size = model.image_size as u32;
-    // Synthetic episodes at the preset's image size.
+/// Synthetic training episodes at `size` pixels (4 episodes of 60 frames).
+fn bench_set(size: u32) -> anyhow::Result<s2s_policy::TrainingSet> {
+    use s2s_policy::{TrainingEpisode, TrainingSet};
     let episodes: Vec<TrainingEpisode> = (0..4)
         .map(|e| {
             let episode = synthetic_episode(e, 60, size);
@@ -218,17 +229,12 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
             }
         })
         .collect();
-    let features = bench_features(size);
-    let set = TrainingSet::from_episodes(features, episodes)?;
-    let encoder = TextEncoder::Hashed { dim: model.text_dim };
-    // Warm-up steps excluded: the first steps allocate.
-    let warmup = 2;
-    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
-    let mut step_started = Vec::new();
-    let checkpoint = s2s_policy::train(&set, &model, &encoder, &config, None, |_| step_started.push(Instant::now()))?;
-    let timed = &step_started[warmup as usize..];
-    let train_secs = timed.last().expect("at least two timed steps").duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64;
-    let policy = CollectorPolicy::from_checkpoint(checkpoint);
+    Ok(TrainingSet::from_episodes(bench_features(size), episodes)?)
+}
+
+/// Median milliseconds of one `predict` over batch 1 and over `envs` inputs.
+fn time_predictions(policy: &dyn Policy, size: u32, envs: usize) -> anyhow::Result<(f64, f64)> {
+    use s2s_policy::PolicyInput;
     let image = Image::new(size, size, vec![128; (size * size * 3) as usize]);
     let images = vec![image.clone(), image];
     let state = vec![0.0f32; 8];
@@ -248,8 +254,29 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
         }
         Ok(median(samples))
     };
-    let batch1_ms = time(1, 10)?;
-    let batched_ms = time(envs, 5)?;
+    Ok((time(1, 10)?, time(envs, 5)?))
+}
+
+/// Seconds per training step, from the times each step was reported (warm-up steps excluded).
+fn step_secs(step_started: &[Instant], warmup: usize) -> f64 {
+    let timed = &step_started[warmup..];
+    timed.last().expect("at least two timed steps").duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64
+}
+
+fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
+    use s2s_policy::{CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig};
+    let model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
+    let size = model.image_size as u32;
+    let set = bench_set(size)?;
+    let encoder = TextEncoder::Hashed { dim: model.text_dim };
+    // Warm-up steps excluded: the first steps allocate.
+    let warmup = 2;
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
+    let mut step_started = Vec::new();
+    let checkpoint = s2s_policy::train(&set, &model, &encoder, &config, None, |_| step_started.push(Instant::now()))?;
+    let train_secs = step_secs(&step_started, warmup as usize);
+    let policy = CollectorPolicy::from_checkpoint(checkpoint);
+    let (batch1_ms, batched_ms) = time_predictions(&policy, size, envs)?;
     println!(
         "{}",
         serde_json::json!({
@@ -257,6 +284,34 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> 
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "inference_batch1_ms": batch1_ms, "inference_batch_envs": envs,
             "inference_batched_ms": batched_ms, "inference_per_env_ms": batched_ms / envs as f64,
+            "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        })
+    );
+    Ok(())
+}
+
+fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
+    use s2s_policy::flow::FlowConfig;
+    use s2s_policy::{TargetPolicy, TextEncoder, TrainConfig, train_target};
+    let model = FlowConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown target preset {preset}"))?;
+    let size = model.base.image_size as u32;
+    let set = bench_set(size)?;
+    let encoder = TextEncoder::Hashed { dim: model.base.text_dim };
+    let warmup = 2;
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
+    let mut step_started = Vec::new();
+    let checkpoint = train_target(&set, &model, &encoder, &config, |_| step_started.push(Instant::now()))?;
+    let train_secs = step_secs(&step_started, warmup as usize);
+    let policy = TargetPolicy::from_checkpoint(checkpoint);
+    let (batch1_ms, batched_ms) = time_predictions(&policy, size, envs)?;
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "target", "preset": preset, "image_size": size, "batch_size": batch_size,
+            "euler_steps": model.flow.euler_steps, "horizon": model.base.chunk_len,
+            "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
+            "chunk_batch1_ms": batch1_ms, "chunk_batch_envs": envs,
+            "chunk_batched_ms": batched_ms, "chunk_per_env_ms": batched_ms / envs as f64,
             "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
         })
     );
