@@ -110,10 +110,15 @@ fn round_trip_keeps_frames_provenance_and_outcome() {
     assert_eq!(reopened.total_frames(), 63);
     let back = reopened.read_episode(1, true).unwrap();
     assert_eq!(back.len(), 31);
+    // Provenance includes the start state (qpos/qvel) and the rollout index; the task's name
+    // comes back as written (not the instruction).
     assert_eq!(back.provenance, written[1].provenance);
+    assert!(back.provenance.initial_state.is_some());
     assert_eq!(back.outcome, written[1].outcome);
+    assert_eq!((back.task.as_str(), back.instruction.as_str()), ("synthetic", "place"));
     for (a, b) in back.frames.iter().zip(&written[1].frames) {
         assert_eq!(a.state, b.state);
+        assert_eq!(a.environment_state, b.environment_state);
         assert_eq!(a.action, b.action);
         assert!((a.timestamp_secs - b.timestamp_secs).abs() < 1e-6);
         for (decoded, original) in a.images.iter().zip(&b.images) {
@@ -125,6 +130,7 @@ fn round_trip_keeps_frames_provenance_and_outcome() {
     // Dataset stats aggregate every frame.
     let stats = reopened.dataset_stats();
     assert_eq!(stats["observation.state"].count, 63);
+    assert_eq!(stats["observation.environment_state"].count, 63);
     assert_eq!(stats["index"].max, vec![62.0]);
 }
 
