@@ -148,6 +148,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             events(Event::Stage { iteration, stage: "rollouts", total });
             let mut rollouts = LeRobotDataset::open_or_create(&dir.rollouts(iteration), features.clone())?;
             let mut done = rollouts.episodes().len() as u64;
+            let stored_before = rollouts.episodes().len();
             for (task_index, task) in tasks.iter().enumerate() {
                 let stats = roll_out_task(
                     &dir,
@@ -169,7 +170,10 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                 rollout_stats.push(stats);
             }
             let secs = started.elapsed().as_secs_f64();
-            timed("rollouts", secs, &mut stage_secs)?;
+            // A resume that found every batch stored keeps the time the stage took.
+            if rollouts.episodes().len() > stored_before || !stage_secs.iter().any(|(name, _)| name == "rollouts") {
+                timed("rollouts", secs, &mut stage_secs)?;
+            }
             let summary =
                 rollout_stats.iter().map(|s| format!("{}: {} of {} admitted", s.task, s.admitted, s.rollouts)).collect::<Vec<_>>().join(", ");
             events(Event::StageDone { iteration, stage: "rollouts", secs, summary });
