@@ -180,7 +180,12 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         }
 
         // The iteration's figures.
-        let dataset_episodes = dataset.episodes().len() as u64;
+        // D(iteration + 1): the seeds and what iterations up to this one admitted (counted from
+        // provenance, so a resumed run reports every iteration as the uninterrupted one did).
+        let in_d = |meta: &&s2s_data::EpisodeMeta| {
+            meta.provenance.as_ref().is_none_or(|p| p.origin != Origin::Collector || p.iteration.is_none_or(|i| i <= iteration))
+        };
+        let dataset_episodes = dataset.episodes().iter().filter(in_d).count() as u64;
         let mut per_task = Vec::new();
         for (task, (name, rate)) in tasks.iter().zip(&eval) {
             let stats = rollout_stats.iter().find(|s| &s.task == name);
@@ -193,7 +198,8 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
                 rollout_successes: stats.map_or(0, |s| s.successes),
                 verifier_precision: stats.and_then(|s| s.precision),
                 admitted_metrics: stats.and_then(|s| s.admitted_metrics),
-                dataset_episodes: dataset.episodes().iter().filter(|e| e.tasks.first() == Some(&task.sim.task.spec.instruction)).count() as u64,
+                dataset_episodes: dataset.episodes().iter().filter(in_d).filter(|e| e.tasks.first() == Some(&task.sim.task.spec.instruction)).count()
+                    as u64,
             });
         }
         report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
