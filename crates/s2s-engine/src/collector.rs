@@ -89,33 +89,32 @@ impl BatchController for PolicyController<'_> {
         }
         let query_every = self.settings.query_every.max(1);
         let due: Vec<&(usize, &Observation)> = batch.iter().filter(|(_, o)| o.step % query_every == 0).collect();
-        if !due.is_empty() {
-            let inputs: Vec<PolicyInput> =
-                due.iter().map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction }).collect();
-            let chunks = self.policy.predict(&inputs).map_err(|error| SimError::Controller(error.to_string()))?;
-            self.forwards += 1;
-            self.queried_envs += due.len() as u64;
-            for ((env, observation), chunk) in due.iter().zip(chunks) {
-                self.ensemblers.get_mut(env).expect("begun").add(observation.step, chunk);
-            }
+        for ((env, observation), chunk) in due.iter().zip(self.predict_due(&due)?) {
+            self.ensemblers.get_mut(env).expect("begun").add(observation.step, chunk);
         }
         Ok(batch.iter().map(|(env, observation)| self.ensemblers.get_mut(env).and_then(|ensembler| ensembler.action(observation.step))).collect())
     }
 }
 
 impl PolicyController<'_> {
+    /// One batched forward for the environments that need a chunk (none: no forward).
+    fn predict_due(&mut self, due: &[&(usize, &Observation)]) -> Result<Vec<Vec<f32>>, SimError> {
+        if due.is_empty() {
+            return Ok(Vec::new());
+        }
+        let inputs: Vec<PolicyInput> =
+            due.iter().map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction }).collect();
+        let chunks = self.policy.predict(&inputs).map_err(|error| SimError::Controller(error.to_string()))?;
+        self.forwards += 1;
+        self.queried_envs += due.len() as u64;
+        Ok(chunks)
+    }
+
     fn act_receding(&mut self, batch: &[(usize, &Observation)], execute: u32) -> Result<Vec<Option<Vec<f32>>>, SimError> {
         let due: Vec<&(usize, &Observation)> =
             batch.iter().filter(|(env, o)| self.plans.get(env).is_none_or(|(start, _)| o.step >= start + execute)).collect();
-        if !due.is_empty() {
-            let inputs: Vec<PolicyInput> =
-                due.iter().map(|(_, o)| PolicyInput { images: &o.images, state: &o.state, instruction: &self.instruction }).collect();
-            let chunks = self.policy.predict(&inputs).map_err(|error| SimError::Controller(error.to_string()))?;
-            self.forwards += 1;
-            self.queried_envs += due.len() as u64;
-            for ((env, observation), chunk) in due.iter().zip(chunks) {
-                self.plans.insert(*env, (observation.step, chunk));
-            }
+        for ((env, observation), chunk) in due.iter().zip(self.predict_due(&due)?) {
+            self.plans.insert(*env, (observation.step, chunk));
         }
         let action_dim = self.policy.action_dim();
         Ok(batch

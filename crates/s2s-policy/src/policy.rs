@@ -25,14 +25,26 @@ pub struct PolicyInput<'a> {
 /// A trained policy, ready to act, of any family.
 pub trait Policy {
     fn family(&self) -> PolicyFamily;
+    /// Its checkpoint.json (every family keeps one; the accessors below read it).
+    fn meta(&self) -> &crate::checkpoint::CheckpointMeta;
     /// Camera names, in the order `PolicyInput::images` must follow.
-    fn camera_names(&self) -> &[String];
+    fn camera_names(&self) -> &[String] {
+        &self.meta().camera_names
+    }
     /// (width, height) of the images it was trained on: what environments must render.
-    fn image_size(&self) -> (u32, u32);
-    fn state_dim(&self) -> usize;
-    fn action_dim(&self) -> usize;
+    fn image_size(&self) -> (u32, u32) {
+        self.meta().source_size()
+    }
+    fn state_dim(&self) -> usize {
+        self.meta().model.state_dim
+    }
+    fn action_dim(&self) -> usize {
+        self.meta().model.action_dim
+    }
     /// Actions per predicted chunk.
-    fn chunk_len(&self) -> usize;
+    fn chunk_len(&self) -> usize {
+        self.meta().model.chunk_len
+    }
     /// One chunk (`chunk_len` x `action_dim` values, row-major, in the dataset's units) per
     /// input, in one batched forward.
     fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError>;
@@ -163,24 +175,8 @@ impl Policy for CollectorPolicy {
         PolicyFamily::SuperTiny
     }
 
-    fn camera_names(&self) -> &[String] {
-        &self.checkpoint.meta.camera_names
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.checkpoint.meta.source_size()
-    }
-
-    fn state_dim(&self) -> usize {
-        self.checkpoint.meta.model.state_dim
-    }
-
-    fn action_dim(&self) -> usize {
-        self.checkpoint.meta.model.action_dim
-    }
-
-    fn chunk_len(&self) -> usize {
-        self.checkpoint.meta.model.chunk_len
+    fn meta(&self) -> &crate::checkpoint::CheckpointMeta {
+        &self.checkpoint.meta
     }
 
     fn predict(&self, inputs: &[PolicyInput]) -> Result<Vec<Vec<f32>>, PolicyError> {

@@ -16,7 +16,7 @@ use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss, noisy_and_target, 
 use crate::policy::{Policy, PolicyInput, check_inputs};
 use crate::samples::TrainingSet;
 use crate::text::TextEncoder;
-use crate::train::{SampleInput, Schedule, TrainConfig, TrainProgress, build_input, check_fits, checkpoint_meta, device, draw_batch};
+use crate::train::{SampleInput, Schedule, TrainConfig, TrainProgress, build_input, check_fits, checkpoint_meta, device, draw_batch, logged_loss};
 
 /// Flow-matching weights plus everything needed to use them.
 pub struct FlowCheckpoint {
@@ -93,12 +93,7 @@ pub fn train_target(
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         let learning_rate = schedule.rate(step);
         model = optimizer.step(learning_rate, model, grads);
-        if step % 25 == 0 || step + 1 == config.steps {
-            last_loss = loss.into_scalar::<f32>();
-            if !last_loss.is_finite() {
-                return Err(PolicyError::Diverged { step, loss: last_loss });
-            }
-        }
+        last_loss = logged_loss(loss, step, config.steps, last_loss)?;
         progress(TrainProgress { step, loss: last_loss, learning_rate });
     }
     let meta = checkpoint_meta(
@@ -157,24 +152,8 @@ impl Policy for TargetPolicy {
         PolicyFamily::FlowMatching
     }
 
-    fn camera_names(&self) -> &[String] {
-        &self.checkpoint.meta.camera_names
-    }
-
-    fn image_size(&self) -> (u32, u32) {
-        self.checkpoint.meta.source_size()
-    }
-
-    fn state_dim(&self) -> usize {
-        self.checkpoint.meta.model.state_dim
-    }
-
-    fn action_dim(&self) -> usize {
-        self.checkpoint.meta.model.action_dim
-    }
-
-    fn chunk_len(&self) -> usize {
-        self.checkpoint.meta.model.chunk_len
+    fn meta(&self) -> &CheckpointMeta {
+        &self.checkpoint.meta
     }
 
     fn receding_horizon(&self) -> Option<usize> {

@@ -196,6 +196,19 @@ pub(crate) fn check_fits(
     Ok(())
 }
 
+/// The loss read back every 25 steps and at the last (a read-back synchronises the backend);
+/// a non-finite one stops training as diverged.
+pub(crate) fn logged_loss(loss: Tensor<1>, step: u64, steps: u64, last: f32) -> Result<f32, PolicyError> {
+    if !step.is_multiple_of(25) && step + 1 != steps {
+        return Ok(last);
+    }
+    let value = loss.into_scalar::<f32>();
+    if !value.is_finite() {
+        return Err(PolicyError::Diverged { step, loss: value });
+    }
+    Ok(value)
+}
+
 /// Linear warm-up then cosine decay to 5 % of the peak.
 pub(crate) struct Schedule {
     warmup: u64,
@@ -346,12 +359,7 @@ pub fn train(
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         let learning_rate = schedule.rate(step);
         model = optimizer.step(learning_rate, model, grads);
-        if step % 25 == 0 || step + 1 == config.steps {
-            last_loss = loss.into_scalar::<f32>();
-            if !last_loss.is_finite() {
-                return Err(PolicyError::Diverged { step, loss: last_loss });
-            }
-        }
+        last_loss = logged_loss(loss, step, config.steps, last_loss)?;
         progress(TrainProgress { step, loss: last_loss, learning_rate });
     }
     let meta = checkpoint_meta(

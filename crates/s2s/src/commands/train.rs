@@ -127,28 +127,10 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
             config.batch_size
         );
     }
-    let bar = super::progress_bar(config.steps, "train", args.quiet);
-    let mut log = Vec::new();
-    let checkpoint = train(&set, &model, &encoder, &config, warm_start, |progress| {
-        bar.set_position(progress.step + 1);
-        if progress.step % 25 == 0 {
-            bar.set_message(format!("loss {:.4}", progress.loss));
-            log.push((progress.step, progress.loss, progress.learning_rate));
-        }
-    })?;
-    bar.finish_and_clear();
+    let mut watch = Watch::new(config.steps, args.quiet);
+    let checkpoint = train(&set, &model, &encoder, &config, warm_start, |progress| watch.step(progress))?;
     checkpoint.save(&args.out)?;
-    write_log(&args.out, &log)?;
-    let summary = &checkpoint.meta.training;
-    println!(
-        "wrote {} ({} preset, final loss {:.4}, {:.0} s, {:.1} samples/s)",
-        args.out.display(),
-        args.preset,
-        summary.final_loss,
-        summary.secs,
-        (summary.steps as f64 * summary.batch_size as f64) / summary.secs
-    );
-    Ok(())
+    watch.finish(&args.out, &checkpoint.meta.training, &format!("{} preset", args.preset))
 }
 
 /// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
@@ -171,15 +153,43 @@ fn guard_and_load(
     Ok(set)
 }
 
-/// `DIR/train_log.csv`: step, loss, learning rate every 25 steps.
-fn write_log(dir: &std::path::Path, log: &[(u64, f32, f64)]) -> anyhow::Result<()> {
-    let log_path = dir.join("train_log.csv");
-    let mut file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
-    writeln!(file, "step,loss,learning_rate")?;
-    for (step, loss, lr) in log {
-        writeln!(file, "{step},{loss},{lr}")?;
+/// A training's progress bar and its log (every 25 steps), written as `train_log.csv`.
+struct Watch {
+    bar: indicatif::ProgressBar,
+    log: Vec<(u64, f32, f64)>,
+}
+
+impl Watch {
+    fn new(steps: u64, quiet: bool) -> Watch {
+        Watch { bar: super::progress_bar(steps, "train", quiet), log: Vec::new() }
     }
-    Ok(())
+
+    fn step(&mut self, progress: s2s_policy::TrainProgress) {
+        self.bar.set_position(progress.step + 1);
+        if progress.step.is_multiple_of(25) {
+            self.bar.set_message(format!("loss {:.4}", progress.loss));
+            self.log.push((progress.step, progress.loss, progress.learning_rate));
+        }
+    }
+
+    /// Writes `dir/train_log.csv` and prints what was written.
+    fn finish(self, dir: &std::path::Path, summary: &s2s_policy::checkpoint::TrainingSummary, what: &str) -> anyhow::Result<()> {
+        self.bar.finish_and_clear();
+        let log_path = dir.join("train_log.csv");
+        let mut file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
+        writeln!(file, "step,loss,learning_rate")?;
+        for (step, loss, lr) in &self.log {
+            writeln!(file, "{step},{loss},{lr}")?;
+        }
+        println!(
+            "wrote {} ({what}, final loss {:.4}, {:.0} s, {:.1} samples/s)",
+            dir.display(),
+            summary.final_loss,
+            summary.secs,
+            (summary.steps as f64 * summary.batch_size as f64) / summary.secs
+        );
+        Ok(())
+    }
 }
 
 fn target(args: TargetArgs) -> anyhow::Result<()> {
@@ -206,26 +216,8 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
             config.batch_size
         );
     }
-    let bar = super::progress_bar(config.steps, "train", args.quiet);
-    let mut log = Vec::new();
-    let checkpoint = train_target(&set, &model, &encoder, &config, |progress| {
-        bar.set_position(progress.step + 1);
-        if progress.step % 25 == 0 {
-            bar.set_message(format!("loss {:.4}", progress.loss));
-            log.push((progress.step, progress.loss, progress.learning_rate));
-        }
-    })?;
-    bar.finish_and_clear();
+    let mut watch = Watch::new(config.steps, args.quiet);
+    let checkpoint = train_target(&set, &model, &encoder, &config, |progress| watch.step(progress))?;
     checkpoint.save(&args.out)?;
-    write_log(&args.out, &log)?;
-    let summary = &checkpoint.meta.training;
-    println!(
-        "wrote {} ({} target preset, final loss {:.4}, {:.0} s, {:.1} samples/s)",
-        args.out.display(),
-        args.preset,
-        summary.final_loss,
-        summary.secs,
-        (summary.steps as f64 * summary.batch_size as f64) / summary.secs
-    );
-    Ok(())
+    watch.finish(&args.out, &checkpoint.meta.training, &format!("{} target preset", args.preset))
 }
