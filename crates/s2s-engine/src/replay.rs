@@ -71,7 +71,7 @@ pub fn replay(
     mut progress: impl FnMut(),
 ) -> Result<ReplayReport, EngineError> {
     if !(perturb_mm.is_finite() && (0.0..=100.0).contains(&perturb_mm)) {
-        return Err(EngineError::Config(format!("--perturb-mm must be within 0-100, got {perturb_mm}")));
+        return Err(EngineError::Config(format!("perturb-mm must be within 0-100, got {perturb_mm:e}")));
     }
     let mut report = ReplayReport { episodes: dataset.episodes().len() as u64, perturb_mm, seed, ..ReplayReport::default() };
     // Group the replayable episodes by task, so each task gets one pool.

@@ -305,6 +305,20 @@ fn checkpoints_name_their_family_and_old_ones_load_as_super_tiny() {
     assert!(!out.join("checkpoint.json").exists());
 }
 
+/// A training whose --data is wrong creates no output directory.
+#[test]
+fn a_training_with_missing_data_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    for kind in ["collector", "target"] {
+        let out = dir.path().join(format!("out-{kind}"));
+        let output = run(&["train", kind, "--data", "/nonexistent/data", "--out", out.to_str().unwrap(), "--quiet"]);
+        assert_bad_input(&output, "/nonexistent/data is not a LeRobot dataset");
+        assert!(!out.exists(), "{kind}: {} was created", out.display());
+    }
+    let output = run(&["replay", "--data", "/nonexistent/data", "--perturb-mm", "1e300"]);
+    assert_bad_input(&output, "--perturb-mm must be within 0-100, got 1e300");
+}
+
 #[test]
 fn nonsense_flags_are_refused_before_any_work() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-two-cameras");

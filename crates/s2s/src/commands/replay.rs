@@ -36,7 +36,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--envs must be 1-256, got {}", args.envs)));
     }
     if !(args.perturb_mm.is_finite() && (0.0..=100.0).contains(&args.perturb_mm)) {
-        return Err(super::bad_input(format!("--perturb-mm must be within 0-100, got {}", args.perturb_mm)));
+        return Err(super::bad_input(format!("--perturb-mm must be within 0-100, got {:e}", args.perturb_mm)));
     }
     let dataset = LeRobotDataset::open(&args.data)?;
     let fixed = args.task.as_deref().map(|t| Task::load(t).and_then(SimModel::load)).transpose()?;

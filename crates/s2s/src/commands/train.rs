@@ -143,6 +143,11 @@ fn guard_and_load(
     quiet: bool,
 ) -> anyhow::Result<TrainingSet> {
     super::guard_output(out, inputs, force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+    // Every dataset opens (metadata only) before the output directory is created, so a wrong
+    // --data leaves nothing behind.
+    for path in paths {
+        s2s_data::LeRobotDataset::open(path)?;
+    }
     super::ensure_writable_dir(out)?;
     let loading = super::progress_bar(0, "loading", quiet);
     let set = TrainingSet::load(paths, |done, total| {
