@@ -44,6 +44,11 @@ const MAX_META_BYTES: u64 = 256 << 20;
 /// The family `dir`'s checkpoint.json names, read before anything else is: an unknown family is
 /// an error naming the known ones, never a guess.
 pub fn read_family(dir: &Path) -> Result<PolicyFamily, PolicyError> {
+    family_of(&read_meta_value(dir)?, dir)
+}
+
+/// `dir/checkpoint.json` as JSON (size-limited).
+fn read_meta_value(dir: &Path) -> Result<serde_json::Value, PolicyError> {
     let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
     let meta_path = dir.join("checkpoint.json");
     let size = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a policy checkpoint".into()))?.len();
@@ -51,7 +56,12 @@ pub fn read_family(dir: &Path) -> Result<PolicyFamily, PolicyError> {
         return Err(bad(format!("checkpoint.json is {size} bytes, too large to be one")));
     }
     let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
-    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
+    serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))
+}
+
+/// The family a parsed checkpoint.json names (none: super-tiny).
+fn family_of(value: &serde_json::Value, dir: &Path) -> Result<PolicyFamily, PolicyError> {
+    let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
     match value.get("family") {
         None => Ok(PolicyFamily::SuperTiny),
         Some(family) => serde_json::from_value(family.clone()).map_err(|_| {
@@ -205,14 +215,13 @@ impl Checkpoint {
 /// Reads and checks `dir`'s checkpoint.json for a checkpoint of `family` (and, when given, of
 /// `expected_preset`): the family first, so a checkpoint of another family is named as such.
 pub(crate) fn load_meta(dir: &Path, family: PolicyFamily, expected_preset: Option<&str>) -> Result<CheckpointMeta, PolicyError> {
-    let meta_path = dir.join("checkpoint.json");
     let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
-    let found = read_family(dir)?;
+    let value = read_meta_value(dir)?;
+    let found = family_of(&value, dir)?;
     if found != family {
         return Err(bad(format!("it holds a {} policy; a {} checkpoint is needed here", found.as_str(), family.as_str())));
     }
-    let bytes = std::fs::read(&meta_path).map_err(|e| PolicyError::io(&meta_path, e))?;
-    let meta: CheckpointMeta = serde_json::from_slice(&bytes).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
+    let meta: CheckpointMeta = serde_json::from_value(value).map_err(|error| bad(format!("checkpoint.json is corrupt: {error}")))?;
     if meta.format != FORMAT {
         return Err(bad(format!("format '{}' is not {FORMAT}", meta.format.chars().take(60).collect::<String>())));
     }

@@ -5,8 +5,7 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use s2s_data::Rng;
 
@@ -16,7 +15,9 @@ use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss, noisy_and_target, 
 use crate::policy::{Policy, PolicyInput, check_inputs};
 use crate::samples::TrainingSet;
 use crate::text::TextEncoder;
-use crate::train::{SampleInput, Schedule, TrainConfig, TrainProgress, build_input, check_fits, checkpoint_meta, device, draw_batch, logged_loss};
+use crate::train::{
+    SampleInput, Schedule, TrainConfig, TrainProgress, adamw, build_input, check_fits, checkpoint_meta, device, draw_batch, logged_loss,
+};
 
 /// Flow-matching weights plus everything needed to use them.
 pub struct FlowCheckpoint {
@@ -59,10 +60,7 @@ pub fn train_target(
     device.seed(config.seed);
     let mut model = model_config.init(&device);
     let instructions = Checkpoint::embed_instructions(text_encoder, &set.instructions());
-    let mut optimizer = AdamWConfig::new()
-        .with_weight_decay(config.weight_decay as f32)
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
-        .init();
+    let mut optimizer = adamw(config).init();
     let mut schedule = Schedule::new(config)?;
     let mut rng = Rng::new(config.seed ^ 0xF10E);
     let index = set.sample_index();

@@ -209,6 +209,11 @@ pub(crate) fn logged_loss(loss: Tensor<1>, step: u64, steps: u64, last: f32) -> 
     Ok(value)
 }
 
+/// AdamW with the settings' weight decay and per-parameter gradient-norm clipping.
+pub(crate) fn adamw(config: &TrainConfig) -> AdamWConfig {
+    AdamWConfig::new().with_weight_decay(config.weight_decay as f32).with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
+}
+
 /// Linear warm-up then cosine decay to 5 % of the peak.
 pub(crate) struct Schedule {
     warmup: u64,
@@ -340,10 +345,7 @@ pub fn train(
         None => model_config.init(&device),
     };
     let instructions = Checkpoint::embed_instructions(text_encoder, &set.instructions());
-    let mut optimizer = AdamWConfig::new()
-        .with_weight_decay(config.weight_decay as f32)
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.grad_clip_norm)))
-        .init();
+    let mut optimizer = adamw(config).init();
     let mut schedule = Schedule::new(config)?;
     let mut rng = Rng::new(config.seed ^ 0xA11CE);
     let index = set.sample_index();
