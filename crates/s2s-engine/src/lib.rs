@@ -5,6 +5,7 @@
 pub mod collector;
 pub mod config;
 pub mod evaluation;
+pub mod mimicgen;
 pub mod replay;
 pub mod report;
 pub mod run;
@@ -29,6 +30,9 @@ pub enum EngineError {
     Data(#[from] s2s_data::DataError),
     #[error(transparent)]
     Policy(#[from] s2s_policy::PolicyError),
+    /// Input the user gave (a dataset, a flag) that cannot be used, naming why.
+    #[error("{0}")]
+    BadInput(String),
     #[error("verifier: {0}")]
     Verifier(String),
     #[error(transparent)]

@@ -44,6 +44,9 @@ enum Command {
     /// Replay each episode's recorded actions open loop from its recorded start; report how many
     /// still succeed (optionally with the object's start shifted).
     Replay(commands::replay::Args),
+    /// The MimicGen baseline: new demonstrations from a seed dataset's segments, moved to new
+    /// object poses and executed; the successful ones written as a dataset.
+    Mimicgen(commands::mimicgen::Args),
     /// Score every episode of a dataset with a verifier.
     Verify(commands::verify::Args),
     /// Model presets.
@@ -80,6 +83,7 @@ fn main() -> ExitCode {
         Command::Model(command) => commands::model::run(command),
         Command::Verify(args) => commands::verify::run(args),
         Command::Replay(args) => commands::replay::run(args),
+        Command::Mimicgen(args) => commands::mimicgen::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,6 +5,7 @@ pub mod data;
 pub mod eval;
 pub mod expert;
 pub mod metrics;
+pub mod mimicgen;
 pub mod model;
 pub mod replay;
 pub mod run;
@@ -59,7 +60,7 @@ fn policy_is_bad_input(error: &PolicyError) -> bool {
 
 fn engine_is_bad_input(error: &EngineError) -> bool {
     match error {
-        EngineError::Config(_) => true,
+        EngineError::Config(_) | EngineError::BadInput(_) => true,
         EngineError::Sim(sim) => sim_is_bad_input(sim),
         EngineError::Data(data) => data_is_bad_input(data),
         EngineError::Policy(policy) => policy_is_bad_input(policy),
