@@ -20,5 +20,5 @@ pub mod video;
 pub use episode::{Episode, Frame, Image, InitialState, Origin, Outcome, Provenance};
 pub use error::DataError;
 pub use lerobot::{DatasetFeatures, EpisodeMeta, LeRobotDataset};
-pub use metrics::TrajectoryMetrics;
+pub use metrics::{DatasetMetrics, TrajectoryMetrics};
 pub use rng::Rng;

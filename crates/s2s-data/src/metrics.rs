@@ -86,6 +86,53 @@ impl TrajectoryMetrics {
     }
 }
 
+/// The metrics of a dataset's action trajectories: each episode's, and their means and medians.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DatasetMetrics {
+    pub episodes: usize,
+    pub mean: TrajectoryMetrics,
+    pub median: TrajectoryMetrics,
+    pub per_episode: Vec<(u64, TrajectoryMetrics)>,
+}
+
+impl DatasetMetrics {
+    /// The metrics of the episodes of `dataset` that `keep` selects (each data file read once);
+    /// `None` when it selects none.
+    pub fn of(dataset: &crate::LeRobotDataset, keep: impl Fn(&crate::EpisodeMeta) -> bool) -> Result<Option<DatasetMetrics>, crate::DataError> {
+        let wanted: std::collections::BTreeSet<u64> = dataset.episodes().iter().filter(|e| keep(e)).map(|e| e.episode_index).collect();
+        let files: std::collections::BTreeSet<(u64, u64)> =
+            dataset.episodes().iter().filter(|e| wanted.contains(&e.episode_index)).map(|e| (e.data_chunk_index, e.data_file_index)).collect();
+        let mut per_episode = Vec::new();
+        for (chunk, file) in files {
+            for (episode_index, frames) in dataset.read_data_file(chunk, file)? {
+                if wanted.contains(&episode_index) {
+                    let actions: Vec<Vec<f64>> = frames.action.iter().map(|row| row.iter().map(|&v| f64::from(v)).collect()).collect();
+                    per_episode.push((episode_index, TrajectoryMetrics::of(&actions)));
+                }
+            }
+        }
+        per_episode.sort_by_key(|(index, _)| *index);
+        if per_episode.is_empty() {
+            return Ok(None);
+        }
+        let column = |pick: fn(&TrajectoryMetrics) -> f64| -> (f64, f64) {
+            let mut values: Vec<f64> = per_episode.iter().map(|(_, m)| pick(m)).collect();
+            values.sort_by(f64::total_cmp);
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            let mid = values.len() / 2;
+            let median = if values.len().is_multiple_of(2) { 0.5 * (values[mid - 1] + values[mid]) } else { values[mid] };
+            (mean, median)
+        };
+        let (tv, jerk, hf) = (column(|m| m.total_variation), column(|m| m.mean_abs_jerk), column(|m| m.hf_power_ratio));
+        Ok(Some(DatasetMetrics {
+            episodes: per_episode.len(),
+            mean: TrajectoryMetrics { total_variation: tv.0, mean_abs_jerk: jerk.0, hf_power_ratio: hf.0 },
+            median: TrajectoryMetrics { total_variation: tv.1, mean_abs_jerk: jerk.1, hf_power_ratio: hf.1 },
+            per_episode,
+        }))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -262,7 +262,7 @@ impl MimicGenSettings {
 }
 
 /// One source's share of the trials.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct SourceStats {
     pub episode_index: u64,
     pub attempts: u64,
@@ -271,7 +271,7 @@ pub struct SourceStats {
 
 /// What `s2s mimicgen` reports. `attempts` counts the trials up to the last one kept (or all of
 /// them when fewer than asked succeeded), so the rate does not depend on batching.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct MimicGenReport {
     pub attempts: u64,
     pub generated: u64,

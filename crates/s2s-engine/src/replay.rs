@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::EngineError;
 
 /// What `s2s replay` reports.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct ReplayReport {
     /// Episodes in the dataset.
     pub episodes: u64,
@@ -58,11 +58,13 @@ impl BatchController for ReplayController {
     }
 }
 
-/// Replays every episode of `dataset` whose task `sim_for` knows (by the episode's task name).
+/// Replays every episode of `dataset` that `keep` selects, in the task `sim_for` gives it (by
+/// the episode's task name).
 /// `perturb_mm` shifts the object's start in the table plane by that distance, in a direction
 /// drawn from `seed` and the episode's index.
 pub fn replay(
     dataset: &LeRobotDataset,
+    keep: &dyn Fn(&s2s_data::EpisodeMeta) -> bool,
     sim_for: &dyn Fn(&Episode) -> Result<Arc<SimModel>, EngineError>,
     perturb_mm: f64,
     seed: u64,
@@ -73,10 +75,11 @@ pub fn replay(
     if !(perturb_mm.is_finite() && (0.0..=100.0).contains(&perturb_mm)) {
         return Err(EngineError::Config(format!("perturb-mm must be within 0-100, got {perturb_mm:e}")));
     }
-    let mut report = ReplayReport { episodes: dataset.episodes().len() as u64, perturb_mm, seed, ..ReplayReport::default() };
+    let selected: Vec<&s2s_data::EpisodeMeta> = dataset.episodes().iter().filter(|meta| keep(meta)).collect();
+    let mut report = ReplayReport { episodes: selected.len() as u64, perturb_mm, seed, ..ReplayReport::default() };
     // Group the replayable episodes by task, so each task gets one pool.
     let mut by_task: BTreeMap<String, (Arc<SimModel>, Vec<Episode>)> = BTreeMap::new();
-    for meta in dataset.episodes() {
+    for meta in selected {
         let episode = dataset.read_episode(meta.episode_index, false)?;
         if episode.provenance.initial_state.is_none() {
             report.not_replayable += 1;

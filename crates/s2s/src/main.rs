@@ -47,6 +47,9 @@ enum Command {
     /// The MimicGen baseline: new demonstrations from a seed dataset's segments, moved to new
     /// object poses and executed; the successful ones written as a dataset.
     Mimicgen(commands::mimicgen::Args),
+    /// Experiments on finished runs: `paper` writes the paper's tables.
+    #[command(subcommand)]
+    Experiment(commands::experiment::Command),
     /// Score every episode of a dataset with a verifier.
     Verify(commands::verify::Args),
     /// Model presets.
@@ -84,6 +87,7 @@ fn main() -> ExitCode {
         Command::Verify(args) => commands::verify::run(args),
         Command::Replay(args) => commands::replay::run(args),
         Command::Mimicgen(args) => commands::mimicgen::run(args),
+        Command::Experiment(command) => commands::experiment::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -69,6 +69,7 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     assert!(std::fs::read_to_string(reference.join("plots/success.svg")).unwrap().starts_with("<svg"));
 
     verify_the_curated_dataset(&reference.join("dataset"));
+    the_paper_tables_come_from_the_run_without_changing_it(&reference, &dir.path().join("paper"), &expected);
 
     for stage in ["train", "eval", "rollouts", "target"] {
         let out = dir.path().join(format!("killed-in-{stage}"));
@@ -147,6 +148,40 @@ fn the_vlm_verifier_judges_through_the_server_and_a_dead_server_stops_the_run_lo
     assert_eq!(info["origins"], serde_json::json!({"collector": 4, "seed": 4}));
     assert_eq!(server.requests(), 4);
     assert_eq!(std::fs::read_dir(out.join("verifier-cache")).unwrap().count(), 4);
+}
+
+/// `s2s experiment paper` on the finished tiny run: MimicGen data for the same N, its target
+/// model, the replays and metrics; the run itself is left as it was, and a rerun reuses it all.
+fn the_paper_tables_come_from_the_run_without_changing_it(run: &Path, out: &Path, expected: &serde_json::Value) {
+    let args = ["experiment", "paper", "--quiet", "--json", "--run", run.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let tables = json(&args);
+    assert_eq!(tables["table1"], expected["target"]);
+    let row = &tables["table2"][0];
+    assert_eq!(row["task"], "cylinder-to-box");
+    // N = 8 curated episodes (4 seeds + 4 rollouts); MimicGen's side is the 4 seeds + 4 generated.
+    assert_eq!(row["seed2scale"]["episodes"], 8);
+    assert_eq!(row["mimicgen"]["episodes"], 8, "{row}");
+    assert_eq!(row["mimicgen"]["replayed"], 4);
+    assert_eq!(row["seed2scale"]["replayed"], 4);
+    // MimicGen keeps only successes, and they replay exactly; the tiny collector's 4 (admitted
+    // by verifier none) are failures and stay failures.
+    assert_eq!(row["mimicgen"]["replay_success"], 1.0);
+    assert_eq!(row["seed2scale"]["replay_success"], 0.0);
+    let rate = row["generation_rate"].as_f64().unwrap();
+    assert!(rate > 0.0 && rate <= 1.0);
+    let data: Vec<&str> = tables["table3"].as_array().unwrap().iter().map(|r| r["data"].as_str().unwrap()).collect();
+    assert_eq!(data, ["seeds", "mimicgen", "seed2scale"]);
+    assert_eq!(tables["collector_curve"].as_array().unwrap().len(), 2);
+    let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    assert!(md.contains("Table I") && md.contains("Table II") && md.contains("Table III") && md.contains("68.57%"));
+    let generated = json(&["data", "info", out.join("mimicgen/cylinder-to-box").to_str().unwrap(), "--json"]);
+    assert_eq!(generated["origins"], serde_json::json!({"baseline": 4}));
+    assert_eq!(&result_of(run), expected, "the run directory is only read");
+    // A rerun trains and generates nothing again and gives the same tables.
+    let written = |path: &str| std::fs::metadata(out.join(path)).unwrap().modified().unwrap();
+    let before = (written("target-mimicgen/checkpoint/checkpoint.json"), written("mimicgen/cylinder-to-box/meta/info.json"));
+    assert_eq!(json(&args), tables);
+    assert_eq!((written("target-mimicgen/checkpoint/checkpoint.json"), written("mimicgen/cylinder-to-box/meta/info.json")), before);
 }
 
 /// `s2s verify` on a dataset of successes (the seeds) and failures (the tiny collector's

@@ -38,6 +38,7 @@ use eval_stage::eval_stage;
 use rollouts::roll_out_task;
 pub use target_stage::TargetRow;
 use target_stage::target_stage;
+pub(crate) use target_stage::{TargetVariant, train_and_evaluate_target};
 use train_stage::train_stage;
 
 /// For crash tests: with `S2S_DEBUG_PAUSE_STAGE=<train|eval|rollouts|target>` the loop stops in
@@ -65,6 +66,14 @@ pub(crate) struct TaskContext {
     pub(crate) reference: Episode,
 }
 
+/// The instruction encoder a run config names: its T5, or the hashed stand-in.
+pub(crate) fn text_encoder(config: &RunConfig) -> Result<TextEncoder, EngineError> {
+    Ok(match &config.t5 {
+        Some(path) => TextEncoder::t5_from_dir(path)?,
+        None => TextEncoder::Hashed { dim: 512 },
+    })
+}
+
 /// Runs (or resumes) the loop to completion; returns the report.
 pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
     let mut events = |event: Event| events(event);
@@ -73,10 +82,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     config.validate()?;
     let kind = config.verifier;
     kind.build(Some(&config.vlm), None).map_err(EngineError::Config)?;
-    let text_encoder = match &config.t5 {
-        Some(path) => TextEncoder::t5_from_dir(path)?,
-        None => TextEncoder::Hashed { dim: 512 },
-    };
+    let text_encoder = text_encoder(config)?;
     let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
     for sim in &sims {
         sim.check_image_size(config.image_size, config.image_size)?;

@@ -2,12 +2,14 @@
 //! with the same steps and seed, on the seeds alone and on the curated dataset, and both
 //! evaluated on every task's grid (the paper's Table I).
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use s2s_data::{DatasetFeatures, Origin};
 use s2s_policy::flow::FlowConfig;
 use s2s_policy::{FlowCheckpoint, TargetPolicy, TextEncoder, TrainConfig, TrainingSet, train_target};
-use s2s_sim::Rng;
+use s2s_sim::{Rng, SimModel};
 use serde::{Deserialize, Serialize};
 
 use super::{Event, RunDir, TaskContext, debug_pause, read_json, write_json};
@@ -41,67 +43,12 @@ pub(super) fn target_stage(
     threads: usize,
     events: &mut dyn FnMut(Event),
 ) -> Result<Vec<TargetRow>, EngineError> {
-    let settings = &config.target;
+    let sims: Vec<Arc<SimModel>> = tasks.iter().map(|t| t.sim.clone()).collect();
+    let dataset = dir.dataset();
     let mut rates: Vec<Vec<(String, f64)>> = Vec::new();
     for (name, keep) in VARIANTS {
-        let root = dir.root.join("target").join(name);
-        let checkpoint_dir = root.join("checkpoint");
-        let stage = format!("target {name}");
-        if !checkpoint_dir.join("checkpoint.json").is_file() {
-            let started = Instant::now();
-            let set = TrainingSet::load_where(&[dir.dataset().as_path()], keep, |_, _| {})?;
-            let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-                .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
-            model.base.text_dim = text_encoder.dim();
-            let train_config = TrainConfig {
-                steps: settings.steps,
-                batch_size: settings.batch_size,
-                learning_rate: config.learning_rate,
-                // The same seed for both: the data is the only difference.
-                seed: Rng::derive(&[config.seed, 0x7A26E7]),
-                ..TrainConfig::default()
-            };
-            events(Event::Stage { iteration: config.iterations, stage: &stage, total: settings.steps });
-            let checkpoint: FlowCheckpoint = train_target(&set, &model, text_encoder, &train_config, |p| {
-                events(Event::Progress { done: p.step + 1 });
-                if name == "curated" && p.step + 1 == settings.steps / 2 {
-                    debug_pause("target");
-                }
-            })?;
-            checkpoint.save(&checkpoint_dir)?;
-            events(Event::StageDone {
-                iteration: config.iterations,
-                stage: &stage,
-                secs: started.elapsed().as_secs_f64(),
-                summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
-            });
-        }
-        let eval_path = root.join("eval.json");
-        let variant_rates: Vec<(String, f64)> = match read_json(&eval_path) {
-            Some(rates) => rates,
-            None => {
-                let started = Instant::now();
-                let policy = TargetPolicy::load(&checkpoint_dir)?;
-                let total = tasks.iter().map(|t| config.eval_episodes.map_or(t.sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
-                let eval_stage = format!("{stage} eval");
-                events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });
-                let mut done = 0;
-                let mut task_rates = Vec::new();
-                for task in tasks {
-                    // Receding horizon: the ensembling settings do not apply to the target.
-                    let result = evaluate(&policy, &task.sim, config.envs, threads, EnsembleSettings::default(), config.eval_episodes, |_| {
-                        done += 1;
-                        events(Event::Progress { done });
-                    })?;
-                    task_rates.push((task.sim.task.name().to_string(), result.success_rate));
-                }
-                write_json(&eval_path, &task_rates)?;
-                let summary = task_rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
-                events(Event::StageDone { iteration: config.iterations, stage: &eval_stage, secs: started.elapsed().as_secs_f64(), summary });
-                task_rates
-            }
-        };
-        rates.push(variant_rates);
+        let variant = TargetVariant { root: dir.root.join("target").join(name), name, datasets: vec![dataset.as_path()], keep: &keep };
+        rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, events)?);
     }
     Ok(rates[0]
         .iter()
@@ -111,4 +58,82 @@ pub(super) fn target_stage(
             curated: rates[1].iter().find(|(t, _)| t == task).map_or(0.0, |(_, r)| *r),
         })
         .collect())
+}
+
+/// One training of the target model: where it goes and on what data.
+pub(crate) struct TargetVariant<'a> {
+    /// Holds `checkpoint/` and `eval.json`.
+    pub root: PathBuf,
+    /// For progress lines (`target NAME`).
+    pub name: &'a str,
+    pub datasets: Vec<&'a Path>,
+    pub keep: &'a dyn Fn(&s2s_data::EpisodeMeta) -> bool,
+}
+
+/// Trains the target model of `config.target` on a variant's data (the same seed for every
+/// variant: the data is the only difference) and evaluates it on every task's grid; a rerun
+/// reuses the checkpoint and the rates already written. Returns (task, success rate) pairs.
+pub(crate) fn train_and_evaluate_target(
+    variant: &TargetVariant,
+    config: &RunConfig,
+    sims: &[Arc<SimModel>],
+    features: &DatasetFeatures,
+    text_encoder: &TextEncoder,
+    threads: usize,
+    events: &mut dyn FnMut(Event),
+) -> Result<Vec<(String, f64)>, EngineError> {
+    let settings = &config.target;
+    let checkpoint_dir = variant.root.join("checkpoint");
+    let stage = format!("target {}", variant.name);
+    if !checkpoint_dir.join("checkpoint.json").is_file() {
+        let started = Instant::now();
+        let set = TrainingSet::load_where(&variant.datasets, variant.keep, |_, _| {})?;
+        let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
+            .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
+        model.base.text_dim = text_encoder.dim();
+        let train_config = TrainConfig {
+            steps: settings.steps,
+            batch_size: settings.batch_size,
+            learning_rate: config.learning_rate,
+            seed: Rng::derive(&[config.seed, 0x7A26E7]),
+            ..TrainConfig::default()
+        };
+        events(Event::Stage { iteration: config.iterations, stage: &stage, total: settings.steps });
+        let checkpoint: FlowCheckpoint = train_target(&set, &model, text_encoder, &train_config, |p| {
+            events(Event::Progress { done: p.step + 1 });
+            if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
+                debug_pause("target");
+            }
+        })?;
+        checkpoint.save(&checkpoint_dir)?;
+        events(Event::StageDone {
+            iteration: config.iterations,
+            stage: &stage,
+            secs: started.elapsed().as_secs_f64(),
+            summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+        });
+    }
+    let eval_path = variant.root.join("eval.json");
+    if let Some(rates) = read_json(&eval_path) {
+        return Ok(rates);
+    }
+    let started = Instant::now();
+    let policy = TargetPolicy::load(&checkpoint_dir)?;
+    let total = sims.iter().map(|sim| config.eval_episodes.map_or(sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
+    let eval_stage = format!("{stage} eval");
+    events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });
+    let mut done = 0;
+    let mut rates = Vec::new();
+    for sim in sims {
+        // Receding horizon: the ensembling settings do not apply to the target.
+        let result = evaluate(&policy, sim, config.envs, threads, EnsembleSettings::default(), config.eval_episodes, |_| {
+            done += 1;
+            events(Event::Progress { done });
+        })?;
+        rates.push((sim.task.name().to_string(), result.success_rate));
+    }
+    write_json(&eval_path, &rates)?;
+    let summary = rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
+    events(Event::StageDone { iteration: config.iterations, stage: &eval_stage, secs: started.elapsed().as_secs_f64(), summary });
+    Ok(rates)
 }

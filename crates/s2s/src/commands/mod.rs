@@ -3,6 +3,7 @@
 pub mod compare;
 pub mod data;
 pub mod eval;
+pub mod experiment;
 pub mod expert;
 pub mod metrics;
 pub mod mimicgen;

@@ -55,7 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Ok(sim)
     };
     let bar = super::progress_bar(dataset.episodes().len() as u64, "replay", args.quiet || args.json);
-    let report = replay(&dataset, &sim_for, args.perturb_mm, args.seed, args.envs, super::default_threads(), || bar.inc(1))?;
+    let report = replay(&dataset, &|_| true, &sim_for, args.perturb_mm, args.seed, args.envs, super::default_threads(), || bar.inc(1))?;
     bar.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string(&report)?);

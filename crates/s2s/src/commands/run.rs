@@ -122,14 +122,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     };
     let quiet = args.quiet || args.json;
+    let report = s2s_engine::run(&root, &config, super::default_threads(), stage_display(quiet))?;
+    if args.json {
+        println!("{}", serde_json::json!({ "run_dir": root, "iterations": report.rows() }));
+    } else {
+        println!("{}", report.table());
+        println!("report: {}", root.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// Shows a run's events: a progress bar per stage, a line as each ends (nothing when `quiet`).
+pub fn stage_display(quiet: bool) -> impl FnMut(Event) {
     let mut bar: Option<indicatif::ProgressBar> = None;
-    let report = s2s_engine::run(&root, &config, super::default_threads(), |event| match event {
+    move |event| match event {
         Event::Stage { iteration, stage, total } => {
             if let Some(old) = bar.take() {
                 old.finish_and_clear();
             }
-            let new = super::progress_bar(total, &format!("{iteration}:{stage}"), quiet);
-            bar = Some(new);
+            bar = Some(super::progress_bar(total, &format!("{iteration}:{stage}"), quiet));
         }
         Event::Progress { done } => {
             if let Some(bar) = &bar {
@@ -144,12 +155,5 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 eprintln!("iteration {iteration} {stage:<8} {secs:>6.0} s  {summary}");
             }
         }
-    })?;
-    if args.json {
-        println!("{}", serde_json::json!({ "run_dir": root, "iterations": report.rows() }));
-    } else {
-        println!("{}", report.table());
-        println!("report: {}", root.join("report.md").display());
     }
-    Ok(())
 }
