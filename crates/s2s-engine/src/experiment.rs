@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::EngineError;
 use crate::config::RunConfig;
 use crate::mimicgen::{MimicGenReport, MimicGenSettings, generate};
-use crate::replay::{ReplayReport, replay};
+use crate::replay::{ReplayReport, ReplaySettings, replay};
 use crate::run::{Event, TargetRow, TargetVariant, read_json, saved_config, text_encoder, train_and_evaluate_target, write_json};
 
 /// How the experiment runs.
@@ -108,6 +108,9 @@ pub struct PaperTables {
     pub collector_curve: Vec<CurvePoint>,
     pub ablation: Vec<AblationRow>,
 }
+
+/// Which episodes of a dataset a row uses.
+type Keep<'a> = Box<dyn Fn(&EpisodeMeta) -> bool + 'a>;
 
 fn is_origin(meta: &EpisodeMeta, origin: Origin) -> bool {
     meta.provenance.as_ref().is_some_and(|p| p.origin == origin)
@@ -248,8 +251,9 @@ fn replay_pair(
     settings: &PaperSettings,
 ) -> Result<(ReplayReport, ReplayReport), EngineError> {
     let sim_for = |_: &s2s_data::Episode| Ok(sim.clone());
-    let plain = replay(dataset, keep, &sim_for, 0.0, config.seed, config.envs, settings.threads, || {})?;
-    let perturbed = replay(dataset, keep, &sim_for, settings.perturb_mm, config.seed, config.envs, settings.threads, || {})?;
+    let at = |perturb_mm: f64| ReplaySettings { perturb_mm, seed: config.seed, envs: config.envs, threads: settings.threads };
+    let plain = replay(dataset, keep, &sim_for, at(0.0), || {})?;
+    let perturbed = replay(dataset, keep, &sim_for, at(settings.perturb_mm), || {})?;
     Ok((plain, perturbed))
 }
 
@@ -338,7 +342,7 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
             generation_rate: mimicgen_report.generation_rate,
         });
         let mimicgen = LeRobotDataset::open(dir)?;
-        let parts: [(&str, &LeRobotDataset, Box<dyn Fn(&EpisodeMeta) -> bool>); 3] = [
+        let parts: [(&str, &LeRobotDataset, Keep); 3] = [
             ("seeds", &run_dataset, Box::new(|m: &EpisodeMeta| of_task(m, instruction) && is_origin(m, Origin::Seed))),
             ("mimicgen", &mimicgen, Box::new(|_: &EpisodeMeta| true)),
             ("seed2scale", &run_dataset, Box::new(|m: &EpisodeMeta| of_task(m, instruction) && is_origin(m, Origin::Collector))),

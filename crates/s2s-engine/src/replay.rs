@@ -33,6 +33,15 @@ pub struct ReplayReport {
     pub seed: u64,
 }
 
+/// How a replay runs: the start shift (mm) and the seed of its directions, and the pool.
+#[derive(Debug, Clone, Copy)]
+pub struct ReplaySettings {
+    pub perturb_mm: f64,
+    pub seed: u64,
+    pub envs: usize,
+    pub threads: usize,
+}
+
 /// Plays each episode's recorded actions, in order, then stops.
 struct ReplayController {
     actions: Vec<Vec<Vec<f32>>>,
@@ -66,12 +75,10 @@ pub fn replay(
     dataset: &LeRobotDataset,
     keep: &dyn Fn(&s2s_data::EpisodeMeta) -> bool,
     sim_for: &dyn Fn(&Episode) -> Result<Arc<SimModel>, EngineError>,
-    perturb_mm: f64,
-    seed: u64,
-    envs: usize,
-    threads: usize,
+    settings: ReplaySettings,
     mut progress: impl FnMut(),
 ) -> Result<ReplayReport, EngineError> {
+    let ReplaySettings { perturb_mm, seed, envs, threads } = settings;
     if !(perturb_mm.is_finite() && (0.0..=100.0).contains(&perturb_mm)) {
         return Err(EngineError::Config(format!("perturb-mm must be within 0-100, got {perturb_mm:e}")));
     }

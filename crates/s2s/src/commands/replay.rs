@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use s2s_data::{Episode, LeRobotDataset};
 use s2s_engine::EngineError;
-use s2s_engine::replay::replay;
+use s2s_engine::replay::{ReplaySettings, replay};
 use s2s_sim::{SimModel, Task};
 
 #[derive(clap::Args)]
@@ -55,7 +55,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Ok(sim)
     };
     let bar = super::progress_bar(dataset.episodes().len() as u64, "replay", args.quiet || args.json);
-    let report = replay(&dataset, &|_| true, &sim_for, args.perturb_mm, args.seed, args.envs, super::default_threads(), || bar.inc(1))?;
+    let report = replay(
+        &dataset,
+        &|_| true,
+        &sim_for,
+        ReplaySettings { perturb_mm: args.perturb_mm, seed: args.seed, envs: args.envs, threads: super::default_threads() },
+        || bar.inc(1),
+    )?;
     bar.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
