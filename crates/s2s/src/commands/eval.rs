@@ -27,6 +27,10 @@ pub struct Args {
     /// Write into a --videos directory that already holds files.
     #[arg(long)]
     force: bool,
+    /// Also write every episode (cameras, states, actions, world state, outcome) as a
+    /// LeRobotDataset here, for analysis (`s2s metrics`, `s2s replay`, pandas); a new directory.
+    #[arg(long)]
+    record: Option<PathBuf>,
     /// Environments run at once (one batched forward for all).
     #[arg(long, default_value_t = 8)]
     envs: usize,
@@ -53,6 +57,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
         super::ensure_writable_dir(dir)?;
     }
+    let mut record = match &args.record {
+        Some(dir) => {
+            super::guard_output(dir, &[&args.policy], false, |_| false)?;
+            let (width, height) = policy.image_size();
+            Some(
+                s2s_data::LeRobotDataset::create(dir, sim.dataset_features(width, height))
+                    .with_context(|| format!("cannot write {}", dir.display()))?,
+            )
+        }
+        None => None,
+    };
+    let mut pending: Vec<s2s_data::Episode> = Vec::new();
+    let mut record_error: Option<anyhow::Error> = None;
     let bar = super::progress_bar(sim.task.evaluation_grid().len() as u64, "eval", args.quiet || args.json);
     if let Some(dir) = &args.videos {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -64,7 +81,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let (Some(dir), None) = (&args.videos, &video_error) {
             video_error = write_video(dir, episode).err();
         }
+        // Appended a few at a time: fewer files than one append per episode, bounded memory.
+        if let (Some(dataset), None) = (record.as_mut(), &record_error) {
+            pending.push(episode.clone());
+            if pending.len() >= args.envs {
+                record_error = dataset.append(&std::mem::take(&mut pending)).err().map(anyhow::Error::from);
+            }
+        }
     })?;
+    if let (Some(dataset), None) = (record.as_mut(), &record_error) {
+        record_error = dataset.append(&pending).err().map(anyhow::Error::from);
+    }
+    if let Some(error) = record_error {
+        return Err(error.context("cannot record the evaluation episodes"));
+    }
     bar.finish_and_clear();
     if let Some(error) = video_error {
         return Err(error);
