@@ -35,6 +35,12 @@ impl FlowCheckpoint {
         save_parts(dir, self.model.clone(), &self.meta)
     }
 
+    /// Checks, without loading the weights, that `dir` holds a flow-matching checkpoint of
+    /// `preset` (a run reusing a trained target model); returns its metadata.
+    pub fn check(dir: &Path, preset: &str) -> Result<CheckpointMeta, PolicyError> {
+        load_meta(dir, PolicyFamily::FlowMatching, Some(preset))
+    }
+
     /// Loads a flow-matching checkpoint onto `device`; refuses one of another family, and with
     /// `expected_preset`, one of another preset.
     pub fn load(dir: &Path, device: &Device, expected_preset: Option<&str>) -> Result<FlowCheckpoint, PolicyError> {

@@ -98,6 +98,16 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     let other = s2s().args(["run", "--quiet", "--gamma", "3", "--config"]).arg(&config).arg("--out").arg(&reference).output().unwrap();
     assert_eq!(other.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&other.stderr).contains("other settings"));
+
+    // A trained target model of another preset than the config's is not silently reused.
+    let config_path = reference.join("config.toml");
+    let mut saved: toml::Value = toml::from_str(&std::fs::read_to_string(&config_path).unwrap()).unwrap();
+    saved["target"]["preset"] = toml::Value::String("gpu".into());
+    std::fs::write(&config_path, toml::to_string(&saved).unwrap()).unwrap();
+    let mismatched = s2s().args(["run", "--quiet", "--resume"]).arg(&reference).output().unwrap();
+    let stderr = String::from_utf8_lossy(&mismatched.stderr);
+    assert_eq!(mismatched.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("target/seeds-only/checkpoint") && stderr.contains("'cpu' checkpoint, expected preset 'gpu'"), "{stderr}");
 }
 
 #[test]

@@ -85,7 +85,10 @@ pub(crate) fn train_and_evaluate_target(
     let settings = &config.target;
     let checkpoint_dir = variant.root.join("checkpoint");
     let stage = format!("target {}", variant.name);
-    if !checkpoint_dir.join("checkpoint.json").is_file() {
+    if checkpoint_dir.join("checkpoint.json").is_file() {
+        // Reused only if it is what the config asks for (a hand-edited config.toml may not be).
+        FlowCheckpoint::check(&checkpoint_dir, &settings.preset)?;
+    } else {
         let started = Instant::now();
         let set = TrainingSet::load_where(&variant.datasets, variant.keep, |_, _| {})?;
         let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
