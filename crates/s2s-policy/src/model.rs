@@ -44,12 +44,6 @@ pub struct SuperTinyConfig {
     pub text_dim: usize,
     /// Instructions are padded or cut to this many tokens.
     pub max_text_tokens: usize,
-    /// Spatial-softmax keypoints per camera (0: none). Each keypoint is the expected image
-    /// position of a learned feature of the last-but-one stage; a camera's keypoints make one
-    /// extra memory token, a feature linear in where things are, which lets a policy trained on
-    /// a few starts interpolate between them (Levine et al. 2016; robomimic, Diffusion Policy).
-    #[serde(default)]
-    pub keypoints: usize,
 }
 
 impl SuperTinyConfig {
@@ -77,13 +71,11 @@ impl SuperTinyConfig {
             action_dim,
             text_dim: 512,
             max_text_tokens: 24,
-            keypoints: 0,
         }
     }
 
     /// Sized so that a training run on seeds plus a few hundred rollouts takes minutes on 2 CPU
-    /// cores: 96x96 input, a quarter-width one-block-per-stage ResNet, d_model 128, and 32
-    /// spatial-softmax keypoints per camera (not in the paper's SuperTiny; see `keypoints`).
+    /// cores: 96x96 input, a quarter-width one-block-per-stage ResNet, d_model 128.
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> Self {
         SuperTinyConfig {
             preset: "cpu".into(),
@@ -94,7 +86,6 @@ impl SuperTinyConfig {
             d_model: 128,
             heads: 4,
             d_ff: 256,
-            keypoints: 32,
             ..Self::paper(cameras, state_dim, action_dim)
         }
     }
@@ -125,7 +116,6 @@ impl SuperTinyConfig {
         range("action-dim", self.action_dim, 1, 4096)?;
         range("text-dim", self.text_dim, 1, 4096)?;
         range("max-text-tokens", self.max_text_tokens, 1, 512)?;
-        range("keypoints", self.keypoints, 0, 1024)?;
         if !(self.dropout.is_finite() && (0.0..1.0).contains(&self.dropout)) {
             return Err(format!("dropout = {} is not within [0, 1)", self.dropout));
         }
@@ -170,11 +160,9 @@ impl SuperTinyConfig {
                 .saturating_add(self.chunk_len)
                 .saturating_add(self.text_dim)
                 .saturating_add(self.state_dim)
-                .saturating_add(*self.widths.last().unwrap_or(&0))
-                .saturating_add(2 * self.keypoints),
+                .saturating_add(*self.widths.last().unwrap_or(&0)),
         );
-        let keypoints = self.keypoints.saturating_mul(self.widths.len().checked_sub(2).and_then(|i| self.widths.get(i)).copied().unwrap_or(0) + 1);
-        backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs).saturating_add(keypoints)
+        backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs)
     }
 
     /// Side of the backbone's output feature map.
@@ -189,10 +177,9 @@ impl SuperTinyConfig {
         side
     }
 
-    /// Memory tokens: image tokens of every camera (and its keypoint token), text tokens, one
-    /// state token.
+    /// Memory tokens: image tokens of every camera, text tokens, one state token.
     pub fn memory_tokens(&self) -> usize {
-        self.cameras * (self.feature_side().pow(2) + usize::from(self.keypoints > 0)) + self.max_text_tokens + 1
+        self.cameras * self.feature_side().pow(2) + self.max_text_tokens + 1
     }
 
     pub fn init(&self, device: &Device) -> SuperTiny {
@@ -216,13 +203,6 @@ impl SuperTinyConfig {
                 .with_norm_first(true)
                 .init(device),
             head: LinearConfig::new(d, self.action_dim).with_initializer(Initializer::Normal { mean: 0.0, std: 0.01 }).init(device),
-            keypoints: (self.keypoints > 0).then(|| {
-                let channels = self.widths[self.widths.len() - 2];
-                Keypoints {
-                    features: Conv2dConfig::new([channels, self.keypoints], [1, 1]).init(device),
-                    projection: LinearConfig::new(2 * self.keypoints, d).init(device),
-                }
-            }),
             chunk_len: self.chunk_len,
             action_dim: self.action_dim,
             cameras: self.cameras,
@@ -314,54 +294,18 @@ impl ResNet {
         ResNet { stem, stem_bn: BatchNormConfig::new(config.widths[0]).init(device), pool, stages }
     }
 
-    /// The last stage's features and the last-but-one stage's.
-    fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let mut x = relu(self.stem_bn.forward(self.stem.forward(x)));
         if let Some(pool) = &self.pool {
             x = pool.forward(x);
         }
-        let mut before_last = x.clone();
-        for (index, stage) in self.stages.iter().enumerate() {
-            if index + 1 == self.stages.len() {
-                before_last = x.clone();
-            }
+        for stage in &self.stages {
             for block in stage {
                 x = block.forward(x);
             }
         }
-        (x, before_last)
+        x
     }
-}
-
-/// Spatial softmax: per keypoint, a softmax over the feature map's positions and the expected
-/// (x, y) in [-1, 1]; a camera's keypoints projected into one memory token.
-#[derive(Module, Debug)]
-pub struct Keypoints {
-    features: Conv2d,
-    projection: Linear,
-}
-
-impl Keypoints {
-    /// `[B, C, H, W]` features to a `[B, 1, d_model]` token.
-    fn forward(&self, x: Tensor<4>) -> Tensor<3> {
-        self.projection.forward(spatial_expectation(self.features.forward(x))).unsqueeze_dim::<3>(1)
-    }
-}
-
-/// Per channel of `logits` `[B, K, H, W]`, the softmax over positions and the expected position:
-/// `[B, 2K]`, all K x coordinates then all K y coordinates, each in [-1, 1] (left/top to
-/// right/bottom).
-pub(crate) fn spatial_expectation(logits: Tensor<4>) -> Tensor<2> {
-    let [batch, keypoints, height, width] = logits.dims();
-    let attention = burn::tensor::activation::softmax(logits.reshape([batch, keypoints, height * width]), 2);
-    let device = attention.device();
-    let coordinate = |n: usize| (0..n).map(move |i| if n > 1 { 2.0 * i as f32 / (n - 1) as f32 - 1.0 } else { 0.0 });
-    let xs: Vec<f32> = (0..height).flat_map(|_| coordinate(width)).collect();
-    let ys: Vec<f32> = coordinate(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
-    let grid = |values: Vec<f32>| Tensor::<1>::from_data(TensorData::new(values, [height * width]), &device).reshape([1, 1, height * width]);
-    let expected_x = (attention.clone() * grid(xs)).sum_dim(2);
-    let expected_y = (attention * grid(ys)).sum_dim(2);
-    Tensor::cat(vec![expected_x, expected_y], 1).reshape([batch, 2 * keypoints])
 }
 
 /// The SuperTiny collector network.
@@ -379,7 +323,6 @@ pub struct SuperTiny {
     queries: Param<Tensor<2>>,
     decoder: TransformerDecoder,
     head: Linear,
-    keypoints: Option<Keypoints>,
     chunk_len: usize,
     action_dim: usize,
     cameras: usize,
@@ -415,15 +358,11 @@ impl SuperTiny {
         for camera in 0..cameras {
             let images = input.images.clone().narrow(1, camera, 1).reshape([batch, channels, height, width]);
             let backbone = &self.backbones[camera.min(self.backbones.len() - 1)];
-            let (last, before_last) = backbone.forward(images);
-            let features = self.projection.forward(last);
+            let features = self.projection.forward(backbone.forward(images));
             let [_, _, fh, fw] = features.dims();
             let tokens = features.reshape([batch, d, fh * fw]).swap_dims(1, 2);
             let camera_code = self.camera_embedding.val().narrow(0, camera, 1).unsqueeze_dim::<3>(0);
-            memory.push(tokens + self.image_position.val().unsqueeze_dim::<3>(0) + camera_code.clone());
-            if let Some(keypoints) = &self.keypoints {
-                memory.push(keypoints.forward(before_last) + camera_code);
-            }
+            memory.push(tokens + self.image_position.val().unsqueeze_dim::<3>(0) + camera_code);
         }
         let text = self.text_projection.forward(input.text) + self.text_position.val().unsqueeze_dim::<3>(0);
         memory.push(text);
@@ -508,27 +447,5 @@ impl Preset {
 impl std::fmt::Display for Preset {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn spatial_expectation_finds_a_peak_and_averages_two() {
-        let device = Device::default();
-        // One image, two keypoint maps of 3 rows x 5 columns: a sharp peak at row 2, column 1;
-        // and two equal peaks at (0, 0) and (0, 4).
-        let mut values = vec![0.0f32; 2 * 15];
-        values[2 * 5 + 1] = 40.0;
-        values[15] = 40.0;
-        values[15 + 4] = 40.0;
-        let logits = Tensor::<1>::from_data(TensorData::new(values, [30]), &device).reshape([1, 2, 3, 5]);
-        let out: Vec<f32> = spatial_expectation(logits).into_data().try_to_vec::<f32>().unwrap();
-        let expected = [-0.5, 0.0, 1.0, -1.0];
-        for (got, want) in out.iter().zip(expected) {
-            assert!((got - want).abs() < 1e-4, "{out:?} vs {expected:?}");
-        }
     }
 }
