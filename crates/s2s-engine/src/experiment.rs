@@ -223,6 +223,7 @@ fn mimicgen_task(
     };
     let mut dataset = LeRobotDataset::create(&dir, sim.dataset_features(config.image_size, config.image_size))?;
     let stage = format!("mimicgen {name}");
+    let started = std::time::Instant::now();
     events(Event::Stage { iteration: config.iterations, stage: &stage, total: wanted as u64 });
     let mut generated = 0;
     let report = generate(
@@ -239,6 +240,12 @@ fn mimicgen_task(
         },
     )?;
     write_json(&report_path, &report)?;
+    events(Event::StageDone {
+        iteration: config.iterations,
+        stage: &stage,
+        secs: started.elapsed().as_secs_f64(),
+        summary: format!("{} of {} trials succeeded", report.generated, report.attempts),
+    });
     Ok((dir, report))
 }
 
@@ -299,6 +306,7 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
         Some(replays) => replays,
         None => {
             let mut replays = Vec::new();
+            let started = std::time::Instant::now();
             events(Event::Stage { iteration: config.iterations, stage: "replay", total: sims.len() as u64 });
             for (done, (sim, (dir, _, _))) in sims.iter().zip(&generated).enumerate() {
                 let instruction = sim.task.spec.instruction.clone();
@@ -310,6 +318,7 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
                 events(Event::Progress { done: done as u64 + 1 });
             }
             write_json(&replay_path, &replays)?;
+            events(Event::StageDone { iteration: config.iterations, stage: "replay", secs: started.elapsed().as_secs_f64(), summary: format!("{} tasks", replays.len()) });
             replays
         }
     };
