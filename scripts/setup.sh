@@ -7,8 +7,10 @@
 # A user who already has MuJoCo 3.17.0 may set MUJOCO_DYNAMIC_LINK_DIR instead; then no fetch.
 #
 # Options:
-#   --test     also a Python venv with pyarrow, used by the test suite to check datasets
-#              independently of our own reader (${S2S_CACHE_DIR}/test-venv);
+#   --test     also a Python venv (${S2S_CACHE_DIR}/test-venv) with pyarrow, which the test suite
+#              uses to check datasets independently of our own reader, and with the seed2scale
+#              Python package built from python/ (maturin) and its test tools (gymnasium, pytest),
+#              for scripts/test-python.sh;
 #   --lerobot  also a Python 3.12 venv with lerobot[dataset]==0.6.1 for the opt-in test that
 #              loads our datasets with lerobot itself (${S2S_CACHE_DIR}/lerobot-venv).
 set -euo pipefail
@@ -91,16 +93,18 @@ for arg in "$@"; do
 done
 
 install_system_packages
-if [ "$want_test" = 1 ]; then
-    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15"
-fi
-if [ "$want_lerobot" = 1 ]; then
-    python312=$(find_python312) || { log "lerobot 0.6.1 needs Python >= 3.12 and none was found"; exit 1; }
-    make_venv "$cache_dir/lerobot-venv" "$python312" "lerobot[dataset]==0.6.1"
-fi
 if [ -n "${MUJOCO_DYNAMIC_LINK_DIR:-}" ]; then
     log "using MUJOCO_DYNAMIC_LINK_DIR=$MUJOCO_DYNAMIC_LINK_DIR"
 else
     fetch_mujoco
+fi
+if [ "$want_test" = 1 ]; then
+    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15" "numpy>=1.24" "gymnasium>=1.0,<2" "pytest>=8" "maturin>=1.7,<2"
+    log "building the seed2scale Python package (python/) into $cache_dir/test-venv"
+    PATH="$cache_dir/test-venv/bin:$PATH" "$cache_dir/test-venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps "$repo_root/python"
+fi
+if [ "$want_lerobot" = 1 ]; then
+    python312=$(find_python312) || { log "lerobot 0.6.1 needs Python >= 3.12 and none was found"; exit 1; }
+    make_venv "$cache_dir/lerobot-venv" "$python312" "lerobot[dataset]==0.6.1"
 fi
 log "ok"

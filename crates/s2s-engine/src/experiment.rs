@@ -318,7 +318,12 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
                 events(Event::Progress { done: done as u64 + 1 });
             }
             write_json(&replay_path, &replays)?;
-            events(Event::StageDone { iteration: config.iterations, stage: "replay", secs: started.elapsed().as_secs_f64(), summary: format!("{} tasks", replays.len()) });
+            events(Event::StageDone {
+                iteration: config.iterations,
+                stage: "replay",
+                secs: started.elapsed().as_secs_f64(),
+                summary: format!("{} tasks", replays.len()),
+            });
             replays
         }
     };

@@ -1,0 +1,33 @@
+"""seed2scale's MuJoCo tasks as Gymnasium environments; the simulator runs in Rust.
+
+    import gymnasium as gym
+    import seed2scale  # registers the environments
+    env = gym.make("seed2scale/CylinderToBox-v0", obs_type="pixels_agent_pos")
+
+Every built-in task is registered as ``seed2scale/<CamelCaseName>-v0``; a task of your own (a
+``task.toml``) is made with :func:`make_env`.
+"""
+
+import gymnasium
+
+from . import _native
+from .env import Seed2ScaleEnv, make_env
+
+__all__ = ["Seed2ScaleEnv", "make_env", "ENV_IDS", "builtin_tasks"]
+
+
+def builtin_tasks():
+    """The built-in task names (as ``s2s tasks`` lists them)."""
+    return list(_native.builtin_tasks())
+
+
+def _env_id(task):
+    return "seed2scale/" + "".join(part.capitalize() for part in task.split("-")) + "-v0"
+
+
+#: Gymnasium id of each built-in task, e.g. ``"cylinder-to-box": "seed2scale/CylinderToBox-v0"``.
+ENV_IDS = {task: _env_id(task) for task in builtin_tasks()}
+
+for _task, _id in ENV_IDS.items():
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point="seed2scale.env:Seed2ScaleEnv", kwargs={"task": _task})
