@@ -3,6 +3,7 @@
     import gymnasium as gym
     import seed2scale  # registers the environments
     env = gym.make("seed2scale/CylinderToBox-v0", obs_type="pixels_agent_pos")
+    envs = gym.make_vec("seed2scale/CylinderToBox-v0", num_envs=8, vectorization_mode="vector_entry_point")
 
 Every built-in task is registered as ``seed2scale/<CamelCaseName>-v0``; a task of your own (a
 ``task.toml``) is made with :func:`make_env`.
@@ -12,8 +13,9 @@ import gymnasium
 
 from . import _native
 from .env import Seed2ScaleEnv, make_env
+from .vector import Seed2ScaleVectorEnv
 
-__all__ = ["Seed2ScaleEnv", "make_env", "ENV_IDS", "builtin_tasks"]
+__all__ = ["Seed2ScaleEnv", "Seed2ScaleVectorEnv", "make_env", "ENV_IDS", "builtin_tasks"]
 
 
 def builtin_tasks():
@@ -30,4 +32,9 @@ ENV_IDS = {task: _env_id(task) for task in builtin_tasks()}
 
 for _task, _id in ENV_IDS.items():
     if _id not in gymnasium.registry:
-        gymnasium.register(id=_id, entry_point="seed2scale.env:Seed2ScaleEnv", kwargs={"task": _task})
+        gymnasium.register(
+            id=_id,
+            entry_point="seed2scale.env:Seed2ScaleEnv",
+            vector_entry_point="seed2scale.vector:Seed2ScaleVectorEnv",
+            kwargs={"task": _task},
+        )

@@ -62,3 +62,30 @@ def test_bad_input_is_a_value_error_naming_it():
         env.step(np.full(8, np.nan))
     with pytest.raises(ValueError, match="obs_type"):
         seed2scale.make_env("cylinder-to-box", obs_type="depth")
+
+
+def test_the_vector_env_steps_like_single_envs_and_autoresets():
+    starts = [(0.45, -0.2), (0.5, -0.1), (0.6, -0.05)]
+    envs = gymnasium.make_vec("seed2scale/CylinderToBox-v0", num_envs=3, vectorization_mode="vector_entry_point", image_size=24)
+    assert envs.observation_space["pixels"]["front"].shape == (3, 24, 24, 3)
+    singles = [seed2scale.make_env("cylinder-to-box", image_size=24) for _ in starts]
+    obs, info = envs.reset(seed=0, options={"starts": starts})
+    single_obs = [env.reset(options={"start_xy_m": s})[0] for env, s in zip(singles, starts)]
+    rng = np.random.default_rng(4)
+    low, high = envs.single_action_space.low, envs.single_action_space.high
+    home = single_obs[0]["agent_pos"]
+    for _ in range(5):
+        actions = np.clip(home + rng.normal(0, 0.05, size=(3, 8)).astype(np.float32), low, high)
+        obs, rewards, terminated, truncated, info = envs.step(actions)
+        single_obs = [env.step(a)[0] for env, a in zip(singles, actions)]
+        for i in range(3):
+            assert np.array_equal(obs["agent_pos"][i], single_obs[i]["agent_pos"])
+            assert np.array_equal(obs["pixels"]["wrist"][i], single_obs[i]["pixels"]["wrist"])
+        assert info["is_success"].shape == (3,) and not terminated.any()
+    # Truncation at the task's limit, then the next step resets that environment (NEXT_STEP).
+    envs.unwrapped._steps[1] = envs.unwrapped.max_steps - 1
+    _, _, terminated, truncated, _ = envs.step(actions)
+    assert list(truncated) == [False, True, False]
+    obs, rewards, _, truncated, _ = envs.step(actions)
+    assert rewards[1] == 0.0 and not truncated[1] and envs.unwrapped._steps[1] == 0
+    envs.close()
