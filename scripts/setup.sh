@@ -11,8 +11,10 @@
 #              uses to check datasets independently of our own reader, and with the seed2scale
 #              Python package built from python/ (maturin) and its test tools (gymnasium, pytest),
 #              for scripts/test-python.sh;
-#   --lerobot  also a Python 3.12 venv with lerobot[dataset]==0.6.1 for the opt-in test that
-#              loads our datasets with lerobot itself (${S2S_CACHE_DIR}/lerobot-venv).
+#   --lerobot  also a Python 3.12 venv with lerobot[dataset,training]==0.6.1, the seed2scale
+#              package and its LeRobot plugin (python/lerobot-plugin: --env.type=seed2scale), for
+#              the opt-in tests that load our datasets with lerobot itself and train and evaluate
+#              lerobot's ACT in our tasks (${S2S_CACHE_DIR}/lerobot-venv).
 set -euo pipefail
 
 repo_root=$(cd "$(dirname "$0")/.." && pwd)
@@ -105,6 +107,8 @@ if [ "$want_test" = 1 ]; then
 fi
 if [ "$want_lerobot" = 1 ]; then
     python312=$(find_python312) || { log "lerobot 0.6.1 needs Python >= 3.12 and none was found"; exit 1; }
-    make_venv "$cache_dir/lerobot-venv" "$python312" "lerobot[dataset]==0.6.1"
+    make_venv "$cache_dir/lerobot-venv" "$python312" "lerobot[dataset,training]==0.6.1"
+    log "building the seed2scale Python package and its LeRobot plugin into $cache_dir/lerobot-venv"
+    "$cache_dir/lerobot-venv/bin/python" -m pip install -q --disable-pip-version-check --force-reinstall --no-deps "$repo_root/python" "$repo_root/python/lerobot-plugin"
 fi
 log "ok"

@@ -58,7 +58,10 @@ class Seed2ScaleVectorEnv(gymnasium.vector.VectorEnv):
         }
         if self.obs_type == "pixels":
             return pixels
-        return {"pixels": pixels, "agent_pos": states}
+        if self.obs_type == "pixels_agent_pos":
+            return {"pixels": pixels, "agent_pos": states}
+        world = np.stack([np.asarray(raw["environment_state"], dtype=np.float32) for raw in self._last])
+        return {"pixels": pixels, "agent_pos": states, "environment_state": world}
 
     def _draw_start(self, i):
         x_min, x_max, y_min, y_max = self.start_area

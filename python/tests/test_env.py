@@ -89,3 +89,16 @@ def test_the_vector_env_steps_like_single_envs_and_autoresets():
     obs, rewards, _, truncated, _ = envs.step(actions)
     assert rewards[1] == 0.0 and not truncated[1] and envs.unwrapped._steps[1] == 0
     envs.close()
+
+
+def test_grid_starts_and_the_world_state_observation():
+    env = seed2scale.make_env("cylinder-to-box", obs_type="environment_state_pixels_agent_pos", image_size=16, grid_starts=True)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=41)
+    assert info["start_xy_m"] == env.grid[1], "seed 41 is grid point 41 mod 40"
+    assert obs["environment_state"].shape == (17,)
+    assert np.array_equal(obs["environment_state"], info["environment_state"])
+    # The object starts where the grid says (the first two world-state values are its x, y).
+    assert np.allclose(obs["environment_state"][:2], env.grid[1], atol=1e-6)
+    _, info = env.reset()
+    assert info["start_xy_m"] == env.grid[2], "a reset without a seed takes the next grid point"

@@ -295,3 +295,44 @@ fn lerobot_loads_our_datasets_and_decodes_every_camera() {
     assert!(report["decoded_frames"].as_u64().unwrap() >= 8 * 2 * 3);
     assert_eq!(report["environment_state_shape"], serde_json::json!([17]));
 }
+
+#[test]
+#[ignore = "needs the lerobot venv: scripts/setup.sh --lerobot, then cargo test -p s2s --test cli -- --ignored"]
+fn lerobot_trains_act_on_our_seeds_and_evaluates_it_in_our_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let seeds = dir.path().join("seeds");
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--out", seeds.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let bin = test_python().parent().unwrap().parent().unwrap().parent().unwrap().join("lerobot-venv/bin");
+    assert!(bin.join("lerobot-train").exists(), "{} has no lerobot-train: run scripts/setup.sh --lerobot", bin.display());
+    // ACT from scratch (no weights can be fetched), a few hundred steps on the 4 seeds.
+    let trained = dir.path().join("act");
+    let output = Command::new(bin.join("lerobot-train"))
+        .args(["--policy.type=act", "--dataset.repo_id=local/seeds", "--policy.pretrained_backbone_weights=null", "--policy.device=cpu"])
+        .args(["--policy.push_to_hub=false", "--steps=200", "--batch_size=8", "--save_freq=200", "--log_freq=50", "--num_workers=0"])
+        .args(["--wandb.enable=false", "--policy.chunk_size=30", "--policy.n_action_steps=30"])
+        .arg(format!("--dataset.root={}", seeds.display()))
+        .arg(format!("--output_dir={}", trained.display()))
+        .env("HF_HUB_OFFLINE", "1")
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    // lerobot-eval in our task through the plugin (`--env.type=seed2scale`), on grid starts; the
+    // policy was trained with the dataset's world state, so the environment hands it over.
+    let evaluated = dir.path().join("eval");
+    let output = Command::new(bin.join("lerobot-eval"))
+        .arg(format!("--policy.path={}", trained.join("checkpoints/last/pretrained_model").display()))
+        .args(["--env.type=seed2scale", "--env.task=cylinder-to-box", "--env.environment_state=true", "--eval.n_episodes=4"])
+        .args(["--eval.batch_size=2", "--policy.device=cpu"])
+        .arg(format!("--output_dir={}", evaluated.display()))
+        .env("HF_HUB_OFFLINE", "1")
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(evaluated.join("eval_info.json")).unwrap()).unwrap();
+    let overall = &info["overall"];
+    assert_eq!(overall["n_episodes"], 4, "{info}");
+    let success = overall["pc_success"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&success), "{info}");
+    eprintln!("lerobot-eval: ACT after 200 steps on 4 seeds succeeded on {success}% of 4 grid starts");
+}
