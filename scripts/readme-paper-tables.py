@@ -6,11 +6,10 @@ Usage: scripts/readme-paper-tables.py OUT_DIR/tables.json
 """
 import json
 import math
-import os
-import re
 import sys
 
-root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from readme_block import replace_block
+
 tables = json.load(open(sys.argv[1]))
 GRID = 40  # episodes of each evaluation
 
@@ -55,12 +54,5 @@ if tables["ablation"]:
         rows.append(f"| {r['task']} | {r['verifier']} | {rate(r['final_success'], GRID)} | {r['admitted']} ({r['admitted_successes']}) |")
     rows.append("")
 rows.append("<!-- /paper-tables -->")
-block = "\n".join(rows)
-path = os.path.join(root, "README.md")
-readme = open(path).read()
-if "<!-- paper-tables:" in readme:
-    readme = re.sub(r"<!-- paper-tables:.*?<!-- /paper-tables -->", lambda _: block, readme, flags=re.S)
-else:
-    readme = readme.replace("PAPER_TABLES", block)
-open(path, "w").write(readme)
+replace_block("paper-tables", "\n".join(rows), "PAPER_TABLES")
 print("README paper tables regenerated from", sys.argv[1])

@@ -6,10 +6,11 @@ the block by hand): the table of each run's report.md, its plot copied to docs/,
 Usage: scripts/readme-results.py S2S_BINARY RUN_DIR [RUN_DIR...]
 """
 import os
-import re
 import shutil
 import subprocess
 import sys
+
+from readme_block import replace_block
 
 root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 binary, runs = sys.argv[1], sys.argv[2:]
@@ -24,12 +25,5 @@ for run in runs:
 compare = subprocess.run([binary, "compare", *runs], capture_output=True, text=True, check=True).stdout.strip()
 parts.append("Side by side (`s2s compare`):\n\n" + compare)
 parts.append("<!-- /results -->")
-block = "\n\n".join(parts)
-readme_path = os.path.join(root, "README.md")
-readme = open(readme_path).read()
-if "<!-- results:" in readme:
-    readme = re.sub(r"<!-- results:.*?<!-- /results -->", lambda _: block, readme, flags=re.S)
-else:
-    readme = readme.replace("DEFAULT_RUN_RESULTS", block)
-open(readme_path, "w").write(readme)
+replace_block("results", "\n\n".join(parts), "DEFAULT_RUN_RESULTS")
 print(f"README results regenerated from {len(runs)} runs")
