@@ -273,6 +273,54 @@ fn bad_input_gets_a_clear_error_and_exit_code_2() {
 /// Opt-in (needs `scripts/setup.sh --lerobot`, about 90 s and 1 GB): lerobot's own
 /// `LeRobotDataset` loads a multi-task, multi-file dataset we wrote and decodes every camera.
 #[test]
+fn mimicgen_generates_from_seeds_and_refuses_seeds_without_world_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let seeds = dir.path().join("seeds");
+    assert!(run(&["seeds", "--task", "cylinder-to-box", "--image-size", "32", "--out", seeds.to_str().unwrap()]).status.success());
+    let out = dir.path().join("mg");
+    let output = run(&[
+        "mimicgen",
+        "--seeds",
+        seeds.to_str().unwrap(),
+        "--task",
+        "cylinder-to-box",
+        "--episodes",
+        "2",
+        "--envs",
+        "2",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = stdout_json(&output);
+    assert_eq!(report["generated"], 2);
+    let rate = report["generation_rate"].as_f64().unwrap();
+    assert!(rate > 0.0 && rate <= 1.0 && report["attempts"].as_u64().unwrap() >= 2);
+    let info = stdout_json(&run(&["data", "info", out.to_str().unwrap(), "--json"]));
+    assert_eq!(info["origins"], serde_json::json!({"baseline": 2}));
+    // The same seeds written without observation.environment_state (as another writer would).
+    let dataset = s2s_data::LeRobotDataset::open(&seeds).unwrap();
+    let mut features = dataset.features().clone();
+    features.environment_state_names.clear();
+    let stripped = dir.path().join("no-world-state");
+    let mut without = s2s_data::LeRobotDataset::create(&stripped, features).unwrap();
+    let mut episodes = Vec::new();
+    for meta in dataset.episodes() {
+        let mut episode = dataset.read_episode(meta.episode_index, true).unwrap();
+        episode.frames.iter_mut().for_each(|frame| frame.environment_state.clear());
+        episodes.push(episode);
+    }
+    without.append(&episodes).unwrap();
+    let refused = dir.path().join("refused");
+    let output =
+        run(&["mimicgen", "--seeds", stripped.to_str().unwrap(), "--task", "cylinder-to-box", "--episodes", "2", "--out", refused.to_str().unwrap()]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(stderr(&output).contains("seed episode 0: has no observation.environment_state"), "{}", stderr(&output));
+    assert!(!refused.exists(), "nothing is written for a refused input");
+}
+
+#[test]
 #[ignore = "needs the lerobot venv: scripts/setup.sh --lerobot, then cargo test -p s2s --test cli -- --ignored"]
 fn lerobot_loads_our_datasets_and_decodes_every_camera() {
     let dir = tempfile::tempdir().unwrap();
