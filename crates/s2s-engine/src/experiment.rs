@@ -211,9 +211,16 @@ fn mimicgen_task(
     for meta in run_dataset.episodes().iter().filter(|m| is_origin(m, Origin::Seed) && of_task(m, instruction)) {
         seeds.push((meta.episode_index, run_dataset.read_episode(meta.episode_index, false)?));
     }
+    let mut dataset = LeRobotDataset::create(&dir, sim.dataset_features(config.image_size, config.image_size))?;
+    if wanted == 0 {
+        // The run admitted nothing: MimicGen's side is the seeds alone, like the curated one.
+        let report = MimicGenReport { seed: config.seed, ..MimicGenReport::default() };
+        write_json(&report_path, &report)?;
+        return Ok((dir, report));
+    }
     let mimicgen_settings = MimicGenSettings {
-        episodes: wanted.max(1),
-        max_attempts: wanted.max(1) * 20,
+        episodes: wanted,
+        max_attempts: wanted * 20,
         seed: config.seed,
         interpolation_steps: settings.interpolation_steps,
         action_noise_m: settings.action_noise_m,
@@ -221,7 +228,6 @@ fn mimicgen_task(
         threads: settings.threads,
         image_size: config.image_size,
     };
-    let mut dataset = LeRobotDataset::create(&dir, sim.dataset_features(config.image_size, config.image_size))?;
     let stage = format!("mimicgen {name}");
     let started = std::time::Instant::now();
     events(Event::Stage { iteration: config.iterations, stage: &stage, total: wanted as u64 });
@@ -288,13 +294,13 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
         let total = run_dataset.episodes().iter().filter(|m| of_task(m, instruction)).count();
         let seeds = run_dataset.episodes().iter().filter(|m| of_task(m, instruction) && is_origin(m, Origin::Seed)).count();
         let (dir, report) = mimicgen_task(out, sim, &run_dataset, total.saturating_sub(seeds), &config, settings, &mut events)?;
-        generated.push((dir, report, total as u64));
+        generated.push((dir, report, total as u64, seeds as u64));
     }
 
     // The target model on the seeds + MimicGen data (the curated one is the run's).
     let run_dataset_dir = run.join("dataset");
     let mut datasets: Vec<&Path> = vec![run_dataset_dir.as_path()];
-    datasets.extend(generated.iter().map(|(dir, _, _)| dir.as_path()));
+    datasets.extend(generated.iter().map(|(dir, _, _, _)| dir.as_path()));
     let keep = |meta: &EpisodeMeta| is_origin(meta, Origin::Seed) || is_origin(meta, Origin::Baseline);
     let variant = TargetVariant { root: out.join("target-mimicgen"), name: "mimicgen", datasets, keep: &keep };
     let mimicgen_rates = train_and_evaluate_target(&variant, &config, &sims, &features, &text_encoder, settings.threads, &mut events)?;
@@ -308,7 +314,7 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
             let mut replays = Vec::new();
             let started = std::time::Instant::now();
             events(Event::Stage { iteration: config.iterations, stage: "replay", total: sims.len() as u64 });
-            for (done, (sim, (dir, _, _))) in sims.iter().zip(&generated).enumerate() {
+            for (done, (sim, (dir, _, _, _))) in sims.iter().zip(&generated).enumerate() {
                 let instruction = sim.task.spec.instruction.clone();
                 let mimicgen = LeRobotDataset::open(dir)?;
                 let (mimicgen_plain, mimicgen_perturbed) = replay_pair(&mimicgen, &|_| true, sim, &config, settings)?;
@@ -330,16 +336,16 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
 
     let mut table2 = Vec::new();
     let mut table3 = Vec::new();
-    for (sim, (dir, mimicgen_report, total)) in sims.iter().zip(&generated) {
+    for (sim, (dir, mimicgen_report, total, seeds)) in sims.iter().zip(&generated) {
         let name = sim.task.name().to_string();
         let instruction = &sim.task.spec.instruction;
         let rate = |rates: &[(String, f64)]| rates.iter().find(|(t, _)| *t == name).map_or(0.0, |(_, r)| *r);
         let [mimicgen_plain, mimicgen_perturbed, ours_plain, ours_perturbed] =
             &replays.iter().find(|(t, _)| *t == name).ok_or_else(|| EngineError::BadInput(format!("{} lacks task {name}", replay_path.display())))?.1;
-        let seeds = total - mimicgen_report.generated.min(*total);
         table2.push(Table2Row {
             task: name.clone(),
             mimicgen: DataColumn {
+                // Short of N when MimicGen's attempts ran out (tables.md shows both counts).
                 episodes: seeds + mimicgen_report.generated,
                 policy_success: rate(&mimicgen_rates),
                 replayed: mimicgen_plain.replayable,
@@ -414,7 +420,11 @@ pub fn markdown(t: &PaperTables) -> String {
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} | {} |\n",
             row.task,
-            row.seed2scale.episodes,
+            if row.mimicgen.episodes == row.seed2scale.episodes {
+                row.seed2scale.episodes.to_string()
+            } else {
+                format!("{} (MimicGen {}: its attempts ran out)", row.seed2scale.episodes, row.mimicgen.episodes)
+            },
             pct(row.mimicgen.policy_success),
             pct(row.seed2scale.policy_success),
             pct(row.mimicgen.replay_success),
