@@ -85,7 +85,7 @@ pub struct CurvePoint {
     pub dataset_episodes: u64,
 }
 
-/// A sibling run that differs in its verifier: its last collector and what it admitted.
+/// A sibling run that differs only in its verifier: its last collector and what it admitted.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AblationRow {
     pub run: PathBuf,
@@ -144,7 +144,17 @@ fn curve(report: &serde_json::Value) -> Vec<CurvePoint> {
         .unwrap_or_default()
 }
 
-/// Runs beside `run` (same parent) with the same tasks, seed and iterations but another verifier.
+/// A config's settings other than the verifier's (what an ablation must hold equal).
+fn but_the_verifier(config: &RunConfig) -> serde_json::Value {
+    let mut value = serde_json::to_value(config).unwrap_or_default();
+    if let Some(map) = value.as_object_mut() {
+        map.remove("verifier");
+        map.remove("vlm");
+    }
+    value
+}
+
+/// Runs beside `run` (same parent) with the same settings but another verifier.
 fn ablation(run: &Path, config: &RunConfig) -> Vec<AblationRow> {
     let Some(parent) = run.parent() else { return Vec::new() };
     let own = run.canonicalize().unwrap_or_else(|_| run.to_path_buf());
@@ -156,7 +166,7 @@ fn ablation(run: &Path, config: &RunConfig) -> Vec<AblationRow> {
             continue;
         }
         let (Ok(other), Ok(report)) = (saved_config(&sibling), read_report(&sibling)) else { continue };
-        if other.tasks != config.tasks || other.seed != config.seed || other.iterations != config.iterations || other.verifier == config.verifier {
+        if other.verifier == config.verifier || but_the_verifier(&other) != but_the_verifier(config) {
             continue;
         }
         let rows_of = report["iterations"].as_array().cloned().unwrap_or_default();
@@ -460,7 +470,7 @@ pub fn markdown(t: &PaperTables) -> String {
         md.push_str(&format!("| {} | {} | {} | {} |\n", point.iteration, point.task, pct(point.success_rate), point.dataset_episodes));
     }
     if !t.ablation.is_empty() {
-        md.push_str("\n## Verifier ablation (sibling runs, same tasks and seed)\n\n| run | verifier | task | final collector | admitted | of them successes |\n|---|---|---|---|---|---|\n");
+        md.push_str("\n## Verifier ablation (sibling runs, the same settings but the verifier)\n\n| run | verifier | task | final collector | admitted | of them successes |\n|---|---|---|---|---|---|\n");
         for row in &t.ablation {
             md.push_str(&format!(
                 "| {} | {} | {} | {} | {} | {} |\n",
