@@ -43,6 +43,8 @@ class Seed2ScaleEnv(gymnasium.Env):
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.image_size = int(image_size)
+        if self.image_size < 0:
+            raise ValueError(f"image_size must be 0 (no cameras) or a side of at least 16 pixels, got {self.image_size}")
         self._pool = _native.Pool(task, num_envs=1, image_size=self.image_size, threads=1)
         self.metadata = dict(self.metadata, render_fps=self._pool.control_hz)
         self.instruction = self._pool.instruction

@@ -174,6 +174,9 @@ impl Pool {
 #[pyfunction]
 #[pyo3(signature = (task, x, y, seed = 0, image_size = 0))]
 fn expert_episode<'py>(py: Python<'py>, task: &str, x: f64, y: f64, seed: u64, image_size: u32) -> PyResult<Bound<'py, PyDict>> {
+    if !(x.is_finite() && y.is_finite()) {
+        return Err(PyValueError::new_err(format!("start ({x}, {y}) is not finite")));
+    }
     let sim = load(task)?;
     let image_size = (image_size > 0).then_some((image_size, image_size));
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: 1, threads: 1, image_size }).map_err(to_py)?;

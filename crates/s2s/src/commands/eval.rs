@@ -24,7 +24,7 @@ pub struct Args {
     /// unless --force.
     #[arg(long)]
     videos: Option<PathBuf>,
-    /// Write into a --videos directory that already holds files.
+    /// Write into a --videos directory that already holds files, or replace a --record dataset.
     #[arg(long)]
     force: bool,
     /// Also write every episode (cameras, states, actions, world state, outcome) as a
@@ -59,7 +59,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut record = match &args.record {
         Some(dir) => {
-            super::guard_output(dir, &[&args.policy], false, |_| false)?;
+            super::guard_output(dir, &[&args.policy], args.force, |out| s2s_data::LeRobotDataset::open(out).is_ok())?;
+            if args.force && dir.join("meta/info.json").is_file() {
+                std::fs::remove_dir_all(dir).with_context(|| format!("cannot remove {}", dir.display()))?;
+            }
             let (width, height) = policy.image_size();
             Some(
                 s2s_data::LeRobotDataset::create(dir, sim.dataset_features(width, height))
