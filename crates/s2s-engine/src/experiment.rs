@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::EngineError;
 use crate::config::RunConfig;
-use crate::mimicgen::{MimicGenReport, MimicGenSettings, generate};
+use crate::mimicgen::{MimicGenReport, MimicGenSettings, generate, prepare_sources};
 use crate::replay::{ReplayReport, ReplaySettings, replay};
 use crate::run::{Event, TargetRow, TargetVariant, read_json, saved_config, text_encoder, train_and_evaluate_target, write_json};
 
@@ -217,17 +217,20 @@ fn mimicgen_task(
         std::fs::remove_dir_all(&dir).map_err(|e| EngineError::io(&dir, e))?;
     }
     let instruction = &sim.task.spec.instruction;
-    let mut seeds = Vec::new();
-    for meta in run_dataset.episodes().iter().filter(|m| is_origin(m, Origin::Seed) && of_task(m, instruction)) {
-        seeds.push((meta.episode_index, run_dataset.read_episode(meta.episode_index, false)?));
-    }
-    let mut dataset = LeRobotDataset::create(&dir, sim.dataset_features(config.image_size, config.image_size))?;
+    let features = sim.dataset_features(config.image_size, config.image_size);
     if wanted == 0 {
         // The run admitted nothing: MimicGen's side is the seeds alone, like the curated one.
+        LeRobotDataset::create(&dir, features)?;
         let report = MimicGenReport { seed: config.seed, ..MimicGenReport::default() };
         write_json(&report_path, &report)?;
         return Ok((dir, report));
     }
+    let mut seeds = Vec::new();
+    for meta in run_dataset.episodes().iter().filter(|m| is_origin(m, Origin::Seed) && of_task(m, instruction)) {
+        seeds.push((meta.episode_index, run_dataset.read_episode(meta.episode_index, false)?));
+    }
+    let sources = prepare_sources(sim, &seeds)?;
+    let mut dataset = LeRobotDataset::create(&dir, features)?;
     let mimicgen_settings = MimicGenSettings {
         episodes: wanted,
         max_attempts: wanted * 20,
@@ -244,7 +247,7 @@ fn mimicgen_task(
     let mut generated = 0;
     let report = generate(
         sim,
-        &seeds,
+        sources,
         &mimicgen_settings,
         |kept| {
             dataset.append(kept)?;

@@ -295,7 +295,7 @@ struct Trial {
 /// first observation (its ground-truth object and target poses, as MimicGen reads them).
 struct MimicGenController {
     ik: Ik,
-    sources: Arc<Vec<Source>>,
+    sources: Vec<Source>,
     interpolation_steps: usize,
     action_noise_m: f64,
     trials: BTreeMap<usize, Trial>,
@@ -352,7 +352,7 @@ impl Generator {
         let pool = EnvPool::new(sim.clone(), PoolConfig { envs: settings.envs, threads: settings.threads, image_size })?;
         let controller = MimicGenController {
             ik: Ik::new(sim.model.clone(), sim.arm_chain()),
-            sources: Arc::new(sources),
+            sources,
             interpolation_steps: settings.interpolation_steps,
             action_noise_m: settings.action_noise_m,
             trials: BTreeMap::new(),
@@ -379,20 +379,23 @@ impl Generator {
     }
 }
 
-/// Generates up to `settings.episodes` successful trials from `seeds` (episodes of `sim`'s task
-/// with their dataset indices, read with their frames), handing the kept ones (in trial order)
-/// to `keep` a batch at a time, so a caller can append as it goes. `on_trial` is told of each
-/// finished trial's success.
+/// Prepares `seeds` (episodes of `sim`'s task with their dataset indices, read with their
+/// frames) as sources; the first that cannot be one is the error.
+pub fn prepare_sources(sim: &SimModel, seeds: &[(u64, Episode)]) -> Result<Vec<Source>, EngineError> {
+    let mut ik = Ik::new(sim.model.clone(), sim.arm_chain());
+    seeds.iter().map(|(index, episode)| Source::prepare(episode, *index, &mut ik)).collect()
+}
+
+/// Generates up to `settings.episodes` successful trials from `sources`, handing the kept ones
+/// (in trial order) to `keep` a batch at a time, so a caller can append as it goes. `on_trial`
+/// is told of each finished trial's success.
 pub fn generate(
     sim: &Arc<SimModel>,
-    seeds: &[(u64, Episode)],
+    sources: Vec<Source>,
     settings: &MimicGenSettings,
     mut keep: impl FnMut(&[Episode]) -> Result<(), EngineError>,
     mut on_trial: impl FnMut(bool),
 ) -> Result<MimicGenReport, EngineError> {
-    settings.validate()?;
-    let mut ik = Ik::new(sim.model.clone(), sim.arm_chain());
-    let sources: Vec<Source> = seeds.iter().map(|(index, episode)| Source::prepare(episode, *index, &mut ik)).collect::<Result<_, _>>()?;
     let mut generator = Generator::new(sim, sources, settings)?;
     let mut report = MimicGenReport {
         per_source: generator.sources().iter().map(|s| SourceStats { episode_index: s.episode_index, ..SourceStats::default() }).collect(),

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use s2s_data::LeRobotDataset;
-use s2s_engine::mimicgen::{MimicGenSettings, generate};
+use s2s_engine::mimicgen::{MimicGenSettings, generate, prepare_sources};
 use s2s_sim::{SimModel, Task};
 
 #[derive(clap::Args)]
@@ -96,10 +96,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("{} holds no successful episode of task '{}' to generate from", args.seeds.display(), sim.task.name())));
     }
     // Every source is checked (world state, segments) before anything is written.
-    let mut ik = s2s_sim::ik::Ik::new(sim.model.clone(), sim.arm_chain());
-    for (index, episode) in &sources {
-        s2s_engine::mimicgen::Source::prepare(episode, *index, &mut ik)?;
-    }
+    let sources = prepare_sources(&sim, &sources)?;
     if args.force && args.out.join("meta/info.json").is_file() {
         std::fs::remove_dir_all(&args.out).with_context(|| format!("cannot remove {}", args.out.display()))?;
     }
@@ -108,7 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (mut trials, mut generated) = (0u64, 0u64);
     let report = generate(
         &sim,
-        &sources,
+        sources,
         &settings,
         |kept| {
             dataset.append(kept)?;
