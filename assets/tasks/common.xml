@@ -5,12 +5,14 @@
   <option timestep="0.00208333333" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
     <global offwidth="640" offheight="480"/>
-    <quality shadowsize="0" offsamples="0"/>
+    <quality shadowsize="0" offsamples="0" numslices="16" numstacks="8" numquads="1"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
   <asset>
-    <texture name="floor" type="2d" builtin="checker" rgb1="0.32 0.34 0.38" rgb2="0.28 0.3 0.34" width="64" height="64"/>
-    <material name="floor" texture="floor" texrepeat="8 8"/>
+    <!-- Plain colours: with Mesa's software rasteriser a textured floor cost 0.2 ms of the
+         0.73 ms per 96x96 frame, and the coarser tessellation above halves mjr_render
+         (BENCHMARKS.md, "Where a rendered frame goes"). -->
+    <material name="floor" rgba="0.3 0.32 0.36 1"/>
     <material name="table" rgba="0.62 0.5 0.38 1"/>
   </asset>
   <worldbody>

@@ -9,9 +9,16 @@ Every built-in task is registered as ``seed2scale/<CamelCaseName>-v0``; a task o
 ``task.toml``) is made with :func:`make_env`.
 """
 
-import gymnasium
+import os
 
-from . import _native
+# Mesa's llvmpipe rasterises on the calling thread, as the `s2s` binary has it: its own
+# rasteriser threads cost more than a small frame (BENCHMARKS.md). Read when the first
+# renderer is made, so it must be set before; a value the user set is kept.
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+import gymnasium  # noqa: E402
+
+from . import _native  # noqa: E402
 from .env import Seed2ScaleEnv, make_env
 from .vector import Seed2ScaleVectorEnv
 

@@ -26,6 +26,17 @@ enum Bench {
         #[arg(long, default_value_t = 300)]
         steps: u32,
     },
+    /// Where a rendered step's time goes (make-current, mjv_updateScene, mjr_render, glFinish,
+    /// glReadPixels, flip and copy), per camera frame, beside physics; `--task` takes a path, so
+    /// a scene copy with other `<quality>` settings can be compared.
+    Render {
+        #[arg(long, default_value = "cylinder-to-box")]
+        task: String,
+        #[arg(long, default_value_t = 96)]
+        size: u32,
+        #[arg(long, default_value_t = 600)]
+        steps: u32,
+    },
     /// Collector training samples/s and inference latency (batch 1 and batched per env).
     Collector {
         #[arg(long, default_value = "cpu")]
@@ -80,12 +91,10 @@ enum Bench {
 }
 
 fn main() -> anyhow::Result<()> {
-    if std::env::var_os("LP_NUM_THREADS").is_none() {
-        // SAFETY: no other thread exists yet.
-        unsafe { std::env::set_var("LP_NUM_THREADS", "1") };
-    }
+    s2s_sim::render::rasterise_on_the_calling_thread();
     match Cli::parse().bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
+        Bench::Render { task, size, steps } => bench_render(&task, size, steps),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
         Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
         Bench::Target { preset, batch_size, steps, envs } => bench_target(&preset, batch_size, steps, envs),
@@ -142,6 +151,48 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
             "pool_envs": envs, "pool_threads": threads, "pool_steps_per_s": pooled,
         })
     );
+    Ok(())
+}
+
+fn bench_render(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
+    let sim = SimModel::load(Task::load(task)?)?;
+    let home = sim.home_qpos;
+    let lp_threads = std::env::var("LP_NUM_THREADS").unwrap_or_default();
+    {
+        let mut env = Env::new(sim.clone());
+        let mut cameras = Cameras::new(&sim, size, size)?;
+        env.reset([0.5, -0.1]);
+        for step in 0..20 {
+            env.step(&sweep_action(&home, step))?;
+            env.observe(Some(&mut cameras))?;
+        }
+        cameras.enable_profiling();
+        let mut physics = std::time::Duration::ZERO;
+        let start = Instant::now();
+        for step in 0..steps {
+            let before = Instant::now();
+            env.step(&sweep_action(&home, step))?;
+            physics += before.elapsed();
+            env.observe(Some(&mut cameras))?;
+        }
+        let elapsed = start.elapsed();
+        let times = cameras.profile().expect("profiling was enabled");
+        let per_frame_ms = |d: std::time::Duration| d.as_secs_f64() * 1e3 / times.frames as f64;
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "render", "task": task, "image_size": size,
+                "lp_num_threads": lp_threads, "cameras": times.frames / times.steps,
+                "ms_per_frame": {
+                    "make_current": per_frame_ms(times.make_current), "update_scene": per_frame_ms(times.update_scene),
+                    "draw": per_frame_ms(times.draw), "finish": per_frame_ms(times.finish),
+                    "read": per_frame_ms(times.read), "copy": per_frame_ms(times.copy), "total": per_frame_ms(times.total()),
+                },
+                "physics_ms_per_step": physics.as_secs_f64() * 1e3 / f64::from(steps),
+                "single_env_steps_per_s": f64::from(steps) / elapsed.as_secs_f64(),
+            })
+        );
+    }
     Ok(())
 }
 

@@ -3,11 +3,11 @@
 use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
-use mujoco_rs::renderer::MjRenderer;
 pub use s2s_data::InitialState;
 use s2s_data::{Image, Outcome};
 
 use crate::SimError;
+pub use crate::render::Cameras;
 use crate::task::Task;
 
 pub use crate::robot::{ACTION_DIM, ARM_JOINTS, CAMERAS, GRIPPER_MAX_OPENING_M, STATE_DIM};
@@ -543,45 +543,4 @@ pub fn check_action(action: &[f32]) -> Result<(), SimError> {
 
 fn norm3(v: &[f64]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-/// An offscreen renderer drawing the task's cameras. Not `Send`: create one per thread.
-pub struct Cameras {
-    renderer: MjRenderer,
-    cameras: Vec<MjvCamera>,
-    width: u32,
-    height: u32,
-}
-
-impl Cameras {
-    /// Renders `CAMERAS` at `width` x `height` (at most the scene's offscreen buffer, 640x480
-    /// in the built-in scenes).
-    pub fn new(sim: &SimModel, width: u32, height: u32) -> Result<Cameras, SimError> {
-        sim.check_image_size(width, height)?;
-        let renderer = MjRenderer::builder()
-            .width(width)
-            .height(height)
-            .rgb(true)
-            .depth(false)
-            .build(&sim.model)
-            .map_err(|error| SimError::Renderer(format!("{error:?}")))?;
-        let cameras = sim.camera_ids.iter().map(|&id| MjvCamera::new_fixed(id)).collect();
-        Ok(Cameras { renderer, cameras, width, height })
-    }
-
-    pub fn size(&self) -> (u32, u32) {
-        (self.width, self.height)
-    }
-
-    fn render(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<Image>, SimError> {
-        let mut images = Vec::with_capacity(self.cameras.len());
-        for camera in &self.cameras {
-            self.renderer.set_camera(camera.clone());
-            self.renderer.sync_data(data).map_err(|error| SimError::Renderer(format!("{error:?}")))?;
-            self.renderer.render().map_err(|error| SimError::Renderer(format!("{error:?}")))?;
-            let rgb = self.renderer.rgb_flat().ok_or_else(|| SimError::Renderer("no RGB buffer".into()))?;
-            images.push(Image::new(self.width, self.height, rgb.to_vec()));
-        }
-        Ok(images)
-    }
 }

@@ -7,7 +7,8 @@ use std::sync::Arc;
 use s2s_data::{Origin, Provenance};
 use s2s_sim::expert::Expert;
 use s2s_sim::{
-    ACTION_DIM, ENVIRONMENT_STATE_NAMES, Env, EnvPool, EpisodeRequest, ExpertController, PoolConfig, SimError, SimModel, Task, run_episodes,
+    ACTION_DIM, Cameras, ENVIRONMENT_STATE_NAMES, Env, EnvPool, EpisodeRequest, ExpertController, PoolConfig, SimError, SimModel, Task,
+    run_episodes,
 };
 
 fn sim(task: &str) -> Arc<SimModel> {
@@ -200,4 +201,40 @@ fn a_bad_action_is_an_error_and_the_pool_keeps_working() {
     assert_eq!(stepped[0].1.step, 1, "the refused step did not advance environment 0");
     let mut env = Env::new(sim);
     assert!(matches!(env.step(&[0.0; ACTION_DIM + 1]), Err(SimError::BadAction(_))));
+}
+
+#[test]
+fn cameras_render_the_scene_top_down_and_two_renderers_share_a_thread() {
+    let sim = sim("cylinder-to-box");
+    // Two renderers on one thread: each must make its own context current before drawing.
+    let mut first = Cameras::new(&sim, 96, 64).unwrap();
+    let mut second = Cameras::new(&sim, 96, 64).unwrap();
+    let (mut a, mut b) = (Env::new(sim.clone()), Env::new(sim.clone()));
+    a.reset([0.5, -0.1]);
+    b.reset([0.45, 0.1]);
+    let mut action: Vec<f32> = sim.home_qpos.iter().map(|&q| q as f32).collect();
+    action.push(0.04);
+    let mean_red = |rgb: &[u8]| rgb.chunks(3).map(|p| f64::from(p[0])).sum::<f64>() / (rgb.len() / 3) as f64;
+    for step in 0..4 {
+        action[0] += 0.05;
+        a.step(&action).unwrap();
+        b.step(&action).unwrap();
+        let one = a.observe(Some(&mut first)).unwrap();
+        let other = b.observe(Some(&mut second)).unwrap();
+        let again = a.observe(Some(&mut second)).unwrap();
+        assert_eq!(one.images.len(), 2);
+        for (x, y) in one.images.iter().zip(&again.images) {
+            assert_eq!((x.width, x.height), (96, 64));
+            assert!(x.rgb == y.rgb, "step {step}: two renderers draw the same state differently");
+        }
+        assert!(one.images[0].rgb != other.images[0].rgb, "different states, same image");
+        // The views see a scene (many colours), and not the same one.
+        let colours: std::collections::HashSet<&[u8]> = one.images[0].rgb.chunks(3).collect();
+        assert!(colours.len() > 50, "front camera shows {} colours", colours.len());
+        assert!(one.images[0].rgb != one.images[1].rgb);
+        // Top-down rows: the front camera sees the dark floor at the top, the table at the bottom.
+        let row = 96 * 3;
+        let (top, bottom) = (&one.images[0].rgb[..row], &one.images[0].rgb[63 * row..]);
+        assert!(mean_red(bottom) > mean_red(top) + 40.0, "top {} bottom {}", mean_red(top), mean_red(bottom));
+    }
 }

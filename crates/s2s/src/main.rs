@@ -65,12 +65,7 @@ pub const EXIT_FAILURE: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 
 fn main() -> ExitCode {
-    // Mesa's software rasteriser spawns a thread per core by default; our environment threads
-    // already use the cores, so each renderer gets one (users may override).
-    if std::env::var_os("LP_NUM_THREADS").is_none() {
-        // SAFETY: no other thread exists yet.
-        unsafe { std::env::set_var("LP_NUM_THREADS", "1") };
-    }
+    s2s_sim::render::rasterise_on_the_calling_thread();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => commands::run::run(args),
