@@ -180,6 +180,12 @@ pub fn flow_loss(prediction: Tensor<3>, target: Tensor<3>, mask: Tensor<3>) -> T
     ((prediction - target).powi_scalar(2) * mask).sum().div(valid)
 }
 
+/// [`flow_loss`]'s squared error summed over a part of a batch, divided by `valid_values`, the
+/// whole batch's count of valid values: the parts' losses add up to the batch's.
+pub(crate) fn flow_loss_over(prediction: Tensor<3>, target: Tensor<3>, mask: Tensor<3>, valid_values: f32) -> Tensor<1> {
+    ((prediction - target).powi_scalar(2) * mask).sum().div_scalar(valid_values)
+}
+
 /// Integrates dx/dt = v(x, t) from t = 1 (`x1`, noise) to t = 0 in `steps` Euler steps:
 /// x ← x − v(x, t)/steps at t = 1, 1 − 1/steps, ...
 pub fn euler(x1: Vec<f32>, steps: usize, mut field: impl FnMut(&[f32], f32) -> Vec<f32>) -> Vec<f32> {

@@ -10,6 +10,7 @@ pub mod ensemble;
 mod error;
 pub mod flow;
 pub mod model;
+mod parallel;
 pub mod policy;
 pub mod samples;
 pub mod target;

@@ -5,18 +5,17 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::optim::GradientsParams;
 use burn::prelude::*;
 use s2s_data::Rng;
 
 use crate::PolicyError;
 use crate::checkpoint::{Checkpoint, CheckpointMeta, PolicyFamily, load_meta, load_weights, save_parts};
-use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss, noisy_and_target, sample_time, time_embedding};
+use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss_over, noisy_and_target, sample_time, time_embedding};
 use crate::policy::{Policy, PolicyInput, check_inputs};
 use crate::samples::TrainingSet;
 use crate::text::TextEncoder;
 use crate::train::{
-    SampleInput, Schedule, TrainConfig, TrainProgress, adamw, build_input, check_fits, checkpoint_meta, device, draw_batch, logged_loss,
+    Batch, SampleInput, Schedule, TrainConfig, TrainProgress, adamw, build_input, check_fits, checkpoint_meta, device, draw_batch, logged_loss,
 };
 
 /// Flow-matching weights plus everything needed to use them.
@@ -64,7 +63,7 @@ pub fn train_target(
     let started = Instant::now();
     let device = device().autodiff();
     device.seed(config.seed);
-    let mut model = model_config.init(&device);
+    let model = model_config.init(&device);
     let instructions = Checkpoint::embed_instructions(text_encoder, &set.instructions());
     let mut optimizer = adamw(config).init();
     let mut schedule = Schedule::new(config)?;
@@ -73,33 +72,49 @@ pub fn train_target(
     let base = &model_config.base;
     let (horizon, action_dim, d) = (base.chunk_len, base.action_dim, base.d_model);
     let mut last_loss = f32::NAN;
-    for step in 0..config.steps {
-        let batch = draw_batch(set, &index, &instructions, base, config, &mut rng, &device);
+    // One part's noisy chunks, times and target velocities (drawn here, on the calling thread,
+    // in order), then its masked velocity MSE divided by the whole batch's valid values.
+    let prepare = |part: Batch, rng: &mut Rng| {
         let per_sample = horizon * action_dim;
-        let mut noisy = Vec::with_capacity(batch.targets.len());
-        let mut velocity = Vec::with_capacity(batch.targets.len());
-        let mut times = Vec::with_capacity(config.batch_size);
-        for actions in batch.targets.chunks(per_sample) {
-            let t = sample_time(&mut rng);
+        let mut noisy = Vec::with_capacity(part.targets.len());
+        let mut velocity = Vec::with_capacity(part.targets.len());
+        let mut times = Vec::with_capacity(part.size);
+        for actions in part.targets.chunks(per_sample) {
+            let t = sample_time(rng);
             let noise: Vec<f32> = (0..per_sample).map(|_| rng.normal() as f32).collect();
             let (x, u) = noisy_and_target(actions, &noise, t);
             noisy.extend(x);
             velocity.extend(u);
             times.push(t);
         }
-        let shape = [config.batch_size, horizon, action_dim];
-        let noisy = Tensor::<3>::from_data(TensorData::new(noisy, shape), &device);
-        let velocity = Tensor::<3>::from_data(TensorData::new(velocity, shape), &device);
-        let time = Tensor::<2>::from_data(TensorData::new(time_embedding(&times, d), [config.batch_size, d]), &device);
-        let mask = Tensor::<3>::from_data(TensorData::new(batch.mask, [config.batch_size, horizon, 1]), &device);
-        let (context, pad) = model.context(batch.input);
-        let loss = flow_loss(model.velocity(context, pad, noisy, time), velocity, mask);
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let learning_rate = schedule.rate(step);
-        model = optimizer.step(learning_rate, model, grads);
-        last_loss = logged_loss(loss, step, config.steps, last_loss)?;
-        progress(TrainProgress { step, loss: last_loss, learning_rate });
-    }
+        (part, noisy, velocity, time_embedding(&times, d))
+    };
+    let part_loss = |model: &FlowMatching, prepared: (Batch, Vec<f32>, Vec<f32>, Vec<f32>), valid_values: f32, device: &Device| {
+        let (part, noisy, velocity, time) = prepared;
+        let shape = [part.size, horizon, action_dim];
+        let noisy = Tensor::<3>::from_data(TensorData::new(noisy, shape), device);
+        let velocity = Tensor::<3>::from_data(TensorData::new(velocity, shape), device);
+        let time = Tensor::<2>::from_data(TensorData::new(time, [part.size, d]), device);
+        let mask = Tensor::<3>::from_data(TensorData::new(part.mask, [part.size, horizon, 1]), device);
+        let (context, pad) = model.context(part.input);
+        flow_loss_over(model.velocity(context, pad, noisy, time), velocity, mask, valid_values)
+    };
+    let model = crate::parallel::with_helper(config.batch_size, |helper| -> Result<FlowMatching, PolicyError> {
+        let mut model = model;
+        for step in 0..config.steps {
+            let parts = draw_batch(set, &index, &instructions, base, config, &mut rng, &device);
+            let valid_values = parts.iter().map(|part| part.valid_values(action_dim)).sum::<f32>().max(action_dim as f32);
+            let prepared: Vec<_> = parts.into_iter().map(|part| prepare(part, &mut rng)).collect();
+            let (grads, loss) = crate::parallel::step_gradients(helper, &model, prepared, &device, |replica, prepared| {
+                part_loss(replica, prepared, valid_values, &device)
+            });
+            let learning_rate = schedule.rate(step);
+            model = optimizer.step(learning_rate, model, grads);
+            last_loss = logged_loss(loss, step, config.steps, last_loss)?;
+            progress(TrainProgress { step, loss: last_loss, learning_rate });
+        }
+        Ok(model)
+    })?;
     let meta = checkpoint_meta(
         set,
         PolicyFamily::FlowMatching,

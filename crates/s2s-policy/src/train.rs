@@ -6,14 +6,14 @@ use std::time::Instant;
 
 use burn::grad_clipping::GradientClippingConfig;
 use burn::lr_scheduler::cosine::CosineAnnealingLrSchedulerConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::prelude::*;
 use s2s_data::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::PolicyError;
 use crate::checkpoint::{Checkpoint, CheckpointMeta, TrainingSummary};
-use crate::model::{SuperTinyConfig, SuperTinyInput};
+use crate::model::{SuperTiny, SuperTinyConfig, SuperTinyInput};
 use crate::samples::TrainingSet;
 use crate::text::TextEncoder;
 
@@ -236,14 +236,24 @@ impl Schedule {
     }
 }
 
-/// One training batch drawn from `set`: the model input, the normalised target chunks
-/// `[batch * chunk_len * action_dim]` and their validity `[batch * chunk_len]`.
+/// A part of a training batch: the model's input, the action chunks' targets
+/// `[size * chunk_len * action_dim]` and their validity `[size * chunk_len]`.
 pub(crate) struct Batch {
+    pub size: usize,
     pub input: SuperTinyInput,
     pub targets: Vec<f32>,
     pub mask: Vec<f32>,
 }
 
+impl Batch {
+    /// Valid target values (valid steps times the action's dimension).
+    pub(crate) fn valid_values(&self, action_dim: usize) -> f32 {
+        self.mask.iter().sum::<f32>() * action_dim as f32
+    }
+}
+
+/// Draws a batch of `config.batch_size` samples, split into the parts of
+/// [`crate::parallel::part_sizes`].
 pub(crate) fn draw_batch(
     set: &TrainingSet,
     index: &[(usize, usize)],
@@ -252,31 +262,38 @@ pub(crate) fn draw_batch(
     config: &TrainConfig,
     rng: &mut Rng,
     device: &Device,
-) -> Batch {
+) -> Vec<Batch> {
     let (source_width, source_height) = (set.features.image_width as usize, set.features.image_height as usize);
     let picks: Vec<(usize, usize)> = (0..config.batch_size).map(|_| index[(rng.uniform() * index.len() as f64) as usize % index.len()]).collect();
-    let samples: Vec<SampleInput> = picks
-        .iter()
-        .map(|&(e, t)| {
-            let episode = &set.episodes[e];
-            SampleInput {
-                images: episode.images[t].iter().map(Vec::as_slice).collect(),
-                source_width,
-                source_height,
-                state: set.state_norm.normalize(&episode.states[t]),
-                text: &instructions[&episode.instruction],
-            }
-        })
-        .collect();
-    let input = build_input(&samples, model_config, device, Some((rng, config.shift_pixels)));
-    let mut targets = Vec::with_capacity(config.batch_size * model_config.chunk_len * model_config.action_dim);
-    let mut mask = Vec::with_capacity(config.batch_size * model_config.chunk_len);
-    for &(e, t) in &picks {
-        let (values, valid) = set.chunk(e, t, model_config.chunk_len);
-        targets.extend(values);
-        mask.extend(valid);
+    let mut parts = Vec::new();
+    let mut rest = picks.as_slice();
+    for size in crate::parallel::part_sizes(config.batch_size) {
+        let (part, tail) = rest.split_at(size);
+        rest = tail;
+        let samples: Vec<SampleInput> = part
+            .iter()
+            .map(|&(e, t)| {
+                let episode = &set.episodes[e];
+                SampleInput {
+                    images: episode.images[t].iter().map(Vec::as_slice).collect(),
+                    source_width,
+                    source_height,
+                    state: set.state_norm.normalize(&episode.states[t]),
+                    text: &instructions[&episode.instruction],
+                }
+            })
+            .collect();
+        let input = build_input(&samples, model_config, device, Some((&mut *rng, config.shift_pixels)));
+        let mut targets = Vec::with_capacity(size * model_config.chunk_len * model_config.action_dim);
+        let mut mask = Vec::with_capacity(size * model_config.chunk_len);
+        for &(e, t) in part {
+            let (values, valid) = set.chunk(e, t, model_config.chunk_len);
+            targets.extend(values);
+            mask.extend(valid);
+        }
+        parts.push(Batch { size, input, targets, mask });
     }
-    Batch { input, targets, mask }
+    parts
 }
 
 /// checkpoint.json for weights trained on `set` with these settings.
@@ -332,7 +349,7 @@ pub fn train(
     let started = Instant::now();
     let device = device().autodiff();
     device.seed(config.seed);
-    let mut model = match warm_start {
+    let model = match warm_start {
         Some(checkpoint) => {
             if &checkpoint.meta.model != model_config {
                 return Err(PolicyError::Checkpoint {
@@ -351,19 +368,26 @@ pub fn train(
     let index = set.sample_index();
     let (chunk_len, action_dim) = (model_config.chunk_len, model_config.action_dim);
     let mut last_loss = f32::NAN;
-    for step in 0..config.steps {
-        let batch = draw_batch(set, &index, &instructions, model_config, config, &mut rng, &device);
-        let valid_values = batch.mask.iter().sum::<f32>().max(1.0) * action_dim as f32;
-        let targets = Tensor::<3>::from_data(TensorData::new(batch.targets, [config.batch_size, chunk_len, action_dim]), &device);
-        let mask = Tensor::<3>::from_data(TensorData::new(batch.mask, [config.batch_size, chunk_len, 1]), &device);
-        let prediction = model.forward(batch.input);
-        let loss = ((prediction - targets).abs() * mask).sum().div_scalar(valid_values);
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let learning_rate = schedule.rate(step);
-        model = optimizer.step(learning_rate, model, grads);
-        last_loss = logged_loss(loss, step, config.steps, last_loss)?;
-        progress(TrainProgress { step, loss: last_loss, learning_rate });
-    }
+    // The masked L1 of one part, divided by the whole batch's valid values.
+    let part_loss = |model: &SuperTiny, part: Batch, valid_values: f32, device: &Device| {
+        let targets = Tensor::<3>::from_data(TensorData::new(part.targets, [part.size, chunk_len, action_dim]), device);
+        let mask = Tensor::<3>::from_data(TensorData::new(part.mask, [part.size, chunk_len, 1]), device);
+        ((model.forward(part.input) - targets).abs() * mask).sum().div_scalar(valid_values)
+    };
+    let model = crate::parallel::with_helper(config.batch_size, |helper| -> Result<SuperTiny, PolicyError> {
+        let mut model = model;
+        for step in 0..config.steps {
+            let parts = draw_batch(set, &index, &instructions, model_config, config, &mut rng, &device);
+            let valid_values = parts.iter().map(|part| part.valid_values(action_dim)).sum::<f32>().max(action_dim as f32);
+            let (grads, loss) =
+                crate::parallel::step_gradients(helper, &model, parts, &device, |replica, part| part_loss(replica, part, valid_values, &device));
+            let learning_rate = schedule.rate(step);
+            model = optimizer.step(learning_rate, model, grads);
+            last_loss = logged_loss(loss, step, config.steps, last_loss)?;
+            progress(TrainProgress { step, loss: last_loss, learning_rate });
+        }
+        Ok(model)
+    })?;
     let meta = checkpoint_meta(
         set,
         crate::PolicyFamily::SuperTiny,
