@@ -48,6 +48,9 @@ enum Bench {
         /// Environments in the batched-inference measurement.
         #[arg(long, default_value_t = 16)]
         envs: usize,
+        /// Input image size (default: the preset's), to compare with others at one size.
+        #[arg(long)]
+        image_size: Option<usize>,
     },
     /// Target-model (flow matching) training samples/s and chunk latency (all Euler steps),
     /// batch 1 and batched.
@@ -60,6 +63,21 @@ enum Bench {
         steps: u64,
         #[arg(long, default_value_t = 16)]
         envs: usize,
+    },
+    /// Forward and forward+backward time of each op of a collector preset's image trunk (the
+    /// stem, its batch norm and pooling, each stage's 3x3 convolutions), one JSON line per op;
+    /// `scripts/bench-ops-torch.py` times the same ops in PyTorch.
+    Ops {
+        #[arg(long, default_value = "cpu")]
+        preset: String,
+        /// Samples per batch (each has the preset's cameras).
+        #[arg(long, default_value_t = 16)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 10)]
+        repeats: usize,
+        /// Input image size (default: the preset's).
+        #[arg(long)]
+        image_size: Option<usize>,
     },
     /// The `vlm` verifier client: cost per rollout of frame sampling + JPEG (+ base64) encoding,
     /// and verdicts/s against a local OpenAI-compatible server that answers after a fixed delay,
@@ -95,8 +113,9 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
+        Bench::Ops { preset, batch_size, repeats, image_size } => bench_ops(&preset, batch_size, repeats, image_size),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
-        Bench::Collector { preset, batch_size, steps, envs } => bench_collector(&preset, batch_size, steps, envs),
+        Bench::Collector { preset, batch_size, steps, envs, image_size } => bench_collector(&preset, batch_size, steps, envs, image_size),
         Bench::Target { preset, batch_size, steps, envs } => bench_target(&preset, batch_size, steps, envs),
         Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
             bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
@@ -314,9 +333,124 @@ fn step_secs(step_started: &[Instant], warmup: usize) -> f64 {
     timed.last().expect("at least two timed steps").duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64
 }
 
-fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
+/// One op of a trunk: its name, input shape and how to build it on a device.
+type OpBuilder = Box<dyn Fn(&burn::tensor::Device) -> Box<dyn Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<4>>>;
+
+fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option<usize>) -> anyhow::Result<()> {
+    use burn::nn::conv::Conv2dConfig;
+    use burn::nn::pool::MaxPool2dConfig;
+    use burn::nn::{BatchNormConfig, PaddingConfig2d};
+    use burn::tensor::{Distribution, Tensor, activation::relu};
+    let mut config = s2s_policy::SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
+    if let Some(size) = image_size {
+        config.image_size = size;
+    }
+    let images = batch_size * config.cameras;
+    let conv = move |cin: usize, cout: usize, k: usize, stride: usize| -> OpBuilder {
+        Box::new(move |device| {
+            let pad = k / 2;
+            let conv = Conv2dConfig::new([cin, cout], [k, k])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_bias(false)
+                .init(device);
+            Box::new(move |x| conv.forward(x))
+        })
+    };
+    let side = config.image_size;
+    let mut res = side.div_ceil(config.stem_stride);
+    let (k, stride, w0) = (config.stem_kernel, config.stem_stride, config.widths[0]);
+    let mut ops: Vec<(String, [usize; 4], serde_json::Value, OpBuilder)> = vec![
+        (
+            format!("stem conv {k}x{k}/{stride} 3->{w0}"),
+            [images, 3, side, side],
+            serde_json::json!({"kind": "conv", "cin": 3, "cout": w0, "kernel": k, "stride": stride}),
+            conv(3, w0, k, stride),
+        ),
+        (
+            format!("stem batch norm + relu ({w0})"),
+            [images, w0, res, res],
+            serde_json::json!({"kind": "batch_norm_relu", "channels": w0}),
+            Box::new(move |device| {
+                let bn = BatchNormConfig::new(w0).init(device);
+                Box::new(move |x| relu(bn.forward(x)))
+            }),
+        ),
+    ];
+    if config.stem_max_pool {
+        ops.push((
+            "max pool 3x3/2".into(),
+            [images, w0, res, res],
+            serde_json::json!({"kind": "max_pool"}),
+            Box::new(|_| {
+                let pool = MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init();
+                Box::new(move |x| pool.forward(x))
+            }),
+        ));
+        res = res.div_ceil(2);
+    }
+    let mut channels = w0;
+    for stage in 0..config.blocks.len() {
+        let out = config.widths[stage + 1];
+        let stride = if stage > 0 { 2 } else { 1 };
+        let spec = |cin: usize, stride: usize| serde_json::json!({"kind": "conv", "cin": cin, "cout": out, "kernel": 3, "stride": stride});
+        ops.push((
+            format!("stage {} conv 3x3/{stride} {channels}->{out}", stage + 1),
+            [images, channels, res, res],
+            spec(channels, stride),
+            conv(channels, out, 3, stride),
+        ));
+        res = res.div_ceil(stride);
+        ops.push((format!("stage {} conv 3x3/1 {out}->{out}", stage + 1), [images, out, res, res], spec(out, 1), conv(out, out, 3, 1)));
+        channels = out;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for (name, shape, spec, build) in ops {
+        let plain = s2s_policy::train::device();
+        let op = build(&plain);
+        let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &plain);
+        let mut forward = Vec::new();
+        for repeat in 0..repeats + 2 {
+            let start = Instant::now();
+            let y = op(x.clone());
+            let _ = y.sum().into_scalar::<f32>();
+            if repeat >= 2 {
+                forward.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        let autodiff = plain.clone().autodiff();
+        let op = build(&autodiff);
+        let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &autodiff).require_grad();
+        let mut both = Vec::new();
+        for repeat in 0..repeats + 2 {
+            let start = Instant::now();
+            let grads = op(x.clone()).sum().backward();
+            drop(grads);
+            if repeat >= 2 {
+                both.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "ops", "backend": "burn-flex", "preset": preset, "op": name, "input": shape, "spec": spec,
+                "forward_ms": median(forward), "forward_backward_ms": median(both),
+                "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
+            })
+        );
+    }
+    Ok(())
+}
+
+fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, image_size: Option<usize>) -> anyhow::Result<()> {
     use s2s_policy::{CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig};
-    let model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
+    let mut model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
+    if let Some(size) = image_size {
+        model.image_size = size;
+    }
     let size = model.image_size as u32;
     let set = bench_set(size)?;
     let encoder = TextEncoder::Hashed { dim: model.text_dim };

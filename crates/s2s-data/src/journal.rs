@@ -12,6 +12,11 @@
 //! A rollback then deletes only those files and rebuilds `tasks.parquet` and `stats.json` from
 //! the committed metadata (appends only ever add tasks at the end), never from copies kept in
 //! the journal; `info.json` is the commit point and is never rewritten by a rollback.
+//!
+//! An append that packs into the dataset's last files also names the files it replaces
+//! (`replaced_files`, validated the same way). They are deleted only when the append has
+//! committed: the dataset without them opens with the journal's episode count and no episode
+//! refers to them. A rollback leaves them, as the committed episodes still use them.
 
 use std::collections::BTreeSet;
 use std::path::{Component, Path, PathBuf};
@@ -24,10 +29,14 @@ use crate::lerobot::{LeRobotDataset, rename_synced, write_atomic};
 pub(crate) const JOURNAL_DIR: &str = "meta/.s2s-journal";
 const JOURNAL_FILE: &str = "journal.json";
 
-/// Files one append will create, and the episode count info.json has once it commits.
+/// Files one append will create, the files it replaces (an append that packs new episodes into
+/// the dataset's last files writes them anew, with the new episodes, under new names), and the
+/// episode count info.json has once it commits.
 #[derive(Debug, Serialize, Deserialize)]
 pub(crate) struct Journal {
     pub new_files: Vec<PathBuf>,
+    #[serde(default)]
+    pub replaced_files: Vec<PathBuf>,
     pub total_episodes_after: u64,
 }
 
@@ -122,19 +131,43 @@ impl LeRobotDataset {
             return Ok(Recovery::Discarded);
         };
         let bad = |message: String| corrupt(journal_path.clone(), format!("{message}; nothing was changed"));
-        if journal.new_files.len() > 4096 {
-            return Err(bad(format!("names {} files; an append creates a handful", journal.new_files.len())));
+        if journal.new_files.len() + journal.replaced_files.len() > 4096 {
+            return Err(bad(format!("names {} files; an append creates a handful", journal.new_files.len() + journal.replaced_files.len())));
         }
         let mut named = BTreeSet::new();
         for file in &journal.new_files {
             validate_new_file(root, file).map_err(&bad)?;
             named.insert(file.clone());
         }
+        let mut replaced = BTreeSet::new();
+        for file in &journal.replaced_files {
+            validate_new_file(root, file).map_err(&bad)?;
+            if named.contains(file) {
+                return Err(bad(format!("it names '{}' as both new and replaced", file.display())));
+            }
+            replaced.insert(file.clone());
+        }
+        // A packing append committed if, without the files it replaced, the dataset opens with
+        // its episode count and no episode refers to them: finish it by deleting them.
+        if !replaced.is_empty()
+            && let Ok(after) = LeRobotDataset::open_committed(root, &replaced)
+            && after.info.total_episodes == journal.total_episodes_after
+            && after.referenced_files().is_disjoint(&replaced)
+        {
+            for file in &replaced {
+                let path = root.join(file);
+                if std::fs::symlink_metadata(&path).is_ok() {
+                    std::fs::remove_file(&path).map_err(DataError::io(&path))?;
+                }
+            }
+            remove_journal(root)?;
+            return Ok(Recovery::Finished { episodes: after.info.total_episodes });
+        }
         // The committed dataset: info.json and the episode rows of files the journal does not name.
         let committed = LeRobotDataset::open_committed(root, &named)
             .map_err(|error| bad(format!("without the files it names the dataset does not open ({error})")))?;
         let committed_episodes = committed.info.total_episodes;
-        if journal.total_episodes_after == committed_episodes {
+        if journal.total_episodes_after == committed_episodes && replaced.is_empty() {
             remove_journal(root)?;
             return Ok(Recovery::Finished { episodes: committed_episodes });
         }
@@ -148,6 +181,7 @@ impl LeRobotDataset {
         if let Some(file) = named.iter().find(|f| referenced.contains(*f)) {
             return Err(bad(format!("it names '{}', which committed episodes refer to", file.display())));
         }
+        // The replaced files stay: the committed episodes still refer to them.
         // Validated: delete the uncommitted files, then rebuild tasks and stats.
         let mut removed = 0;
         for file in &named {
@@ -182,11 +216,12 @@ fn remove_journal(root: &Path) -> Result<(), DataError> {
     Ok(())
 }
 
-/// Writes the journal of an append about to create `new_files` (relative to `root`).
-pub(crate) fn begin(root: &Path, new_files: Vec<PathBuf>, total_episodes_after: u64) -> Result<(), DataError> {
+/// Writes the journal of an append about to create `new_files` and, once committed, delete
+/// `replaced_files` (relative to `root`).
+pub(crate) fn begin(root: &Path, new_files: Vec<PathBuf>, replaced_files: Vec<PathBuf>, total_episodes_after: u64) -> Result<(), DataError> {
     let dir = root.join(JOURNAL_DIR);
     std::fs::create_dir_all(&dir).map_err(DataError::io(&dir))?;
-    let journal = Journal { new_files, total_episodes_after };
+    let journal = Journal { new_files, replaced_files, total_episodes_after };
     write_atomic(&dir.join(JOURNAL_FILE), &serde_json::to_vec_pretty(&journal).expect("journal serialises"))
 }
 

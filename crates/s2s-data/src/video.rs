@@ -87,6 +87,38 @@ impl VideoEncoder {
     }
 }
 
+/// Writes the videos `parts` one after the other into `out` without re-encoding (ffmpeg's concat
+/// demuxer with stream copy, as lerobot packs its own files), through the list file `list`.
+/// The parts must come from the same encoder settings ([`VideoEncoder`]'s); `out` is checked to
+/// hold every part's frames.
+pub fn concat_copy(parts: &[&Path], out: &Path, list: &Path) -> Result<(), DataError> {
+    let mut text = String::new();
+    let mut frames = 0;
+    for part in parts {
+        frames += probe(part)?.frames;
+        let absolute = std::path::absolute(part).map_err(DataError::io(part))?;
+        let name = absolute.to_str().ok_or_else(|| DataError::Video { path: part.to_path_buf(), message: "the path is not UTF-8".into() })?;
+        // The concat list quotes with '...'; a quote inside is closed, escaped and reopened.
+        text.push_str(&format!("file '{}'\n", name.replace('\'', "'\\''")));
+    }
+    std::fs::write(list, text).map_err(DataError::io(list))?;
+    let output = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "concat", "-safe", "0", "-i"])
+        .arg(list)
+        .args(["-c", "copy", "-movflags", "+faststart", "-f", "mp4"])
+        .arg(out)
+        .output()
+        .map_err(|error| DataError::Video { path: out.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
+    if !output.status.success() {
+        return Err(DataError::Video { path: out.to_path_buf(), message: first_line(&output.stderr) });
+    }
+    let written = probe(out)?.frames;
+    if written != frames {
+        return Err(DataError::Video { path: out.to_path_buf(), message: format!("concatenated {frames} frames, the file holds {written}") });
+    }
+    Ok(())
+}
+
 /// What ffprobe says of a video's first stream.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VideoProbe {

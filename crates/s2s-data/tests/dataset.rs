@@ -268,3 +268,73 @@ fn frames_decoded_from_lerobot_written_datasets_match_their_formula() {
         }
     }
 }
+
+/// The mean of an image's blue channel (the synthetic episodes encode frame, seed and camera in
+/// it, 8 apart from one frame to the next).
+fn mean_blue(image: &Image) -> f64 {
+    image.rgb.chunks(3).map(|p| f64::from(p[2])).sum::<f64>() / f64::from(image.width * image.height)
+}
+
+#[test]
+fn appends_pack_into_the_last_files_and_every_episode_reads_back_in_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let mut dataset = LeRobotDataset::create(&root, features(32)).unwrap();
+    let written: Vec<Episode> = (0..5).map(|seed| episode(seed, 12 + seed as usize * 3, 32, if seed % 2 == 0 { "pick" } else { "place" })).collect();
+    for (index, episode) in written.iter().enumerate() {
+        assert_eq!(dataset.append(std::slice::from_ref(episode)).unwrap(), vec![index as u64]);
+    }
+    assert_sound(&root, 5);
+    // One file of each kind, as lerobot packs its own (all are far under the size limits).
+    let count = |sub: &str, ext: &str| s2s_data::lerobot::list_files(&root.join(sub), ext).unwrap().len();
+    assert_eq!((count("data", "parquet"), count("meta/episodes", "parquet"), count("videos", "mp4")), (1, 1, 2));
+    let reopened = LeRobotDataset::open(&root).unwrap();
+    for (index, original) in written.iter().enumerate() {
+        let back = reopened.read_episode(index as u64, true).unwrap();
+        assert_eq!(back.len(), original.len());
+        assert_eq!(back.provenance, original.provenance);
+        for (t, (frame, expected)) in back.frames.iter().zip(&original.frames).enumerate() {
+            assert_eq!(frame.state, expected.state);
+            assert_eq!(frame.action, expected.action);
+            for (image, wanted) in frame.images.iter().zip(&expected.images) {
+                // Lossy video, but the frame is the right one (its neighbours differ by 8).
+                let (got, want) = (mean_blue(image), mean_blue(wanted));
+                assert!((got - want).abs() < 3.0, "episode {index} frame {t}: mean blue {got:.1}, written {want:.1}");
+            }
+        }
+    }
+    // A limit of 0 MB in info.json: the next append starts new files.
+    let info_path = root.join("meta/info.json");
+    let mut info: serde_json::Value = serde_json::from_slice(&std::fs::read(&info_path).unwrap()).unwrap();
+    info["video_files_size_in_mb"] = serde_json::json!(0);
+    std::fs::write(&info_path, serde_json::to_vec_pretty(&info).unwrap()).unwrap();
+    let mut dataset = LeRobotDataset::open_for_append(&root).unwrap();
+    dataset.append(&[episode(9, 10, 32, "pick")]).unwrap();
+    assert_eq!((count("data", "parquet"), count("videos", "mp4")), (2, 4));
+    assert_sound(&root, 6);
+}
+
+#[test]
+fn a_packing_append_cut_after_its_commit_finishes_on_recovery() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let mut dataset = LeRobotDataset::create(&root, features(16)).unwrap();
+    dataset.append(&[episode(1, 10, 16, "pick")]).unwrap();
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let _ = dataset.append_with_hook(&[episode(2, 10, 16, "place")], &mut |at| {
+            if at == "commit" {
+                panic!("simulated crash after the commit");
+            }
+        });
+    }));
+    assert!(result.is_err());
+    // info.json has committed; the replaced files are still there, so reading refuses.
+    assert!(LeRobotDataset::open(&root).unwrap_err().to_string().contains("s2s data recover"));
+    let reopened = LeRobotDataset::open_for_append(&root).unwrap();
+    assert_eq!(reopened.episodes().len(), 2);
+    assert_eq!(reopened.tasks(), ["pick", "place"]);
+    assert_sound(&root, 2);
+    let count = |sub: &str, ext: &str| s2s_data::lerobot::list_files(&root.join(sub), ext).unwrap().len();
+    assert_eq!((count("data", "parquet"), count("meta/episodes", "parquet"), count("videos", "mp4")), (1, 1, 2));
+    assert_eq!(reopened.read_episode(0, false).unwrap().frames[3].state, episode(1, 10, 16, "pick").frames[3].state);
+}

@@ -54,8 +54,8 @@ fn template() -> &'static Path {
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().join("ds");
         let mut dataset = LeRobotDataset::create(&root, features()).unwrap();
-        dataset.append(&[episode(1, 4, "pick"), episode(2, 5, "place")]).unwrap();
-        dataset.append(&[episode(3, 3, "pick")]).unwrap();
+        // One append, so its files are file-000 (a second would pack them into file-001).
+        dataset.append(&[episode(1, 4, "pick"), episode(2, 5, "place"), episode(3, 3, "pick")]).unwrap();
         (dir, root)
     });
     root
@@ -202,7 +202,7 @@ proptest! {
     }
 
     #[test]
-    fn a_mutated_episodes_table_is_an_error_naming_it(column in 0usize..200, values in proptest::collection::vec(prop_oneof![Just(-1i64), Just(0), Just(1), Just(i64::MAX), Just(i64::MIN), Just(1 << 41), 0i64..20], 2..3)) {
+    fn a_mutated_episodes_table_is_an_error_naming_it(column in 0usize..200, values in proptest::collection::vec(prop_oneof![Just(-1i64), Just(0), Just(1), Just(i64::MAX), Just(i64::MIN), Just(1 << 41), 0i64..20], 3..4)) {
         let work = tempfile::tempdir().unwrap();
         let root = fresh(work.path());
         let path = root.join("meta/episodes/chunk-000/file-000.parquet");
@@ -229,7 +229,7 @@ proptest! {
     /// links, bogus counts and backups. Reading touches nothing; recovery never touches a file
     /// outside the dataset nor one a committed episode refers to.
     #[test]
-    fn a_hostile_journal_deletes_nothing_it_must_not(picks in proptest::collection::vec(0usize..12, 0..5), after in prop_oneof![Just(0u64), Just(2), Just(3), Just(4), Just(u64::MAX)], garbage in any::<bool>()) {
+    fn a_hostile_journal_deletes_nothing_it_must_not(picks in proptest::collection::vec(0usize..12, 0..5), replaced in proptest::collection::vec(0usize..12, 0..4), after in prop_oneof![Just(0u64), Just(2), Just(3), Just(4), Just(u64::MAX)], garbage in any::<bool>()) {
         let work = tempfile::tempdir().unwrap();
         let root = fresh(work.path());
         let outside = work.path().join("victim.txt");
@@ -257,7 +257,12 @@ proptest! {
         let journal = if garbage {
             b"{\"new_files\": [\"../victim.txt\"".to_vec()
         } else {
-            serde_json::to_vec(&json!({"new_files": picks.iter().map(|&i| &pool[i]).collect::<Vec<_>>(), "total_episodes_after": after})).unwrap()
+            serde_json::to_vec(&json!({
+                "new_files": picks.iter().map(|&i| &pool[i]).collect::<Vec<_>>(),
+                "replaced_files": replaced.iter().map(|&i| &pool[i]).collect::<Vec<_>>(),
+                "total_episodes_after": after,
+            }))
+            .unwrap()
         };
         std::fs::write(journal_dir.join("journal.json"), journal).unwrap();
         std::fs::write(journal_dir.join("info.json"), b"{\"codebase_version\": \"v3.0\", \"bogus\": true}").unwrap();

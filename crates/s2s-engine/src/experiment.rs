@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use s2s_data::{DatasetMetrics, EpisodeMeta, LeRobotDataset, Origin, TrajectoryMetrics};
+use s2s_policy::EpisodeCache;
 use s2s_sim::{SimModel, Task};
 use serde::{Deserialize, Serialize};
 
@@ -316,7 +317,8 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
     datasets.extend(generated.iter().map(|(dir, _, _, _)| dir.as_path()));
     let keep = |meta: &EpisodeMeta| is_origin(meta, Origin::Seed) || is_origin(meta, Origin::Baseline);
     let variant = TargetVariant { root: out.join("target-mimicgen"), name: "mimicgen", datasets, keep: &keep };
-    let mimicgen_rates = train_and_evaluate_target(&variant, &config, &sims, &features, &text_encoder, settings.threads, &mut events)?;
+    let mimicgen_rates =
+        train_and_evaluate_target(&variant, &config, &sims, &features, &text_encoder, settings.threads, &mut EpisodeCache::default(), &mut events)?;
     let curated_rates: Vec<(String, f64)> = read_json(&run.join("target/curated/eval.json")).unwrap_or_default();
 
     // Replay of each method's generated episodes.

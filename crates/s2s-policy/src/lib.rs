@@ -22,7 +22,7 @@ pub use ensemble::TemporalEnsembler;
 pub use error::PolicyError;
 pub use model::{Preset, SuperTiny, SuperTinyConfig};
 pub use policy::{CollectorPolicy, Policy, PolicyInput, load_policy};
-pub use samples::{Normalizer, TrainingEpisode, TrainingSet};
+pub use samples::{EpisodeCache, Normalizer, TrainingEpisode, TrainingSet};
 pub use target::{FlowCheckpoint, TargetPolicy, train_target};
 pub use text::{T5Encoder, TextEncoder, UnigramTokenizer};
 pub use train::{TrainConfig, TrainProgress, train};

@@ -1,9 +1,11 @@
 //! Training data in memory: episodes decoded from LeRobot datasets, normalisation statistics,
 //! and (frame, chunk) samples with ACT-style padding at episode ends.
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use s2s_data::{DatasetFeatures, LeRobotDataset};
+use s2s_data::{DatasetFeatures, EpisodeMeta, LeRobotDataset};
 
 use crate::PolicyError;
 
@@ -55,11 +57,76 @@ impl Normalizer {
     }
 }
 
+impl TrainingEpisode {
+    /// Bytes of decoded images it holds.
+    pub fn image_bytes(&self) -> usize {
+        self.images.iter().flatten().map(Vec::len).sum()
+    }
+}
+
+/// What identifies an episode's content in its dataset: length, first frame index, tasks.
+type Fingerprint = (u64, u64, Vec<String>);
+
+/// Episodes decoded by earlier loads, kept so that a loop training on a growing dataset decodes
+/// each episode's videos once (RUN_DIR/dataset only ever gains episodes). An entry is used only
+/// while the episode still has the length, first frame index and task it had when decoded.
+#[derive(Debug, Default)]
+pub struct EpisodeCache {
+    entries: BTreeMap<(PathBuf, u64), (Fingerprint, Arc<TrainingEpisode>)>,
+    decoded: usize,
+}
+
+impl EpisodeCache {
+    /// Episodes held.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Bytes of decoded images held.
+    pub fn image_bytes(&self) -> usize {
+        self.entries.values().map(|(_, episode)| episode.image_bytes()).sum()
+    }
+
+    /// Episodes decoded (not found in the cache) since it was made.
+    pub fn decoded(&self) -> usize {
+        self.decoded
+    }
+
+    fn get_or_decode(&mut self, root: &Path, dataset: &LeRobotDataset, meta: &EpisodeMeta) -> Result<Arc<TrainingEpisode>, PolicyError> {
+        let key = (root.to_path_buf(), meta.episode_index);
+        let fingerprint = (meta.length, meta.dataset_from_index, meta.tasks.clone());
+        if let Some((seen, episode)) = self.entries.get(&key)
+            && *seen == fingerprint
+        {
+            return Ok(episode.clone());
+        }
+        let episode = Arc::new(decode(dataset, meta)?);
+        self.decoded += 1;
+        self.entries.insert(key, (fingerprint, episode.clone()));
+        Ok(episode)
+    }
+}
+
+fn decode(dataset: &LeRobotDataset, meta: &EpisodeMeta) -> Result<TrainingEpisode, PolicyError> {
+    let episode = dataset.read_episode(meta.episode_index, true)?;
+    Ok(TrainingEpisode {
+        instruction: episode.instruction.clone(),
+        images: episode.frames.iter().map(|f| f.images.iter().map(|i| i.rgb.clone()).collect()).collect(),
+        states: episode.frames.iter().map(|f| f.state.clone()).collect(),
+        actions: episode.frames.iter().map(|f| f.action.clone()).collect(),
+    })
+}
+
 /// Everything a training run reads.
 #[derive(Debug, Clone)]
 pub struct TrainingSet {
     pub features: DatasetFeatures,
-    pub episodes: Vec<TrainingEpisode>,
+    /// Shared with an [`EpisodeCache`] when loaded through one.
+    pub episodes: Vec<Arc<TrainingEpisode>>,
     pub state_norm: Normalizer,
     pub action_norm: Normalizer,
 }
@@ -74,6 +141,17 @@ impl TrainingSet {
     pub fn load_where(
         datasets: &[&Path],
         keep: impl Fn(&s2s_data::EpisodeMeta) -> bool,
+        progress: impl FnMut(usize, usize),
+    ) -> Result<TrainingSet, PolicyError> {
+        Self::load_cached(datasets, keep, &mut EpisodeCache::default(), progress)
+    }
+
+    /// [`TrainingSet::load_where`], decoding only the episodes `cache` does not hold (and
+    /// keeping those it decodes there).
+    pub fn load_cached(
+        datasets: &[&Path],
+        keep: impl Fn(&s2s_data::EpisodeMeta) -> bool,
+        cache: &mut EpisodeCache,
         mut progress: impl FnMut(usize, usize),
     ) -> Result<TrainingSet, PolicyError> {
         let opened: Vec<LeRobotDataset> = datasets.iter().map(|p| LeRobotDataset::open(p)).collect::<Result<_, _>>()?;
@@ -101,22 +179,20 @@ impl TrainingSet {
         }
         let total: usize = opened.iter().map(|d| d.episodes().iter().filter(|m| keep(m)).count()).sum();
         let mut episodes = Vec::with_capacity(total);
-        for dataset in &opened {
+        for (dataset, root) in opened.iter().zip(datasets) {
             for meta in dataset.episodes().iter().filter(|m| keep(m)) {
-                let episode = dataset.read_episode(meta.episode_index, true)?;
-                episodes.push(TrainingEpisode {
-                    instruction: episode.instruction.clone(),
-                    images: episode.frames.iter().map(|f| f.images.iter().map(|i| i.rgb.clone()).collect()).collect(),
-                    states: episode.frames.iter().map(|f| f.state.clone()).collect(),
-                    actions: episode.frames.iter().map(|f| f.action.clone()).collect(),
-                });
+                episodes.push(cache.get_or_decode(root, dataset, meta)?);
                 progress(episodes.len(), total);
             }
         }
-        Self::from_episodes(features, episodes)
+        Self::from_shared(features, episodes)
     }
 
     pub fn from_episodes(features: DatasetFeatures, episodes: Vec<TrainingEpisode>) -> Result<TrainingSet, PolicyError> {
+        Self::from_shared(features, episodes.into_iter().map(Arc::new).collect())
+    }
+
+    fn from_shared(features: DatasetFeatures, episodes: Vec<Arc<TrainingEpisode>>) -> Result<TrainingSet, PolicyError> {
         if episodes.is_empty() {
             return Err(PolicyError::Data("the training data has no episodes".into()));
         }

@@ -86,8 +86,7 @@ impl Cameras {
         let scene = MjvScene::new(&sim.model, sim.model.ffi().ngeom as usize + 16);
         let cameras: Vec<MjvCamera> = sim.camera_ids.iter().map(|&id| MjvCamera::new_fixed(id)).collect();
         // Sites are the task code's markers (the target, the tool centre point), not scenery.
-        let mut option = MjvOption::default();
-        option.sitegroup = [0; 6];
+        let option = MjvOption { sitegroup: [0; 6], ..MjvOption::default() };
         Ok(Cameras {
             scene,
             context,

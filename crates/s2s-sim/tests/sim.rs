@@ -7,8 +7,7 @@ use std::sync::Arc;
 use s2s_data::{Origin, Provenance};
 use s2s_sim::expert::Expert;
 use s2s_sim::{
-    ACTION_DIM, Cameras, ENVIRONMENT_STATE_NAMES, Env, EnvPool, EpisodeRequest, ExpertController, PoolConfig, SimError, SimModel, Task,
-    run_episodes,
+    ACTION_DIM, Cameras, ENVIRONMENT_STATE_NAMES, Env, EnvPool, EpisodeRequest, ExpertController, PoolConfig, SimError, SimModel, Task, run_episodes,
 };
 
 fn sim(task: &str) -> Arc<SimModel> {

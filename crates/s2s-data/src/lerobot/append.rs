@@ -1,4 +1,11 @@
 //! Appending episodes: new files first, the journal around them, info.json last.
+//!
+//! Episodes are packed the way lerobot packs its own: while the dataset's last data, episodes
+//! and video files are under info.json's `data_files_size_in_mb` and `video_files_size_in_mb`,
+//! an append writes them anew under the next names with the new episodes after their own (the
+//! rows rebuilt, the videos joined by stream copy, so nothing is encoded twice), commits, and
+//! then deletes the old ones. A crash at any point leaves a journal that `recover` finishes or
+//! rolls back.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -19,13 +26,15 @@ use crate::video::VideoEncoder;
 use crate::{DataError, Episode};
 
 impl LeRobotDataset {
-    /// Appends `episodes` as new files, crash-safely; returns their episode indices.
+    /// Appends `episodes`, crash-safely, packed into the last files while they are under the size
+    /// limits (see the module docs); returns their episode indices.
     pub fn append(&mut self, episodes: &[Episode]) -> Result<Vec<u64>, DataError> {
         self.append_with_hook(episodes, &mut |_| {})
     }
 
     /// [`append`](Self::append) with a hook called between the steps (`"files"` after the new
-    /// files, `"meta"` after tasks and stats, before the commit); tests use it to interrupt.
+    /// files, `"meta"` after tasks and stats, before the commit, `"commit"` after it, before the
+    /// replaced files are deleted); tests use it to interrupt.
     pub fn append_with_hook(&mut self, episodes: &[Episode], hook: &mut dyn FnMut(&str)) -> Result<Vec<u64>, DataError> {
         if episodes.is_empty() {
             return Ok(Vec::new());
@@ -49,13 +58,15 @@ impl LeRobotDataset {
                 return Err(DataError::Corrupt { path: path.clone(), message: "file exists but no episode refers to it".into() });
             }
         }
+        // Pack into the last files while they are under info.json's size limits (as lerobot
+        // does): they are written anew, with the new episodes after their own, under the new
+        // names, and deleted once the append has committed.
+        let tail = self.packable_tail();
+        let replaced: Vec<PathBuf> = tail.as_ref().map(|t| t.files(self)).unwrap_or_default();
+        let relative = |paths: &[PathBuf]| paths.iter().map(|p| p.strip_prefix(&self.root).unwrap_or(p).to_path_buf()).collect::<Vec<_>>();
 
         // Journal first: from here on, a crash leaves something `recover` can undo.
-        crate::journal::begin(
-            &self.root,
-            new_files.iter().map(|p| p.strip_prefix(&self.root).unwrap_or(p).to_path_buf()).collect(),
-            self.info.total_episodes + episodes.len() as u64,
-        )?;
+        crate::journal::begin(&self.root, relative(&new_files), relative(&replaced), self.info.total_episodes + episodes.len() as u64)?;
 
         // New tasks get the next indices.
         let mut tasks = self.tasks.clone();
@@ -71,7 +82,33 @@ impl LeRobotDataset {
         let mut next_index = self.info.total_frames;
         let mut metas = Vec::with_capacity(episodes.len());
         let mut batches = Vec::with_capacity(episodes.len());
-        let mut video_offsets_secs = vec![0.0f64; camera_keys.len()];
+        // The tail's episodes move to the new files: same rows, new file indices.
+        let mut kept_metas: Vec<EpisodeMeta> = Vec::new();
+        if let Some(tail) = &tail {
+            let mut frames = self.read_data_file(tail.data.0, tail.data.1)?;
+            for meta in &self.episodes[tail.episodes.clone()] {
+                let rows = frames.remove(&meta.episode_index).ok_or_else(|| DataError::Corrupt {
+                    path: self.data_path(tail.data.0, tail.data.1),
+                    message: format!("no rows for episode {}", meta.episode_index),
+                })?;
+                let states: Vec<&Vec<f32>> = rows.state.iter().collect();
+                let environment: Vec<&Vec<f32>> = rows.environment_state.iter().collect();
+                let actions: Vec<&Vec<f32>> = rows.action.iter().collect();
+                let task_index = rows.task_index.first().copied().unwrap_or(0);
+                batches.push(data_batch(&self.features, &states, &environment, &actions, meta.episode_index, meta.dataset_from_index, task_index)?);
+                let mut moved = meta.clone();
+                (moved.data_chunk_index, moved.data_file_index) = (data_chunk, data_file);
+                (moved.meta_chunk_index, moved.meta_file_index) = (meta_chunk, meta_file);
+                for (video, (chunk, file)) in moved.videos.iter_mut().zip(&video_locations) {
+                    (video.chunk_index, video.file_index) = (*chunk, *file);
+                }
+                kept_metas.push(moved);
+            }
+        }
+        let mut video_offsets_secs: Vec<f64> = match &tail {
+            Some(tail) => tail.video_end_secs.clone(),
+            None => vec![0.0; camera_keys.len()],
+        };
         let fps = f64::from(self.info.fps);
         for (offset, episode) in episodes.iter().enumerate() {
             let next_episode = self.info.total_episodes + offset as u64;
@@ -106,21 +143,30 @@ impl LeRobotDataset {
             next_index += length;
         }
 
+        let journal_dir = self.root.join(crate::journal::JOURNAL_DIR);
         for (camera, path) in video_paths.iter().enumerate() {
             create_parent(path)?;
-            let mut encoder = VideoEncoder::create(path, self.features.image_width, self.features.image_height, self.info.fps)?;
+            // Packing: the new episodes are encoded on their own, then joined to the tail's
+            // video by stream copy (nothing already encoded is encoded again).
+            let target = if tail.is_some() { journal_dir.join(format!("segment-{camera}.mp4")) } else { path.clone() };
+            let mut encoder = VideoEncoder::create(&target, self.features.image_width, self.features.image_height, self.info.fps)?;
             for episode in episodes {
                 for frame in &episode.frames {
                     encoder.push(&frame.images[camera])?;
                 }
             }
             encoder.finish()?;
+            if let Some(tail) = &tail {
+                let old = self.video_path(&camera_keys[camera], tail.videos[camera].0, tail.videos[camera].1);
+                crate::video::concat_copy(&[&old, &target], path, &journal_dir.join(format!("segment-{camera}.txt")))?;
+            }
             sync_file(path)?;
         }
         create_parent(&data_path)?;
         table::write_parquet(&data_path, &batches)?;
         create_parent(&meta_path)?;
-        table::write_parquet(&meta_path, &[episodes_batch(&metas, &self.features)?])?;
+        let all_metas: Vec<EpisodeMeta> = kept_metas.iter().cloned().chain(metas.iter().cloned()).collect();
+        table::write_parquet(&meta_path, &[episodes_batch(&all_metas, &self.features)?])?;
         for path in &new_files {
             if let Some(parent) = path.parent() {
                 sync_dir(parent)?;
@@ -134,7 +180,11 @@ impl LeRobotDataset {
             info: self.info.clone(),
             features: self.features.clone(),
             tasks,
-            episodes: self.episodes.iter().cloned().chain(metas).collect(),
+            episodes: match &tail {
+                Some(tail) => self.episodes[..tail.episodes.start].iter().cloned().chain(kept_metas).chain(metas).collect(),
+                None => self.episodes.iter().cloned().chain(metas).collect(),
+            },
+            last_data_file: Default::default(),
         };
         next.update_totals();
         let tasks_tmp = self.root.join("meta/tasks.parquet.tmp");
@@ -143,10 +193,61 @@ impl LeRobotDataset {
         write_atomic(&self.root.join("meta/stats.json"), &serde_json::to_vec_pretty(&next.dataset_stats_json()).expect("stats serialise"))?;
         hook("meta");
         write_atomic(&self.root.join("meta/info.json"), &serde_json::to_vec_pretty(&next.info).expect("info serialises"))?;
+        hook("commit");
+        for path in &replaced {
+            std::fs::remove_file(path).map_err(DataError::io(path))?;
+        }
+        for path in &replaced {
+            if let Some(parent) = path.parent() {
+                sync_dir(parent)?;
+            }
+        }
         crate::journal::end(&self.root)?;
         let indices = (self.info.total_episodes..next.info.total_episodes).collect();
         *self = next;
         Ok(indices)
+    }
+
+    /// The episodes of the last episodes file, when an append may pack into their files: they
+    /// alone use the last data, episodes and video files, the videos are this library's H.264,
+    /// and every file is under info.json's size limit. Otherwise an append starts new files.
+    fn packable_tail(&self) -> Option<Tail> {
+        let last = self.episodes.last()?;
+        let start = self
+            .episodes
+            .iter()
+            .rposition(|e| (e.meta_chunk_index, e.meta_file_index) != (last.meta_chunk_index, last.meta_file_index))
+            .map_or(0, |i| i + 1);
+        let tail = &self.episodes[start..];
+        let data = (last.data_chunk_index, last.data_file_index);
+        let videos: Vec<(u64, u64)> = last.videos.iter().map(|v| (v.chunk_index, v.file_index)).collect();
+        let same_files = |e: &EpisodeMeta| {
+            (e.data_chunk_index, e.data_file_index) == data && e.videos.iter().map(|v| (v.chunk_index, v.file_index)).eq(videos.iter().copied())
+        };
+        let elsewhere = |e: &EpisodeMeta| {
+            (e.data_chunk_index, e.data_file_index) == data || e.videos.iter().zip(&videos).any(|(v, w)| (v.chunk_index, v.file_index) == *w)
+        };
+        if !tail.iter().all(same_files) || self.episodes[..start].iter().any(elsewhere) {
+            return None;
+        }
+        let ours = self.features.camera_keys().iter().all(|key| self.info.features.get(key).is_some_and(|f| f["info"]["video.codec"] == "h264"));
+        let mib = |path: PathBuf| std::fs::metadata(path).map(|m| m.len() as f64 / (1024.0 * 1024.0)).ok();
+        let under = |path: PathBuf, limit: u64| mib(path).is_some_and(|size| size < limit as f64);
+        if !ours
+            || !under(self.data_path(data.0, data.1), self.info.data_files_size_in_mb)
+            || !under(self.meta_path(last.meta_chunk_index, last.meta_file_index), self.info.data_files_size_in_mb)
+            || !self
+                .features
+                .camera_keys()
+                .iter()
+                .zip(&videos)
+                .all(|(key, (chunk, file))| under(self.video_path(key, *chunk, *file), self.info.video_files_size_in_mb))
+        {
+            return None;
+        }
+        // Where each tail video ends: the new episodes start there.
+        let video_end_secs = (0..videos.len()).map(|c| tail.iter().map(|e| e.videos[c].to_timestamp).fold(0.0, f64::max)).collect();
+        Some(Tail { episodes: start..self.episodes.len(), data, meta: (last.meta_chunk_index, last.meta_file_index), videos, video_end_secs })
     }
 
     fn frames_batch(&self, episode: &Episode, episode_index: u64, first_index: u64, task_index: i64) -> Result<RecordBatch, DataError> {
@@ -154,6 +255,24 @@ impl LeRobotDataset {
         let environment: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.environment_state).collect();
         let actions: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.action).collect();
         data_batch(&self.features, &states, &environment, &actions, episode_index, first_index, task_index)
+    }
+}
+
+/// The last episodes of a dataset and the files only they use, which an append packs into.
+struct Tail {
+    episodes: std::ops::Range<usize>,
+    data: (u64, u64),
+    meta: (u64, u64),
+    videos: Vec<(u64, u64)>,
+    video_end_secs: Vec<f64>,
+}
+
+impl Tail {
+    /// The files an append that packs replaces.
+    fn files(&self, dataset: &LeRobotDataset) -> Vec<PathBuf> {
+        let mut files = vec![dataset.data_path(self.data.0, self.data.1), dataset.meta_path(self.meta.0, self.meta.1)];
+        files.extend(dataset.features.camera_keys().iter().zip(&self.videos).map(|(key, (chunk, file))| dataset.video_path(key, *chunk, *file)));
+        files
     }
 }
 

@@ -58,6 +58,9 @@ pub struct LeRobotDataset {
     pub(crate) features: DatasetFeatures,
     pub(crate) tasks: Vec<String>,
     pub(crate) episodes: Vec<EpisodeMeta>,
+    /// The data file read last, parsed: reading the episodes of a packed file one after the
+    /// other parses it once.
+    pub(crate) last_data_file: read::DataFileMemo,
 }
 
 impl LeRobotDataset {
@@ -86,7 +89,8 @@ impl LeRobotDataset {
             splits: Map::new(),
             other: Map::new(),
         };
-        let dataset = LeRobotDataset { root: root.to_path_buf(), info, features, tasks: Vec::new(), episodes: Vec::new() };
+        let dataset =
+            LeRobotDataset { root: root.to_path_buf(), info, features, tasks: Vec::new(), episodes: Vec::new(), last_data_file: Default::default() };
         dataset.write_tasks(&dataset.root.join("meta/tasks.parquet"))?;
         write_atomic(&root.join("meta/stats.json"), b"{}")?;
         write_atomic(&root.join("meta/info.json"), &serde_json::to_vec_pretty(&dataset.info).expect("info serialises"))?;
@@ -149,7 +153,8 @@ impl LeRobotDataset {
             });
         }
         tasks.truncate(info.total_tasks as usize);
-        let mut dataset = LeRobotDataset { root: root.to_path_buf(), info, features, tasks, episodes: Vec::new() };
+        let mut dataset =
+            LeRobotDataset { root: root.to_path_buf(), info, features, tasks, episodes: Vec::new(), last_data_file: Default::default() };
         dataset.episodes = dataset.read_episode_meta(exclude)?;
         if dataset.episodes.len() as u64 != dataset.info.total_episodes {
             return Err(DataError::Corrupt {

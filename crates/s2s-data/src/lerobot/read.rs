@@ -1,6 +1,7 @@
 //! Reading frames and whole episodes back.
 
 use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
 
 use super::{ENVIRONMENT_STATE, EpisodeMeta, LeRobotDataset};
 use crate::table;
@@ -17,6 +18,14 @@ pub struct EpisodeFrames {
     pub frame_index: Vec<i64>,
     pub task_index: Vec<i64>,
 }
+
+/// The last data file [`LeRobotDataset::read_frames`] parsed (data files are never rewritten
+/// under the same name: an append that packs writes new ones).
+#[derive(Debug, Default)]
+pub(crate) struct DataFileMemo(Mutex<Option<((u64, u64), ParsedDataFile)>>);
+
+/// A data file's frames, keyed by episode index.
+type ParsedDataFile = Arc<BTreeMap<u64, EpisodeFrames>>;
 
 impl LeRobotDataset {
     /// Reads the frames of the episodes in one data file, keyed by episode index.
@@ -80,8 +89,17 @@ impl LeRobotDataset {
     /// The frames (state, action, timestamps) of one episode.
     pub fn read_frames(&self, episode_index: u64) -> Result<EpisodeFrames, DataError> {
         let meta = self.episode(episode_index)?;
-        let mut file = self.read_data_file(meta.data_chunk_index, meta.data_file_index)?;
-        file.remove(&episode_index).ok_or_else(|| DataError::Corrupt {
+        let key = (meta.data_chunk_index, meta.data_file_index);
+        let mut memo = self.last_data_file.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let file = match memo.as_ref() {
+            Some((seen, file)) if *seen == key => file.clone(),
+            _ => {
+                let file = Arc::new(self.read_data_file(key.0, key.1)?);
+                *memo = Some((key, file.clone()));
+                file
+            }
+        };
+        file.get(&episode_index).cloned().ok_or_else(|| DataError::Corrupt {
             path: self.data_path(meta.data_chunk_index, meta.data_file_index),
             message: format!("no rows for episode {episode_index}"),
         })

@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use s2s_data::{Episode, LeRobotDataset, Origin};
-use s2s_policy::{CollectorPolicy, TextEncoder};
+use s2s_policy::{CollectorPolicy, EpisodeCache, TextEncoder};
 use s2s_sim::{Rng, SimModel, Task};
 
 pub use dir::{RunDir, prepare, saved_config};
@@ -121,6 +121,8 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
 
     let settings = EnsembleSettings { query_every: config.query_every, lambda: config.lambda };
     let mut report = Report::new(config.clone());
+    // Decoded frames of D, kept across iterations (D only grows) and for the target stage.
+    let mut cache = EpisodeCache::default();
     for iteration in 0..config.iterations {
         let mut stage_secs: Vec<(String, f64)> = read_json(&dir.stage_times(iteration)).unwrap_or_default();
         let timed = |name: &str, secs: f64, stage_secs: &mut Vec<(String, f64)>| -> Result<(), EngineError> {
@@ -131,7 +133,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         // Train on D(i).
         let checkpoint_dir = dir.checkpoint(iteration);
         if !checkpoint_dir.join("checkpoint.json").is_file() {
-            let secs = train_stage(&dir, config, iteration, &features, &text_encoder, &mut events)?;
+            let secs = train_stage(&dir, config, iteration, &features, &text_encoder, &mut cache, &mut events)?;
             timed("train", secs, &mut stage_secs)?;
         }
         let policy = CollectorPolicy::load(&checkpoint_dir)?;
@@ -212,7 +214,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         report.write(&dir.root)?;
     }
     if config.target.enabled {
-        report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut events)?;
+        report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut cache, &mut events)?;
         report.write(&dir.root)?;
     }
     Ok(report)

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use s2s_data::{DatasetFeatures, Origin};
 use s2s_policy::flow::FlowConfig;
-use s2s_policy::{FlowCheckpoint, TargetPolicy, TextEncoder, TrainConfig, TrainingSet, train_target};
+use s2s_policy::{EpisodeCache, FlowCheckpoint, TargetPolicy, TextEncoder, TrainConfig, TrainingSet, train_target};
 use s2s_sim::{Rng, SimModel};
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +34,7 @@ const VARIANTS: [(&str, Keep); 2] =
     [("seeds-only", |meta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed)), ("curated", |_| true)];
 
 /// Trains (or, resumed, reuses) both target models and evaluates them; returns the rows.
+#[expect(clippy::too_many_arguments, reason = "the run's parts a stage reads, as the other stages take them")]
 pub(super) fn target_stage(
     dir: &RunDir,
     config: &RunConfig,
@@ -41,6 +42,7 @@ pub(super) fn target_stage(
     features: &DatasetFeatures,
     text_encoder: &TextEncoder,
     threads: usize,
+    cache: &mut EpisodeCache,
     events: &mut dyn FnMut(Event),
 ) -> Result<Vec<TargetRow>, EngineError> {
     let sims: Vec<Arc<SimModel>> = tasks.iter().map(|t| t.sim.clone()).collect();
@@ -48,7 +50,7 @@ pub(super) fn target_stage(
     let mut rates: Vec<Vec<(String, f64)>> = Vec::new();
     for (name, keep) in VARIANTS {
         let variant = TargetVariant { root: dir.root.join("target").join(name), name, datasets: vec![dataset.as_path()], keep: &keep };
-        rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, events)?);
+        rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, cache, events)?);
     }
     Ok(rates[0]
         .iter()
@@ -73,6 +75,7 @@ pub(crate) struct TargetVariant<'a> {
 /// Trains the target model of `config.target` on a variant's data (the same seed for every
 /// variant: the data is the only difference) and evaluates it on every task's grid; a rerun
 /// reuses the checkpoint and the rates already written. Returns (task, success rate) pairs.
+#[expect(clippy::too_many_arguments, reason = "the run's parts a stage reads, as the other stages take them")]
 pub(crate) fn train_and_evaluate_target(
     variant: &TargetVariant,
     config: &RunConfig,
@@ -80,6 +83,7 @@ pub(crate) fn train_and_evaluate_target(
     features: &DatasetFeatures,
     text_encoder: &TextEncoder,
     threads: usize,
+    cache: &mut EpisodeCache,
     events: &mut dyn FnMut(Event),
 ) -> Result<Vec<(String, f64)>, EngineError> {
     let settings = &config.target;
@@ -90,7 +94,7 @@ pub(crate) fn train_and_evaluate_target(
         FlowCheckpoint::check(&checkpoint_dir, &settings.preset)?;
     } else {
         let started = Instant::now();
-        let set = TrainingSet::load_where(&variant.datasets, variant.keep, |_, _| {})?;
+        let set = TrainingSet::load_cached(&variant.datasets, variant.keep, cache, |_, _| {})?;
         let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
             .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
         model.base.text_dim = text_encoder.dim();

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use s2s_data::DatasetFeatures;
-use s2s_policy::{Checkpoint, TextEncoder, TrainConfig, TrainingSet, train};
+use s2s_policy::{Checkpoint, EpisodeCache, TextEncoder, TrainConfig, TrainingSet, train};
 use s2s_sim::Rng;
 
 use super::{Event, RunDir, debug_pause};
@@ -17,12 +17,16 @@ pub(super) fn train_stage(
     iteration: u32,
     features: &DatasetFeatures,
     text_encoder: &TextEncoder,
+    cache: &mut EpisodeCache,
     events: &mut dyn FnMut(Event),
 ) -> Result<f64, EngineError> {
     let checkpoint_dir = dir.checkpoint(iteration);
     let started = Instant::now();
     let dataset_root = dir.dataset();
-    let mut set = TrainingSet::load(&[dataset_root.as_path()], |_, _| {})?;
+    // Episodes decoded for an earlier iteration come from memory; only the new ones are decoded.
+    let decoded_before = cache.decoded();
+    let mut set = TrainingSet::load_cached(&[dataset_root.as_path()], |_| true, cache, |_, _| {})?;
+    let decoded = cache.decoded() - decoded_before;
     let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.text_dim = text_encoder.dim();
     let warm = if config.warm_start && iteration > 0 {
@@ -54,7 +58,12 @@ pub(super) fn train_stage(
         iteration,
         stage: "train",
         secs,
-        summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+        summary: format!(
+            "{} episodes ({decoded} decoded, {:.0} MiB of frames in memory), final loss {:.4}",
+            set.episodes.len(),
+            cache.image_bytes() as f64 / (1024.0 * 1024.0),
+            checkpoint.meta.training.final_loss
+        ),
     });
     Ok(secs)
 }
