@@ -51,6 +51,9 @@ enum Bench {
         /// Input image size (default: the preset's), to compare with others at one size.
         #[arg(long)]
         image_size: Option<usize>,
+        /// Data-parallel parts per batch (`TrainConfig::parts`).
+        #[arg(long, default_value_t = 1)]
+        parts: usize,
     },
     /// Target-model (flow matching) training samples/s and chunk latency (all Euler steps),
     /// batch 1 and batched.
@@ -63,6 +66,9 @@ enum Bench {
         steps: u64,
         #[arg(long, default_value_t = 16)]
         envs: usize,
+        /// Data-parallel parts per batch (`TrainConfig::parts`).
+        #[arg(long, default_value_t = 1)]
+        parts: usize,
     },
     /// Forward and forward+backward time of each op of a collector preset's image trunk (the
     /// stem, its batch norm and pooling, each stage's 3x3 convolutions), one JSON line per op;
@@ -115,8 +121,10 @@ fn main() -> anyhow::Result<()> {
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
         Bench::Ops { preset, batch_size, repeats, image_size } => bench_ops(&preset, batch_size, repeats, image_size),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
-        Bench::Collector { preset, batch_size, steps, envs, image_size } => bench_collector(&preset, batch_size, steps, envs, image_size),
-        Bench::Target { preset, batch_size, steps, envs } => bench_target(&preset, batch_size, steps, envs),
+        Bench::Collector { preset, batch_size, steps, envs, image_size, parts } => {
+            bench_collector(&preset, batch_size, steps, envs, image_size, parts)
+        }
+        Bench::Target { preset, batch_size, steps, envs, parts } => bench_target(&preset, batch_size, steps, envs, parts),
         Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
             bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
         }
@@ -445,7 +453,7 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
     Ok(())
 }
 
-fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, image_size: Option<usize>) -> anyhow::Result<()> {
+fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, image_size: Option<usize>, parts: usize) -> anyhow::Result<()> {
     use s2s_policy::{CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig};
     let mut model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
     if let Some(size) = image_size {
@@ -456,7 +464,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, ima
     let encoder = TextEncoder::Hashed { dim: model.text_dim };
     // Warm-up steps excluded: the first steps allocate.
     let warmup = 2;
-    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, parts, ..TrainConfig::default() };
     let mut step_started = Vec::new();
     let checkpoint = s2s_policy::train(&set, &model, &encoder, &config, None, |_| step_started.push(Instant::now()))?;
     let train_secs = step_secs(&step_started, warmup as usize);
@@ -465,7 +473,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, ima
     println!(
         "{}",
         serde_json::json!({
-            "bench": "collector", "preset": preset, "image_size": size, "batch_size": batch_size,
+            "bench": "collector", "preset": preset, "image_size": size, "batch_size": batch_size, "parts": parts,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "inference_batch1_ms": batch1_ms, "inference_batch_envs": envs,
             "inference_batched_ms": batched_ms, "inference_per_env_ms": batched_ms / envs as f64,
@@ -475,7 +483,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, ima
     Ok(())
 }
 
-fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize) -> anyhow::Result<()> {
+fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize, parts: usize) -> anyhow::Result<()> {
     use s2s_policy::flow::FlowConfig;
     use s2s_policy::{TargetPolicy, TextEncoder, TrainConfig, train_target};
     let model = FlowConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown target preset {preset}"))?;
@@ -483,7 +491,7 @@ fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize) -> any
     let set = bench_set(size)?;
     let encoder = TextEncoder::Hashed { dim: model.base.text_dim };
     let warmup = 2;
-    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, ..TrainConfig::default() };
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, parts, ..TrainConfig::default() };
     let mut step_started = Vec::new();
     let checkpoint = train_target(&set, &model, &encoder, &config, |_| step_started.push(Instant::now()))?;
     let train_secs = step_secs(&step_started, warmup as usize);
@@ -492,7 +500,7 @@ fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize) -> any
     println!(
         "{}",
         serde_json::json!({
-            "bench": "target", "preset": preset, "image_size": size, "batch_size": batch_size,
+            "bench": "target", "preset": preset, "parts": parts, "image_size": size, "batch_size": batch_size,
             "euler_steps": model.flow.euler_steps, "horizon": model.base.chunk_len,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "chunk_batch1_ms": batch1_ms, "chunk_batch_envs": envs,

@@ -1,20 +1,22 @@
-//! Data-parallel training steps on the CPU, so that training uses both cores.
+//! Data-parallel training steps on the CPU (`TrainConfig::parts = 2`; off by default).
 //!
 //! burn's Flex backend runs the small convolutions and element-wise ops of our presets mostly on
-//! one core (about 130 % CPU while training; BENCHMARKS.md). A step therefore splits its batch in
-//! [`PARTS`] parts, each run on its own fork of the model (the same weights, a graph of its own).
-//! The calling thread runs the forward passes one after the other; as each finishes, a helper
-//! thread takes its backward pass, so the backward passes (two thirds of a step) overlap the
-//! next forward. The calling thread runs the last part's backward itself. The gradients are
-//! summed in the parts' order and the optimiser steps once. Each part's loss is divided by the
-//! whole batch's count of valid values, so the parts' losses and gradients add up to the
-//! batch's.
+//! one core (about 130 % CPU while training; BENCHMARKS.md). With 2 parts a step splits its
+//! batch in two, each run on its own fork of the model (the same weights, a graph of its own).
+//! The calling thread runs the forward passes one after the other; as the first finishes, a
+//! helper thread takes its backward pass, which overlaps the second forward. The calling thread
+//! runs the last part's backward itself. The gradients are summed in the parts' order and the
+//! optimiser steps once. Each part's loss is divided by the whole batch's count of valid values,
+//! so the parts' losses and gradients add up to the batch's.
 //!
 //! Determinism: only forward passes draw random numbers (dropout, from the backend's one seeded
 //! generator), and they all run on the calling thread, in order; batch norm's running
-//! statistics are updated there too, once per part. The split is the same on every machine
-//! (also a 1-core one), so a seed gives the same model everywhere; batch norm sees each part's
-//! statistics, as it would on several devices.
+//! statistics are updated there too, once per part. Batch norm normalises each part with its
+//! own statistics, as on several devices, so 2 parts train a (slightly) different model than 1.
+//!
+//! Measured on 2 cores (BENCHMARKS.md): +4-14 % samples/s for the cpu presets, 4 parts slower
+//! than 1 (Flex's per-op cost grows as the batch shrinks). That is too little to change the
+//! default and the models it trains.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
 
@@ -22,12 +24,9 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 
-/// Parts a training batch is split into (1 on a GPU, where one batch is best).
-pub(crate) const PARTS: usize = if cfg!(feature = "cuda") { 1 } else { 2 };
-
-/// The sizes of the parts of a batch of `batch_size` (the first part takes the remainder).
-pub(crate) fn part_sizes(batch_size: usize) -> Vec<usize> {
-    let parts = PARTS.clamp(1, batch_size.max(1));
+/// The sizes of `parts` parts of a batch of `batch_size` (the first part takes the remainder).
+pub(crate) fn part_sizes(batch_size: usize, parts: usize) -> Vec<usize> {
+    let parts = parts.clamp(1, batch_size.max(1));
     let base = batch_size / parts;
     (0..parts).map(|i| if i == 0 { batch_size - base * (parts - 1) } else { base }).collect()
 }
@@ -56,8 +55,8 @@ impl Helper {
 }
 
 /// Runs `body` with a helper thread when the batch is split, `None` when it is not.
-pub(crate) fn with_helper<R>(batch_size: usize, body: impl FnOnce(Option<&Helper>) -> R) -> R {
-    if part_sizes(batch_size).len() < 2 {
+pub(crate) fn with_helper<R>(batch_size: usize, parts: usize, body: impl FnOnce(Option<&Helper>) -> R) -> R {
+    if part_sizes(batch_size, parts).len() < 2 {
         return body(None);
     }
     std::thread::scope(|scope| {
@@ -148,9 +147,12 @@ mod tests {
     #[test]
     fn parts_cover_the_batch() {
         for batch in 1..40 {
-            let sizes = part_sizes(batch);
-            assert_eq!(sizes.iter().sum::<usize>(), batch);
-            assert!(sizes.iter().all(|&s| s >= 1));
+            for parts in 1..4 {
+                let sizes = part_sizes(batch, parts);
+                assert_eq!(sizes.iter().sum::<usize>(), batch);
+                assert_eq!(sizes.len(), parts.min(batch));
+                assert!(sizes.iter().all(|&s| s >= 1));
+            }
         }
     }
 }

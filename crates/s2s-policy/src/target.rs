@@ -99,7 +99,7 @@ pub fn train_target(
         let (context, pad) = model.context(part.input);
         flow_loss_over(model.velocity(context, pad, noisy, time), velocity, mask, valid_values)
     };
-    let model = crate::parallel::with_helper(config.batch_size, |helper| -> Result<FlowMatching, PolicyError> {
+    let model = crate::parallel::with_helper(config.batch_size, config.parts, |helper| -> Result<FlowMatching, PolicyError> {
         let mut model = model;
         for step in 0..config.steps {
             let parts = draw_batch(set, &index, &instructions, base, config, &mut rng, &device);

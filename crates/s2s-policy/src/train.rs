@@ -32,6 +32,16 @@ pub struct TrainConfig {
     /// Images shift by up to this many pixels (replicate padding), per sample and camera.
     pub shift_pixels: usize,
     pub seed: u64,
+    /// Parts each batch is split into for data-parallel steps on the CPU (1: none, the
+    /// default). See `parallel`: 2 overlaps one part's backward with the other's forward;
+    /// measured +4-14 % samples/s on 2 cores with the cpu preset (BENCHMARKS.md), at the price
+    /// of batch norm seeing each part's statistics.
+    #[serde(default = "one")]
+    pub parts: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl TrainConfig {
@@ -56,6 +66,9 @@ impl TrainConfig {
         if self.shift_pixels > 64 {
             return bad(format!("shift must be at most 64 pixels, got {}", self.shift_pixels));
         }
+        if !(1..=self.batch_size.max(1)).contains(&self.parts) || self.parts > 2 {
+            return bad(format!("parts must be 1 or 2 (and at most the batch size), got {}", self.parts));
+        }
         Ok(())
     }
 }
@@ -71,6 +84,7 @@ impl Default for TrainConfig {
             grad_clip_norm: 1.0,
             shift_pixels: 4,
             seed: 0,
+            parts: 1,
         }
     }
 }
@@ -252,8 +266,7 @@ impl Batch {
     }
 }
 
-/// Draws a batch of `config.batch_size` samples, split into the parts of
-/// [`crate::parallel::part_sizes`].
+/// Draws a batch of `config.batch_size` samples, split into `config.parts` parts.
 pub(crate) fn draw_batch(
     set: &TrainingSet,
     index: &[(usize, usize)],
@@ -267,7 +280,7 @@ pub(crate) fn draw_batch(
     let picks: Vec<(usize, usize)> = (0..config.batch_size).map(|_| index[(rng.uniform() * index.len() as f64) as usize % index.len()]).collect();
     let mut parts = Vec::new();
     let mut rest = picks.as_slice();
-    for size in crate::parallel::part_sizes(config.batch_size) {
+    for size in crate::parallel::part_sizes(config.batch_size, config.parts) {
         let (part, tail) = rest.split_at(size);
         rest = tail;
         let samples: Vec<SampleInput> = part
@@ -374,7 +387,7 @@ pub fn train(
         let mask = Tensor::<3>::from_data(TensorData::new(part.mask, [part.size, chunk_len, 1]), device);
         ((model.forward(part.input) - targets).abs() * mask).sum().div_scalar(valid_values)
     };
-    let model = crate::parallel::with_helper(config.batch_size, |helper| -> Result<SuperTiny, PolicyError> {
+    let model = crate::parallel::with_helper(config.batch_size, config.parts, |helper| -> Result<SuperTiny, PolicyError> {
         let mut model = model;
         for step in 0..config.steps {
             let parts = draw_batch(set, &index, &instructions, model_config, config, &mut rng, &device);

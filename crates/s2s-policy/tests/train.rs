@@ -43,9 +43,32 @@ fn set() -> TrainingSet {
 }
 
 fn train_once(seed: u64) -> Checkpoint {
+    train_in_parts(seed, 1)
+}
+
+fn train_in_parts(seed: u64, parts: usize) -> Checkpoint {
     let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, ..TrainConfig::default() };
+    let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, parts, ..TrainConfig::default() };
     train(&set(), &small_config(), &TextEncoder::Hashed { dim: 16 }, &config, None, |_| {}).unwrap()
+}
+
+#[test]
+fn data_parallel_training_in_two_parts_is_deterministic_and_learns() {
+    let a = train_in_parts(3, 2);
+    let b = train_in_parts(3, 2);
+    let whole = train_in_parts(3, 1);
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let (pa, pb, pw) = (
+        predict(&CollectorPolicy::from_checkpoint(a)),
+        predict(&CollectorPolicy::from_checkpoint(b)),
+        predict(&CollectorPolicy::from_checkpoint(whole)),
+    );
+    assert_eq!(pa, pb, "two parts: same seed, same weights");
+    // The same data and steps: close to the one-part model (batch norm sees each part's
+    // statistics, so not equal), and not the untrained one.
+    let gap = pa.iter().flatten().zip(pw.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(gap < 0.5, "two parts and one part differ by {gap}");
+    assert!(pa != pw);
 }
 
 fn predict(policy: &dyn Policy) -> Vec<Vec<f32>> {
