@@ -37,6 +37,20 @@ enum Bench {
         #[arg(long, default_value_t = 600)]
         steps: u32,
     },
+    /// Rollouts of a cpu-preset collector (briefly trained on synthetic data) over the pool:
+    /// environment steps/s with its batched inference, beside the pool's own rate with scripted
+    /// actions, for each `--query-every`.
+    Rollouts {
+        #[arg(long, default_value = "cylinder-to-box")]
+        task: String,
+        #[arg(long, default_value_t = 8)]
+        envs: usize,
+        /// Steps per episode.
+        #[arg(long, default_value_t = 60)]
+        steps: u32,
+        #[arg(long, value_delimiter = ',', default_value = "1,2,5")]
+        query_every: Vec<u32>,
+    },
     /// Collector training samples/s and inference latency (batch 1 and batched per env).
     Collector {
         #[arg(long, default_value = "cpu")]
@@ -119,6 +133,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
+        Bench::Rollouts { task, envs, steps, query_every } => bench_rollouts(&task, envs, steps, &query_every),
         Bench::Ops { preset, batch_size, repeats, image_size } => bench_ops(&preset, batch_size, repeats, image_size),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
         Bench::Collector { preset, batch_size, steps, envs, image_size, parts } => {
@@ -339,6 +354,71 @@ fn time_predictions(policy: &dyn Policy, size: u32, envs: usize) -> anyhow::Resu
 fn step_secs(step_started: &[Instant], warmup: usize) -> f64 {
     let timed = &step_started[warmup..];
     timed.last().expect("at least two timed steps").duration_since(timed[0]).as_secs_f64() / (timed.len() - 1) as f64
+}
+
+fn bench_rollouts(task: &str, envs: usize, steps: u32, query_every: &[u32]) -> anyhow::Result<()> {
+    use s2s_data::Provenance;
+    use s2s_engine::collector::{EnsembleSettings, PolicyController};
+    use s2s_policy::{CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig};
+    use s2s_sim::{EpisodeRequest, run_episodes};
+    let sim = SimModel::load(Task::load(task)?)?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let size = 96;
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) })?;
+    // The pool alone, scripted actions.
+    let home = sim.home_qpos;
+    pool.reset((0..envs).map(|e| (e, [0.5, -0.1])).collect())?;
+    let start = Instant::now();
+    for step in 0..steps {
+        pool.step((0..envs).map(|e| (e, sweep_action(&home, step))).collect())?;
+    }
+    let pool_rate = (envs as f64 * f64::from(steps)) / start.elapsed().as_secs_f64();
+    // A collector: 2 training steps on synthetic data are enough to time inference.
+    let model = SuperTinyConfig::preset("cpu", 2, s2s_sim::STATE_DIM, ACTION_DIM).ok_or_else(|| anyhow::anyhow!("no cpu preset"))?;
+    let set = rollout_bench_set(size)?;
+    let config = TrainConfig { steps: 2, batch_size: 4, warmup_steps: 1, ..TrainConfig::default() };
+    let checkpoint = s2s_policy::train(&set, &model, &TextEncoder::Hashed { dim: model.text_dim }, &config, None, |_| {})?;
+    let policy = CollectorPolicy::from_checkpoint(checkpoint);
+    for &every in query_every {
+        let mut controller = PolicyController::new(&policy, "benchmark the collector", EnsembleSettings { query_every: every, lambda: 0.1 });
+        let requests: Vec<EpisodeRequest> = (0..envs)
+            .map(|i| EpisodeRequest {
+                start_xy_m: sim.task.spec.start_area.lerp(0.5, i as f64 / envs.max(2) as f64),
+                seed: i as u64,
+                provenance: Provenance::unverified(s2s_data::Origin::Collector, Some(0), i as u64, [0.5, 0.0]),
+            })
+            .collect();
+        let start = Instant::now();
+        let episodes = run_episodes(&mut pool, &mut controller, requests, steps, |_| {})?;
+        let env_steps: usize = episodes.iter().map(|e| e.len()).sum();
+        let rate = env_steps as f64 / start.elapsed().as_secs_f64();
+        println!(
+            "{}",
+            serde_json::json!({
+                "bench": "rollouts", "task": task, "envs": envs, "threads": threads, "query_every": every,
+                "env_steps": env_steps, "rollout_steps_per_s": rate, "pool_steps_per_s": pool_rate,
+                "fraction_of_pool": rate / pool_rate,
+            })
+        );
+    }
+    Ok(())
+}
+
+/// Synthetic training data with the simulator's state and action sizes.
+fn rollout_bench_set(size: u32) -> anyhow::Result<s2s_policy::TrainingSet> {
+    let mut set = bench_set(size)?;
+    for episode in &mut set.episodes {
+        let episode = std::sync::Arc::make_mut(episode);
+        for row in episode.states.iter_mut() {
+            row.resize(s2s_sim::STATE_DIM, 0.0);
+        }
+        for row in episode.actions.iter_mut() {
+            row.resize(ACTION_DIM, 0.0);
+        }
+    }
+    set.features.state_names = (0..s2s_sim::STATE_DIM).map(|i| format!("s{i}")).collect();
+    set.features.action_names = (0..ACTION_DIM).map(|i| format!("a{i}")).collect();
+    Ok(s2s_policy::TrainingSet::from_episodes(set.features.clone(), set.episodes.iter().map(|e| (**e).clone()).collect())?)
 }
 
 /// One op of a trunk: its name, input shape and how to build it on a device.
