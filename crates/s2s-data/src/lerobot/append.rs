@@ -245,6 +245,15 @@ impl LeRobotDataset {
         {
             return None;
         }
+        // The new episodes start where the tail's end, so each video must hold exactly the tail's
+        // frames (a file with more, or an unreadable one, is not packed into).
+        let frames: u64 = tail.iter().map(|e| e.length).sum();
+        let holds_tail = |(key, (chunk, file)): (&String, &(u64, u64))| {
+            crate::video::probe(&self.video_path(key, *chunk, *file)).is_ok_and(|p| p.frames == frames)
+        };
+        if !self.features.camera_keys().iter().zip(&videos).all(holds_tail) {
+            return None;
+        }
         // Where each tail video ends: the new episodes start there.
         let video_end_secs = (0..videos.len()).map(|c| tail.iter().map(|e| e.videos[c].to_timestamp).fold(0.0, f64::max)).collect();
         Some(Tail { episodes: start..self.episodes.len(), data, meta: (last.meta_chunk_index, last.meta_file_index), videos, video_end_secs })
