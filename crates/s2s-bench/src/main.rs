@@ -23,7 +23,7 @@ enum Bench {
         task: String,
         #[arg(long, default_value_t = 96)]
         size: u32,
-        #[arg(long, default_value_t = 300)]
+        #[arg(long, default_value_t = 300, value_parser = at_least_one::<u32>)]
         steps: u32,
     },
     /// Where a rendered step's time goes (make-current, mjv_updateScene, mjr_render, glFinish,
@@ -34,7 +34,7 @@ enum Bench {
         task: String,
         #[arg(long, default_value_t = 96)]
         size: u32,
-        #[arg(long, default_value_t = 600)]
+        #[arg(long, default_value_t = 600, value_parser = at_least_one::<u32>)]
         steps: u32,
     },
     /// Rollouts of a cpu-preset collector (briefly trained on synthetic data) over the pool:
@@ -43,12 +43,12 @@ enum Bench {
     Rollouts {
         #[arg(long, default_value = "cylinder-to-box")]
         task: String,
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = 8, value_parser = at_least_one::<usize>)]
         envs: usize,
         /// Steps per episode.
-        #[arg(long, default_value_t = 60)]
+        #[arg(long, default_value_t = 60, value_parser = at_least_one::<u32>)]
         steps: u32,
-        #[arg(long, value_delimiter = ',', default_value = "1,2,5")]
+        #[arg(long, value_delimiter = ',', default_value = "1,2,5", value_parser = at_least_one::<u32>)]
         query_every: Vec<u32>,
     },
     /// Collector training samples/s and inference latency (batch 1 and batched per env).
@@ -91,9 +91,9 @@ enum Bench {
         #[arg(long, default_value = "cpu")]
         preset: String,
         /// Samples per batch (each has the preset's cameras).
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 16, value_parser = at_least_one::<usize>)]
         batch_size: usize,
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = at_least_one::<usize>)]
         repeats: usize,
         /// Input image size (default: the preset's).
         #[arg(long)]
@@ -128,9 +128,28 @@ enum Bench {
     },
 }
 
-fn main() -> anyhow::Result<()> {
+/// A count of at least 1 (clap refuses anything else with a one-line error, exit 2).
+fn at_least_one<T: std::str::FromStr + PartialOrd + From<u8>>(text: &str) -> Result<T, String> {
+    match text.parse::<T>() {
+        Ok(value) if value >= T::from(1) => Ok(value),
+        _ => Err(format!("'{text}' is not a whole number of at least 1")),
+    }
+}
+
+fn main() -> std::process::ExitCode {
     s2s_sim::render::rasterise_on_the_calling_thread();
-    match Cli::parse().bench {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
         Bench::Rollouts { task, envs, steps, query_every } => bench_rollouts(&task, envs, steps, &query_every),
@@ -433,6 +452,7 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
     if let Some(size) = image_size {
         config.image_size = size;
     }
+    config.validate().map_err(|message| anyhow::anyhow!("{preset} preset: {message}"))?;
     let images = batch_size * config.cameras;
     let conv = move |cin: usize, cout: usize, k: usize, stride: usize| -> OpBuilder {
         Box::new(move |device| {
