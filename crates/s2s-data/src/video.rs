@@ -90,12 +90,10 @@ impl VideoEncoder {
 /// Writes the videos `parts` one after the other into `out` without re-encoding (ffmpeg's concat
 /// demuxer with stream copy, as lerobot packs its own files), through the list file `list`.
 /// The parts must come from the same encoder settings ([`VideoEncoder`]'s); `out` is checked to
-/// hold every part's frames.
-pub fn concat_copy(parts: &[&Path], out: &Path, list: &Path) -> Result<(), DataError> {
+/// hold `frames`, the parts' frames together (the caller knows them).
+pub fn concat_copy(parts: &[&Path], frames: u64, out: &Path, list: &Path) -> Result<(), DataError> {
     let mut text = String::new();
-    let mut frames = 0;
     for part in parts {
-        frames += probe(part)?.frames;
         let absolute = std::path::absolute(part).map_err(DataError::io(part))?;
         let name = absolute.to_str().ok_or_else(|| DataError::Video { path: part.to_path_buf(), message: "the path is not UTF-8".into() })?;
         // The concat list quotes with '...'; a quote inside is closed, escaped and reopened.

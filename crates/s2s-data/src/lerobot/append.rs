@@ -158,7 +158,9 @@ impl LeRobotDataset {
             encoder.finish()?;
             if let Some(tail) = &tail {
                 let old = self.video_path(&camera_keys[camera], tail.videos[camera].0, tail.videos[camera].1);
-                crate::video::concat_copy(&[&old, &target], path, &journal_dir.join(format!("segment-{camera}.txt")))?;
+                // packable_tail checked that the old file holds the tail's frames.
+                let frames = self.episodes[tail.episodes.clone()].iter().chain(&metas).map(|e| e.length).sum();
+                crate::video::concat_copy(&[&old, &target], frames, path, &journal_dir.join(format!("segment-{camera}.txt")))?;
             }
             sync_file(path)?;
         }
