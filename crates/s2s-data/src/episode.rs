@@ -118,7 +118,7 @@ impl Provenance {
 /// verification and metrics can run offline on a dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Outcome {
-    /// The task's success predicate at the episode's end.
+    /// Whether the task's success predicate held at some step of the episode.
     pub success: bool,
     /// The object's final position (m, world frame).
     pub final_object_pos_m: [f64; 3],
@@ -129,8 +129,7 @@ pub struct Outcome {
     pub dropped: bool,
     /// Number of control steps where the arm touched the table.
     pub table_contact_steps: u32,
-    /// The first control step at which the success predicate held (and kept holding to the end),
-    /// if any.
+    /// The first control step at which the success predicate held, if any.
     pub success_step: Option<u32>,
 }
 

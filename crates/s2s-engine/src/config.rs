@@ -24,6 +24,16 @@ pub struct RunConfig {
     /// Rollouts per task per iteration, from random starts in the start area. Default 64.
     #[serde(default = "default_rollouts")]
     pub rollouts_per_iteration: u32,
+    /// Where rollouts start: `uniform` in the start area, or `frontier` (a fraction near the
+    /// starts D covers, see [`crate::starts`]). Default `uniform`.
+    #[serde(default)]
+    pub rollout_starts: crate::starts::StartSampling,
+    /// With `frontier`, the fraction of rollouts started near D's starts. Default 0.5.
+    #[serde(default = "default_frontier_fraction")]
+    pub frontier_fraction: f64,
+    /// With `frontier`, how far (mm) from a covered start the object may be moved. Default 40.
+    #[serde(default = "default_frontier_radius_mm")]
+    pub frontier_radius_mm: f64,
     /// Admission threshold: rollouts scoring at least gamma (0-10) join the dataset. Default 6.
     #[serde(default = "default_gamma")]
     pub gamma: f32,
@@ -104,12 +114,27 @@ pub struct TargetSettings {
     /// Default 16.
     #[serde(default = "default_batch_size")]
     pub batch_size: usize,
+    /// The standard deviation of the noise each chunk's integration starts from when the two
+    /// models are evaluated (and stored in their checkpoints): 1 samples as SmolVLA does, 0 (the
+    /// default, chosen on the development grid) is deterministic.
+    #[serde(default = "default_noise_scale")]
+    pub noise_scale: f32,
 }
 
 impl Default for TargetSettings {
     fn default() -> Self {
-        TargetSettings { enabled: true, preset: default_target_preset(), steps: default_target_steps(), batch_size: default_batch_size() }
+        TargetSettings {
+            enabled: true,
+            preset: default_target_preset(),
+            steps: default_target_steps(),
+            batch_size: default_batch_size(),
+            noise_scale: default_noise_scale(),
+        }
     }
+}
+
+fn default_noise_scale() -> f32 {
+    s2s_policy::flow::DEFAULT_NOISE_SCALE
 }
 
 fn default_target_preset() -> String {
@@ -145,6 +170,12 @@ pub enum WarmNormalizer {
     #[default]
     Refit,
     Keep,
+}
+fn default_frontier_fraction() -> f64 {
+    0.5
+}
+fn default_frontier_radius_mm() -> f64 {
+    40.0
 }
 fn default_train_steps() -> u64 {
     800
@@ -198,6 +229,12 @@ impl RunConfig {
         if !(0.0..=10.0).contains(&self.gamma) {
             return bad(format!("gamma must be within 0-10, got {}", self.gamma));
         }
+        if !(0.0..=1.0).contains(&self.frontier_fraction) {
+            return bad(format!("frontier-fraction must be within 0-1, got {}", self.frontier_fraction));
+        }
+        if !(self.frontier_radius_mm > 0.0 && self.frontier_radius_mm <= 1000.0) {
+            return bad(format!("frontier-radius-mm must be within (0, 1000], got {}", self.frontier_radius_mm));
+        }
         if self.tasks.is_empty() {
             return bad("tasks must name at least one task".into());
         }
@@ -239,6 +276,7 @@ impl RunConfig {
         if !(1..=100_000_000).contains(&target.steps) || !(1..=4096).contains(&target.batch_size) {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
+        s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
         crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda }
             .validate(model.chunk_len)
             .map_err(EngineError::Config)?;
@@ -267,6 +305,15 @@ mod tests {
         let typo = RunConfig::from_toml("[vlm]\nendpiont = \"x\"", "run.toml").unwrap_err().to_string();
         assert!(typo.contains("endpiont"), "{typo}");
         assert!(RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"gpu-box\"", "run.toml").is_err());
+        for (text, key) in [
+            ("rollout-starts = \"edges\"", "line 1: unknown variant `edges`, expected `uniform` or `frontier`"),
+            ("frontier-fraction = 1.5", "frontier-fraction"),
+            ("frontier-radius-mm = 0.0", "frontier-radius-mm"),
+            ("[target]\nnoise-scale = -1.0", "noise-scale"),
+        ] {
+            let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
+            assert!(error.contains(key), "{text}: {error}");
+        }
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! A collector's success on a task's fixed evaluation grid.
+//! A policy's success on a task's fixed evaluation grid (the development set) or on its
+//! held-out starts.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -17,9 +18,9 @@ pub struct EvalEpisode {
     pub steps: usize,
 }
 
-/// Success of `policy` on the task's evaluation grid.
+/// Success of `policy` on a set of starts.
 pub struct EvalResult {
-    /// In grid order.
+    /// In the set's order.
     pub episodes: Vec<EvalEpisode>,
     pub success_rate: f64,
     pub secs: f64,
@@ -27,6 +28,66 @@ pub struct EvalResult {
     pub queried_envs: u64,
 }
 
+/// Which starts an evaluation runs from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalSet {
+    /// The task's grid (the development set), or with `Some(n)` an evenly spread subset of n.
+    Grid(Option<u32>),
+    /// The first n starts of the task's held-out stream ([`s2s_sim::Task::held_out_starts`]).
+    HeldOut(u32),
+}
+
+impl EvalSet {
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalSet::Grid(_) => "grid",
+            EvalSet::HeldOut(_) => "held-out",
+        }
+    }
+
+    /// The episodes to run: start and the seed of the episode's randomness.
+    fn requests(self, sim: &SimModel) -> Vec<EpisodeRequest> {
+        let request = |index: usize, start: [f64; 2], seed: u64| EpisodeRequest {
+            start_xy_m: start,
+            seed,
+            provenance: Provenance::unverified(Origin::Collector, None, index as u64, start),
+        };
+        match self {
+            EvalSet::Grid(limit) => {
+                let grid = sim.task.evaluation_grid();
+                // An evenly spread subset when limited (the same points every time).
+                let keep = limit.map_or(grid.len(), |n| (n as usize).clamp(1, grid.len()));
+                grid.iter()
+                    .enumerate()
+                    .filter(|(index, _)| keep == grid.len() || (index * keep) % grid.len() < keep)
+                    .map(|(index, start)| request(index, *start, Rng::derive(&[0xE7A1, index as u64])))
+                    .collect()
+            }
+            EvalSet::HeldOut(n) => sim
+                .task
+                .held_out_starts(n as usize)
+                .into_iter()
+                .enumerate()
+                .map(|(index, start)| request(index, start, Rng::derive(&[0x4E1D, index as u64])))
+                .collect(),
+        }
+    }
+}
+
+/// The Wilson score interval (95 %) of `successes` out of `n`, as fractions.
+pub fn wilson_95(successes: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, n_f) = (1.959_964f64, n as f64);
+    let p = successes as f64 / n_f;
+    let denominator = 1.0 + z * z / n_f;
+    let centre = (p + z * z / (2.0 * n_f)) / denominator;
+    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denominator;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// Success of `policy` on the task's evaluation grid (all of it, or `limit` evenly spread points).
 pub fn evaluate(
     policy: &dyn Policy,
     sim: &Arc<SimModel>,
@@ -34,24 +95,25 @@ pub fn evaluate(
     threads: usize,
     settings: EnsembleSettings,
     limit: Option<u32>,
+    on_done: impl FnMut(&s2s_data::Episode),
+) -> anyhow::Result<EvalResult> {
+    evaluate_on(policy, sim, envs, threads, settings, EvalSet::Grid(limit), on_done)
+}
+
+/// Success of `policy` on `set`'s starts.
+pub fn evaluate_on(
+    policy: &dyn Policy,
+    sim: &Arc<SimModel>,
+    envs: usize,
+    threads: usize,
+    settings: EnsembleSettings,
+    set: EvalSet,
     mut on_done: impl FnMut(&s2s_data::Episode),
 ) -> anyhow::Result<EvalResult> {
     crate::collector::check_policy_fits(policy, sim)?;
     let size = policy.image_size();
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some(size) })?;
-    let grid = sim.task.evaluation_grid();
-    // An evenly spread subset when limited (the same points every time).
-    let keep = limit.map_or(grid.len(), |n| (n as usize).clamp(1, grid.len()));
-    let requests: Vec<EpisodeRequest> = grid
-        .iter()
-        .enumerate()
-        .filter(|(index, _)| keep == grid.len() || (index * keep) % grid.len() < keep)
-        .map(|(index, start)| EpisodeRequest {
-            start_xy_m: *start,
-            seed: Rng::derive(&[0xE7A1, index as u64]),
-            provenance: Provenance::unverified(Origin::Collector, None, index as u64, *start),
-        })
-        .collect();
+    let requests = set.requests(sim);
     let mut controller = PolicyController::new(policy, &sim.task.spec.instruction, settings);
     let started = Instant::now();
     let mut episodes: Vec<Option<EvalEpisode>> = vec![None; requests.len()];
@@ -70,4 +132,41 @@ pub fn evaluate(
         forwards: controller.forwards,
         queried_envs: controller.queried_envs,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_intervals_match_the_formula_at_known_points() {
+        let close = |(lo, hi): (f64, f64), (a, b): (f64, f64)| (lo - a).abs() < 1e-4 && (hi - b).abs() < 1e-4;
+        assert!(close(wilson_95(15, 40), (0.2422, 0.5297)), "{:?}", wilson_95(15, 40));
+        assert!(close(wilson_95(0, 40), (0.0, 0.0876)), "{:?}", wilson_95(0, 40));
+        assert!(close(wilson_95(40, 40), (0.9124, 1.0)), "{:?}", wilson_95(40, 40));
+        assert_eq!(wilson_95(0, 0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn held_out_starts_are_their_own_stream_inside_the_area_and_off_the_grid() {
+        let task = s2s_sim::Task::load("cylinder-to-box").unwrap();
+        let starts = task.held_out_starts(100);
+        assert_eq!(starts.len(), 100);
+        // Deterministic, and a prefix of a longer draw (the first n of one stream).
+        assert_eq!(task.held_out_starts(100), starts);
+        assert_eq!(task.held_out_starts(10), starts[..10]);
+        let area = &task.spec.start_area;
+        assert!(starts.iter().all(|[x, y]| (area.x_min_m..=area.x_max_m).contains(x) && (area.y_min_m..=area.y_max_m).contains(y)));
+        let grid = task.evaluation_grid();
+        assert!(starts.iter().all(|s| !grid.contains(s)));
+        // Spread over the area: every quarter of it holds some.
+        let (mx, my) = ((area.x_min_m + area.x_max_m) / 2.0, (area.y_min_m + area.y_max_m) / 2.0);
+        for (east, north) in [(false, false), (false, true), (true, false), (true, true)] {
+            let count = starts.iter().filter(|[x, y]| (*x > mx) == east && (*y > my) == north).count();
+            assert!(count >= 15, "quarter ({east}, {north}) holds {count} of 100");
+        }
+        // Another task draws other starts.
+        let other = s2s_sim::Task::load("chip-to-basket").unwrap();
+        assert_ne!(other.held_out_starts(5), task.held_out_starts(5));
+    }
 }

@@ -11,6 +11,7 @@ pub mod replay;
 pub mod report;
 pub mod run;
 pub mod seeds;
+pub mod starts;
 
 pub use config::RunConfig;
 pub use report::Report;

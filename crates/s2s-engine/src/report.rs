@@ -138,8 +138,8 @@ impl Report {
     /// paper's averages (SmolVLA, 4 seeds -> Seed2Scale data).
     pub fn target_table(&self) -> String {
         let mut out = format!(
-            "\n## Table I: the target model ({} preset, {} steps, flow matching)\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
-            self.config.target.preset, self.config.target.steps
+            "\n## Table I: the target model ({} preset, {} steps, flow matching, noise scale {})\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
+            self.config.target.preset, self.config.target.steps, self.config.target.noise_scale
         );
         for row in &self.target {
             let _ = writeln!(out, "| {} | {:.1}% | {:.1}% |", row.task, row.seeds_only * 100.0, row.curated * 100.0);

@@ -10,7 +10,8 @@
 //! Training (SmolVLA's): t ~ Beta(1.5, 1.0), x_t = t·ε + (1 − t)·a with ε ~ N(0, I), loss
 //! ‖v(x_t, t) − (ε − a)‖² over the valid steps of the chunk. Inference: Euler steps from noise
 //! (t = 1) to the chunk (t = 0), then the first `n_action_steps` actions are executed and the
-//! policy replans (receding horizon).
+//! policy replans (receding horizon). The starting noise is scaled by `noise_scale`: SmolVLA
+//! samples at 1; the presets start from its mean (0), which the development grid preferred.
 
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
 use burn::nn::{Linear, LinearConfig};
@@ -34,7 +35,21 @@ pub struct FlowSettings {
     pub n_action_steps: usize,
     /// Euler steps from noise to the chunk at inference.
     pub euler_steps: usize,
+    /// Standard deviation of the noise the integration starts from at inference. 1 samples the
+    /// learned distribution (SmolVLA's); 0 integrates from the noise's mean, a deterministic
+    /// policy. Chosen on the development grid (README, "The target model"): on 100 expert
+    /// demonstrations the cpu preset makes 2/40 at 1, 8/40 at 0.5, 21/40 at 0.25, 25/40 at 0.
+    /// A checkpoint written before this setting existed samples at 1.
+    #[serde(default = "unit_noise")]
+    pub noise_scale: f32,
 }
+
+fn unit_noise() -> f32 {
+    1.0
+}
+
+/// The presets' noise scale (see [`FlowSettings::noise_scale`]).
+pub const DEFAULT_NOISE_SCALE: f32 = 0.0;
 
 /// The whole model's sizes: the context encoder and action expert share SuperTiny's widths
 /// (`base.chunk_len` is the horizon H, `base.decoder_layers` the expert's layers).
@@ -48,14 +63,14 @@ impl FlowConfig {
     /// `cpu`: trains on 2 cores in minutes (96 px, quarter-width ResNet, d_model 128, H = 50).
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> FlowConfig {
         let base = SuperTinyConfig { chunk_len: 50, decoder_layers: 2, ..SuperTinyConfig::cpu(cameras, state_dim, action_dim) };
-        FlowConfig { base, flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10 } }
+        FlowConfig { base, flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
     }
 
     /// `gpu`: full ResNet-18 at 224 px, d_model 256, a 4-layer context and 4-layer expert.
     pub fn gpu(cameras: usize, state_dim: usize, action_dim: usize) -> FlowConfig {
         let base =
             SuperTinyConfig { preset: "gpu".into(), chunk_len: 50, decoder_layers: 4, ..SuperTinyConfig::paper(cameras, state_dim, action_dim) };
-        FlowConfig { base, flow: FlowSettings { context_layers: 4, n_action_steps: 10, euler_steps: 10 } }
+        FlowConfig { base, flow: FlowSettings { context_layers: 4, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
     }
 
     pub const PRESETS: &'static str = "cpu, gpu";
@@ -78,7 +93,7 @@ impl FlowConfig {
                 f.context_layers, f.euler_steps, f.n_action_steps, self.base.chunk_len
             ));
         }
-        Ok(())
+        check_noise_scale(f.noise_scale)
     }
 
     /// An upper bound on the parameter count (SuperTiny's, plus the context layers and the
@@ -199,6 +214,11 @@ pub fn euler(x1: Vec<f32>, steps: usize, mut field: impl FnMut(&[f32], f32) -> V
         }
     }
     x
+}
+
+/// A noise scale must be finite and within 0-10.
+pub fn check_noise_scale(scale: f32) -> Result<(), String> {
+    if scale.is_finite() && (0.0..=10.0).contains(&scale) { Ok(()) } else { Err(format!("noise-scale must be within 0-10, got {scale}")) }
 }
 
 #[cfg(test)]

@@ -130,7 +130,8 @@ pub fn train_target(
 }
 
 /// A trained target model ready to act: each call integrates fresh noise (drawn from a seeded
-/// generator, so a sequence of calls is reproducible) to a chunk of H actions.
+/// generator, so a sequence of calls is reproducible, and scaled by the checkpoint's
+/// `noise-scale`; at 0 the policy is deterministic) to a chunk of H actions.
 pub struct TargetPolicy {
     checkpoint: FlowCheckpoint,
     device: Device,
@@ -158,6 +159,14 @@ impl TargetPolicy {
 
     pub fn checkpoint(&self) -> &FlowCheckpoint {
         &self.checkpoint
+    }
+
+    /// Replaces the checkpoint's inference noise scale ([`crate::flow::FlowSettings::noise_scale`])
+    /// for this policy; refuses one outside 0-10.
+    pub fn set_noise_scale(&mut self, scale: f32) -> Result<(), PolicyError> {
+        crate::flow::check_noise_scale(scale).map_err(PolicyError::Config)?;
+        self.checkpoint.meta.flow.as_mut().expect("a flow-matching checkpoint has flow settings (validated)").noise_scale = scale;
+        Ok(())
     }
 
     /// Restarts the noise sequence (so two evaluations of the same checkpoint agree).
@@ -204,7 +213,8 @@ impl Policy for TargetPolicy {
         let shape = [batch, base.chunk_len, base.action_dim];
         let noise: Vec<f32> = {
             let mut rng = self.rng.borrow_mut();
-            (0..shape.iter().product::<usize>()).map(|_| rng.normal() as f32).collect()
+            let scale = config.flow.noise_scale;
+            (0..shape.iter().product::<usize>()).map(|_| scale * rng.normal() as f32).collect()
         };
         let mut failure = None;
         let chunks = euler(noise, config.flow.euler_steps, |x, t| {

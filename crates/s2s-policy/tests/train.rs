@@ -134,7 +134,7 @@ fn mismatched_dimensions_are_refused() {
 }
 
 fn small_target() -> FlowConfig {
-    FlowConfig { base: small_config(), flow: FlowSettings { context_layers: 1, n_action_steps: 3, euler_steps: 4 } }
+    FlowConfig { base: small_config(), flow: FlowSettings { context_layers: 1, n_action_steps: 3, euler_steps: 4, noise_scale: 1.0 } }
 }
 
 fn train_target_once(seed: u64) -> FlowCheckpoint {
@@ -180,4 +180,23 @@ fn the_target_model_trains_deterministically_and_round_trips() {
     assert!(error.contains("holds a super-tiny policy; a flow-matching checkpoint is needed here"), "{error}");
     let error = FlowCheckpoint::load(dir.path(), &device, Some("gpu")).err().unwrap().to_string();
     assert!(error.contains("expected preset 'gpu'"), "{error}");
+
+    // At noise scale 0 the chunk is the flow from the noise's mean: every call predicts the same,
+    // whatever the generator's state. Scales outside 0-10 are refused.
+    let mut deterministic = TargetPolicy::load(dir.path()).unwrap();
+    deterministic.set_noise_scale(0.0).unwrap();
+    let first = predict(&deterministic);
+    assert_eq!(predict(&deterministic), first);
+    assert_ne!(first, pa);
+    for bad in [-0.5, f32::NAN, 11.0] {
+        let error = deterministic.set_noise_scale(bad).err().unwrap().to_string();
+        assert!(error.contains("noise-scale must be within 0-10"), "{error}");
+    }
+    // A checkpoint written before the setting existed samples at 1, SmolVLA's.
+    let json_path = dir.path().join("checkpoint.json");
+    let mut json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    assert_eq!(json["flow"]["noise-scale"], 1.0);
+    json["flow"].as_object_mut().unwrap().remove("noise-scale");
+    std::fs::write(&json_path, json.to_string()).unwrap();
+    assert_eq!(FlowCheckpoint::load(dir.path(), &device, None).unwrap().meta.flow.unwrap().noise_scale, 1.0);
 }

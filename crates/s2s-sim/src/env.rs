@@ -290,8 +290,8 @@ struct OutcomeTracker {
     table_contact_steps: u32,
     /// Consecutive control steps (ending now) where the object was slow.
     slow_steps: u32,
-    /// First step of the current streak where the success predicate held.
-    success_since: Option<u32>,
+    /// The first step where the success predicate held (the episode is a success from then on).
+    first_success: Option<u32>,
     /// Whether some part of the robot touches the object now.
     object_touched: bool,
 }
@@ -400,10 +400,8 @@ impl Env {
         let angular = norm3(&qvel[d + 3..d + 6]);
         let slow = linear < spec.success.max_linear_speed_m_per_s && angular < spec.success.max_angular_speed_rad_per_s;
         self.tracker.slow_steps = if slow { self.tracker.slow_steps + 1 } else { 0 };
-        if self.success_now() {
-            self.tracker.success_since.get_or_insert(self.step);
-        } else {
-            self.tracker.success_since = None;
+        if self.tracker.first_success.is_none() && self.success_now() {
+            self.tracker.first_success = Some(self.step);
         }
     }
 
@@ -513,16 +511,19 @@ impl Env {
         Ok(Observation { step: self.step, images, state: self.state(), privileged: self.privileged() })
     }
 
-    /// How the episode stands now (final when called after the last step).
+    /// How the episode stands now (final when called after the last step). It is a success once
+    /// the predicate has held at some step, whatever followed (as benchmarks that end an episode
+    /// at its success count it): a policy that places and releases the object and then drifts
+    /// above the box, where no demonstration shows it what to do, still did the task.
     pub fn outcome(&self) -> Outcome {
-        let success = self.success_now();
+        let success = self.tracker.first_success.is_some();
         Outcome {
             success,
             final_object_pos_m: self.object_pos(),
             target_pos_m: self.target_pos(),
             dropped: self.tracker.dropped,
             table_contact_steps: self.tracker.table_contact_steps,
-            success_step: if success { self.tracker.success_since } else { None },
+            success_step: self.tracker.first_success,
         }
     }
 }

@@ -6,6 +6,9 @@ use serde::Deserialize;
 
 use crate::SimError;
 
+/// The salt of the held-out starts' stream ([`Task::held_out_starts`]).
+const HELD_OUT_STREAM: u64 = 0x4E1D_0075;
+
 /// A rectangle on the table where the object starts (world frame, metres).
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
@@ -30,8 +33,8 @@ impl StartArea {
     }
 }
 
-/// The success predicate: what a person would call the task done, the same for every task. At
-/// the episode's end the object is
+/// The success predicate: what a person would call the task done, the same for every task. An
+/// episode succeeds at the first step where the object is
 /// - **placed**: within `xy_radius_m` of the target in xy and `dz_min_m < dz < dz_max_m` above it
 ///   (RealMirror's protocol);
 /// - **released**: no part of the robot touches it and the gripper is open at least
@@ -303,6 +306,16 @@ impl Task {
             }
         }
         points
+    }
+
+    /// The held-out evaluation set: `n` starts uniform in the start area from the task's own
+    /// seeded stream (derived from its name alone), which no rollout, training or choice of
+    /// settings uses. The grid stays the development set.
+    pub fn held_out_starts(&self, n: usize) -> Vec<[f64; 2]> {
+        // FNV-1a of the name: the same stream on every machine and version.
+        let name_hash = self.spec.name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+        let mut rng = crate::Rng::new(crate::Rng::derive(&[HELD_OUT_STREAM, name_hash]));
+        (0..n).map(|_| self.spec.start_area.lerp(rng.uniform(), rng.uniform())).collect()
     }
 
     /// Loads the task's MuJoCo model.

@@ -1,4 +1,5 @@
-//! The simulator's contract: the success test means placed, released and at rest; the world state
+//! The simulator's contract: the success test means placed, released and at rest, at some step
+//! of the episode; the world state
 //! recorded with every frame; exact replay from a recorded start; bad actions refused.
 #![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
 
@@ -77,6 +78,28 @@ fn an_object_still_held_in_the_box_is_no_success() {
     assert!(xy < spec.xy_radius_m && dz > spec.dz_min_m && dz < spec.dz_max_m, "placed: xy {xy:.3} m, dz {dz:.3} m");
     assert!(env.gripper_opening() < spec.min_gripper_opening_m, "still gripped: opening {:.3} m", env.gripper_opening());
     assert!(!outcome.success, "an object still in the gripper is not a success: {outcome:?}");
+}
+
+/// A success is kept when the policy then does something else: after the expert's episode (a
+/// success), the gripper closes again above the box, as collectors that have no demonstration
+/// of what follows the task do. The predicate no longer holds, the episode still succeeded, at
+/// the step it first held.
+#[test]
+fn a_success_stays_a_success_whatever_follows() {
+    let sim = sim("cylinder-to-box");
+    let mut env = run_expert(&sim, sim.task.spec.start_area.lerp(0.4, 0.7), &mut |_, _| {});
+    let first = env.outcome();
+    assert!(first.success && env.success_now(), "{first:?}");
+    let mut action = env.state();
+    action[ACTION_DIM - 1] = 0.0;
+    for _ in 0..30 {
+        env.step(&action).expect("a valid action");
+    }
+    assert!(env.gripper_opening() < sim.task.spec.success.min_gripper_opening_m, "the gripper closed: {}", env.gripper_opening());
+    assert!(!env.success_now(), "the predicate fails now: the gripper is closed");
+    let after = env.outcome();
+    assert!(after.success, "{after:?}");
+    assert_eq!(after.success_step, first.success_step);
 }
 
 /// Opening the gripper and stopping the episode at once: placed and released, but the success

@@ -305,6 +305,27 @@ fn checkpoints_name_their_family_and_old_ones_load_as_super_tiny() {
     assert!(!out.join("checkpoint.json").exists());
 }
 
+/// `--held-out N`: the first N starts of the task's own stream, not the grid, with the set and
+/// the Wilson interval in the JSON.
+#[test]
+fn eval_on_held_out_starts_reports_the_set_and_its_interval() {
+    let policy = checkpoint_template().to_str().unwrap();
+    let output = run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "3", "--envs", "3", "--json"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!((json["set"].as_str(), json["episodes"].as_u64()), (Some("held-out"), Some(3)));
+    let starts: Vec<[f64; 2]> = json["per_episode"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| [e["start_xy_m"][0].as_f64().unwrap(), e["start_xy_m"][1].as_f64().unwrap()])
+        .collect();
+    assert_eq!(starts, s2s_sim::Task::load("cylinder-to-box").unwrap().held_out_starts(3));
+    let (rate, low, high) = (json["success_rate"].as_f64().unwrap(), json["wilson_95"][0].as_f64().unwrap(), json["wilson_95"][1].as_f64().unwrap());
+    assert!(low <= rate && rate <= high && high - low > 0.3, "{rate} in [{low}, {high}] for 3 episodes");
+    assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "0"]), "--held-out must be 1-100000");
+}
+
 /// A training whose --data is wrong creates no output directory.
 #[test]
 fn a_training_with_missing_data_leaves_no_output() {
@@ -315,6 +336,10 @@ fn a_training_with_missing_data_leaves_no_output() {
         assert_bad_input(&output, "/nonexistent/data is not a LeRobot dataset");
         assert!(!out.exists(), "{kind}: {} was created", out.display());
     }
+    let out = dir.path().join("out-noise");
+    let output = run(&["train", "target", "--data", "/nonexistent/data", "--out", out.to_str().unwrap(), "--noise-scale=-1"]);
+    assert_bad_input(&output, "--noise-scale must be within 0-10, got -1");
+    assert!(!out.exists());
     let output = run(&["replay", "--data", "/nonexistent/data", "--perturb-mm", "1e300"]);
     assert_bad_input(&output, "--perturb-mm must be within 0-100, got 1e300");
 }
@@ -499,4 +524,9 @@ fn eval_refuses_a_nan_lambda_and_a_query_every_past_the_chunk() {
     let policy = checkpoint_template().to_str().unwrap();
     assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--lambda=NaN"]), "lambda");
     assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--query-every", "5"]), "query-every");
+    // The noise scale belongs to the target model: refused for a collector, before any episode.
+    assert_bad_input(
+        &run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--noise-scale", "0.5"]),
+        "--noise-scale applies to target (flow-matching) checkpoints",
+    );
 }

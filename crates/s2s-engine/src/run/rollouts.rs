@@ -15,6 +15,7 @@ use super::{RunDir, TaskContext, debug_pause};
 use crate::EngineError;
 use crate::collector::{EnsembleSettings, PolicyController};
 use crate::config::RunConfig;
+use crate::starts::StartSampler;
 
 /// What one task's rollouts of one iteration gave.
 pub(crate) struct RolloutStats {
@@ -45,6 +46,17 @@ pub(super) fn roll_out_task(
     let n = config.rollouts_per_iteration as usize;
     let batch = config.envs.max(1);
     let mut pool: Option<EnvPool> = None;
+    // D's starts before this iteration (so a resumed stage draws the same starts).
+    let anchors: Vec<[f64; 2]> = dataset
+        .episodes()
+        .iter()
+        .filter(|meta| meta.tasks.first() == Some(&spec.instruction))
+        .filter_map(|meta| meta.provenance.as_ref())
+        .filter(|p| p.iteration.is_none_or(|i| i < iteration))
+        .map(|p| p.start_xy_m)
+        .collect();
+    let sampler =
+        StartSampler::new(spec.start_area.clone(), config.rollout_starts, anchors, config.frontier_fraction, config.frontier_radius_mm / 1000.0);
     for start in (0..n).step_by(batch) {
         let indices: Vec<usize> = (start..(start + batch).min(n)).collect();
         // Global rollout ids of this task and iteration; the rollouts dataset holds them once each.
@@ -63,7 +75,7 @@ pub(super) fn roll_out_task(
                 .map(|&index| {
                     let seed = Rng::derive(&[config.seed, u64::from(iteration), task_index as u64, index as u64]);
                     let mut rng = Rng::new(seed);
-                    let start_xy = spec.start_area.lerp(rng.uniform(), rng.uniform());
+                    let start_xy = sampler.draw(&mut rng);
                     EpisodeRequest {
                         start_xy_m: start_xy,
                         seed,

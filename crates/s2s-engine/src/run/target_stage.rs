@@ -98,6 +98,7 @@ pub(crate) fn train_and_evaluate_target(
         let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
             .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
         model.base.text_dim = text_encoder.dim();
+        model.flow.noise_scale = settings.noise_scale;
         let train_config = TrainConfig {
             steps: settings.steps,
             batch_size: settings.batch_size,
@@ -125,7 +126,9 @@ pub(crate) fn train_and_evaluate_target(
         return Ok(rates);
     }
     let started = Instant::now();
-    let policy = TargetPolicy::load(&checkpoint_dir)?;
+    let mut policy = TargetPolicy::load(&checkpoint_dir)?;
+    // The config's noise scale, also for a checkpoint trained before the setting existed.
+    policy.set_noise_scale(settings.noise_scale)?;
     let total = sims.iter().map(|sim| config.eval_episodes.map_or(sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
     let eval_stage = format!("{stage} eval");
     events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });

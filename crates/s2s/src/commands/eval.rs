@@ -3,15 +3,15 @@ use std::path::PathBuf;
 use anyhow::Context;
 use s2s_data::Image;
 use s2s_data::video::VideoEncoder;
-use s2s_policy::load_policy;
+use s2s_policy::{Policy, PolicyFamily, TargetPolicy, load_policy};
 use s2s_sim::{SimModel, Task};
 
 use s2s_engine::collector::EnsembleSettings;
-use s2s_engine::evaluation::evaluate;
+use s2s_engine::evaluation::{EvalSet, evaluate_on, wilson_95};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// A collector checkpoint directory.
+    /// A checkpoint directory of either family (collector or target model).
     #[arg(long)]
     policy: PathBuf,
     /// A built-in task name or a path to a task.toml.
@@ -40,6 +40,16 @@ pub struct Args {
     /// Temporal-ensembling decay lambda (weights exp(-lambda * age)).
     #[arg(long, default_value_t = EnsembleSettings::default().lambda)]
     lambda: f64,
+    /// Target (flow-matching) checkpoints only: the standard deviation of the noise each chunk's
+    /// integration starts from, 0-10 (default: the checkpoint's `noise-scale`; 1 samples as
+    /// SmolVLA does, 0 is deterministic).
+    #[arg(long)]
+    noise_scale: Option<f32>,
+    /// Evaluate on the task's held-out starts instead of its grid: the first N (default 100) of
+    /// a seeded stream of its own that no rollout, training or choice of settings uses (the
+    /// grid is the development set).
+    #[arg(long, num_args = 0..=1, default_missing_value = "100", value_name = "N")]
+    held_out: Option<u32>,
     #[arg(long)]
     quiet: bool,
 }
@@ -50,8 +60,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--envs must be 1-256, got {}", args.envs)));
     }
     let task = Task::load(&args.task)?;
+    let set = match args.held_out {
+        Some(n) if !(1..=100_000).contains(&n) => return Err(super::bad_input(format!("--held-out must be 1-100000 starts, got {n}"))),
+        Some(n) => EvalSet::HeldOut(n),
+        None => EvalSet::Grid(None),
+    };
     let sim = SimModel::load(task)?;
-    let policy = load_policy(&args.policy)?;
+    let policy = open_policy(&args.policy, args.noise_scale)?;
     settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
         super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
@@ -73,13 +88,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut pending: Vec<s2s_data::Episode> = Vec::new();
     let mut record_error: Option<anyhow::Error> = None;
-    let bar = super::progress_bar(sim.task.evaluation_grid().len() as u64, "eval", args.quiet || args.json);
+    let total = match set {
+        EvalSet::HeldOut(n) => u64::from(n),
+        EvalSet::Grid(_) => sim.task.evaluation_grid().len() as u64,
+    };
+    let bar = super::progress_bar(total, "eval", args.quiet || args.json);
     if let Some(dir) = &args.videos {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     // Each episode's video is written as it finishes; no frames are kept beyond that.
     let mut video_error: Option<anyhow::Error> = None;
-    let result = evaluate(policy.as_ref(), &sim, args.envs, super::default_threads(), settings, None, |episode| {
+    let result = evaluate_on(policy.as_ref(), &sim, args.envs, super::default_threads(), settings, set, |episode| {
         bar.inc(1);
         if let (Some(dir), None) = (&args.videos, &video_error) {
             video_error = write_video(dir, episode).err();
@@ -112,9 +131,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "task": sim.task.name(),
                 "policy": args.policy,
                 "family": policy.family().as_str(),
+                "noise_scale": policy.meta().flow.as_ref().map(|flow| flow.noise_scale),
+                "set": set.name(),
                 "episodes": result.episodes.len(),
                 "successes": successes,
                 "success_rate": result.success_rate,
+                "wilson_95": wilson_95(successes, result.episodes.len()),
                 "secs": result.secs,
                 "forwards": result.forwards,
                 "mean_forward_batch": result.queried_envs as f64 / result.forwards.max(1) as f64,
@@ -122,16 +144,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         );
     } else {
+        let (low, high) = wilson_95(successes, result.episodes.len());
         println!(
-            "{}: {} policy succeeded on {successes}/{} grid points ({:.1}%) in {:.0} s",
+            "{}: {} policy succeeded on {successes}/{} {} starts ({:.1}%, Wilson 95 % {:.1}-{:.1}%) in {:.0} s",
             sim.task.name(),
             policy.family().as_str(),
             result.episodes.len(),
+            set.name(),
             result.success_rate * 100.0,
+            low * 100.0,
+            high * 100.0,
             result.secs
         );
     }
     Ok(())
+}
+
+/// The checkpoint in `dir`, of either family; `noise_scale` replaces a target model's, and is
+/// refused for a collector.
+fn open_policy(dir: &std::path::Path, noise_scale: Option<f32>) -> anyhow::Result<Box<dyn Policy>> {
+    let Some(scale) = noise_scale else { return Ok(load_policy(dir)?) };
+    let family = s2s_policy::checkpoint::read_family(dir)?;
+    if family != PolicyFamily::FlowMatching {
+        return Err(super::bad_input(format!(
+            "--noise-scale applies to target (flow-matching) checkpoints; {} holds a {} checkpoint",
+            dir.display(),
+            family.as_str()
+        )));
+    }
+    let mut policy = TargetPolicy::load(dir)?;
+    policy.set_noise_scale(scale).map_err(|error| super::bad_input(format!("--noise-scale: {error}")))?;
+    Ok(Box::new(policy))
 }
 
 /// `DIR/episode-NNN-{success,failure}.mp4`: the cameras side by side (NNN is the grid index).

@@ -84,6 +84,7 @@ fn flow_info(args: &InfoArgs) -> anyhow::Result<()> {
                 "horizon": base.chunk_len,
                 "n_action_steps": config.flow.n_action_steps,
                 "euler_steps": config.flow.euler_steps,
+                "noise_scale": config.flow.noise_scale,
                 "d_model": base.d_model,
                 "config": config,
             })
@@ -107,6 +108,7 @@ fn flow_info(args: &InfoArgs) -> anyhow::Result<()> {
             config.flow.n_action_steps,
             config.flow.euler_steps
         );
+        println!("noise scale     {} (1 samples as SmolVLA does; 0 is deterministic)", config.flow.noise_scale);
     }
     Ok(())
 }

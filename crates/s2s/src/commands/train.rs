@@ -39,6 +39,10 @@ pub struct TargetArgs {
     /// A Hugging Face T5 directory; without it a deterministic hashed word embedding stands in.
     #[arg(long)]
     t5: Option<PathBuf>,
+    /// The inference noise scale stored in the checkpoint, 0-10 (1 samples as SmolVLA does; the
+    /// default, 0, is deterministic; `s2s eval --noise-scale` overrides it).
+    #[arg(long, default_value_t = s2s_policy::flow::DEFAULT_NOISE_SCALE)]
+    noise_scale: f32,
     #[arg(long)]
     quiet: bool,
 }
@@ -204,10 +208,12 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     if FlowConfig::preset(&args.preset, 1, 1, 1).is_none() {
         return Err(super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, FlowConfig::PRESETS)));
     }
+    s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
     let mut model = FlowConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
         .expect("the preset was checked above");
+    model.flow.noise_scale = args.noise_scale;
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     model.base.text_dim = encoder.dim();
     if !args.quiet {
