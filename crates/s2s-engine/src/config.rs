@@ -92,6 +92,9 @@ pub struct RunConfig {
     /// The `vlm` verifier's endpoint, model and client settings (used when verifier = "vlm").
     #[serde(default)]
     pub vlm: s2s_verify::VlmConfig,
+    /// The `noisy-oracle` verifier's error rates and seed (used when verifier = "noisy-oracle").
+    #[serde(default)]
+    pub noisy_oracle: s2s_verify::NoisyOracleConfig,
     /// The target model trained after the last iteration, on the seeds alone and on the curated
     /// dataset (the paper's Table I).
     #[serde(default)]
@@ -268,6 +271,7 @@ impl RunConfig {
         if self.verifier == VerifierKind::Vlm {
             self.vlm.validate().map_err(EngineError::Config)?;
         }
+        self.noisy_oracle.validate().map_err(EngineError::Config)?;
         let model = self.preset.config(1, 1, 1);
         let target = &self.target;
         if s2s_policy::flow::FlowConfig::preset(&target.preset, 1, 1, 1).is_none() {
@@ -310,6 +314,7 @@ mod tests {
             ("frontier-fraction = 1.5", "frontier-fraction"),
             ("frontier-radius-mm = 0.0", "frontier-radius-mm"),
             ("[target]\nnoise-scale = -1.0", "noise-scale"),
+            ("verifier = \"noisy-oracle\"\n[noisy-oracle]\nfalse-negative-rate = 2.0", "noisy-oracle.false-negative-rate"),
         ] {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");

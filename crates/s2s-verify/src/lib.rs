@@ -93,6 +93,9 @@ pub enum VerifierKind {
     None,
     /// A vision-language model over OpenAI-compatible HTTP (see [`vlm`]).
     Vlm,
+    /// The oracle with seeded false positives and false negatives ([`NoisyOracleConfig`]): how
+    /// much the loop suffers from a verifier that errs.
+    NoisyOracle,
 }
 
 impl VerifierKind {
@@ -102,12 +105,13 @@ impl VerifierKind {
             "success-only" => Some(VerifierKind::SuccessOnly),
             "none" => Some(VerifierKind::None),
             "vlm" => Some(VerifierKind::Vlm),
+            "noisy-oracle" => Some(VerifierKind::NoisyOracle),
             _ => None,
         }
     }
 
     /// The names [`VerifierKind::parse`] accepts, for messages.
-    pub const NAMES: &'static str = "oracle, success-only, none, vlm";
+    pub const NAMES: &'static str = "oracle, success-only, none, vlm, noisy-oracle";
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -115,17 +119,23 @@ impl VerifierKind {
             VerifierKind::SuccessOnly => "success-only",
             VerifierKind::None => "none",
             VerifierKind::Vlm => "vlm",
+            VerifierKind::NoisyOracle => "noisy-oracle",
         }
     }
 
     /// Builds the verifier; `vlm` uses `vlm` (or the defaults) and keeps its answers in
-    /// `cache_dir` when given.
-    pub fn build(self, vlm: Option<&VlmConfig>, cache_dir: Option<&Path>) -> Result<Box<dyn Verifier>, String> {
+    /// `cache_dir` when given; `noisy-oracle` uses `noisy` (or the defaults).
+    pub fn build(self, vlm: Option<&VlmConfig>, noisy: Option<&NoisyOracleConfig>, cache_dir: Option<&Path>) -> Result<Box<dyn Verifier>, String> {
         Ok(match self {
             VerifierKind::Oracle => Box::new(OracleVerifier),
             VerifierKind::SuccessOnly => Box::new(SuccessOnlyVerifier),
             VerifierKind::None => Box::new(AdmitAllVerifier),
             VerifierKind::Vlm => Box::new(VlmVerifier::new(vlm.cloned().unwrap_or_default(), cache_dir)?),
+            VerifierKind::NoisyOracle => {
+                let config = noisy.cloned().unwrap_or_default();
+                config.validate()?;
+                Box::new(NoisyOracleVerifier { config })
+            }
         })
     }
 }
@@ -142,7 +152,7 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
     })
 }
 
-/// The simulator oracle. Success is the task predicate recorded at the episode's end. A failure
+/// The simulator oracle. Success is the task predicate the simulator recorded (held at some step). A failure
 /// scores 0. A success starts at 10 and loses, each capped:
 ///
 /// - jerk: 2 per unit of (mean abs jerk / reference's - 1), at most 3;
@@ -159,7 +169,8 @@ impl OracleVerifier {
     fn score(rollout: &Episode, reference: &Episode) -> Result<(f32, bool, String, String), String> {
         let outcome = rollout.outcome.as_ref().ok_or("the rollout has no recorded outcome (not from the simulator)")?;
         if !outcome.success {
-            let rationale = if outcome.dropped { "failed: the object was dropped" } else { "failed: the object is not at the target at the end" };
+            let rationale =
+                if outcome.dropped { "failed: the object was dropped" } else { "failed: the object was never placed, released and at rest" };
             let raw = serde_json::json!({"success": false, "dropped": outcome.dropped, "final_object_pos_m": outcome.final_object_pos_m}).to_string();
             return Ok((0.0, false, rationale.into(), raw));
         }
@@ -206,6 +217,91 @@ impl Verifier for OracleVerifier {
                 Judgement::Scored(Verdict { score, success, rationale, raw_response, latency_secs: started.elapsed().as_secs_f64() })
             }
             Err(reason) => Judgement::Unscored { reason },
+        }
+    }
+}
+
+/// `[noisy-oracle]`: the error rates of [`NoisyOracleVerifier`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct NoisyOracleConfig {
+    /// The chance that a failure is scored 10 (admitted at any gamma). Default 0.1.
+    #[serde(default = "default_false_positive_rate")]
+    pub false_positive_rate: f64,
+    /// The chance that a success is scored 0 (rejected). Default 0.
+    #[serde(default)]
+    pub false_negative_rate: f64,
+    /// Which rollouts are flipped derives from this and the rollout's iteration, index and
+    /// instruction, so a rerun (or a resume) flips the same ones. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_false_positive_rate() -> f64 {
+    0.1
+}
+
+impl Default for NoisyOracleConfig {
+    fn default() -> Self {
+        NoisyOracleConfig { false_positive_rate: default_false_positive_rate(), false_negative_rate: 0.0, seed: 0 }
+    }
+}
+
+impl NoisyOracleConfig {
+    /// Both rates within 0-1, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        for (key, rate) in [("false-positive-rate", self.false_positive_rate), ("false-negative-rate", self.false_negative_rate)] {
+            if !(0.0..=1.0).contains(&rate) {
+                return Err(format!("noisy-oracle.{key} must be within 0-1, got {rate}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The oracle read through a noisy channel. Each rollout draws one number in [0, 1) from its
+/// own seed ([`NoisyOracleConfig::seed`], its iteration, index and instruction): a failure below
+/// the false-positive rate scores 10, a success below the false-negative rate scores 0, and
+/// every other verdict is the oracle's. The verdict's `success` is what this verifier claims;
+/// the run's precision and recall read the simulator's outcome.
+pub struct NoisyOracleVerifier {
+    pub config: NoisyOracleConfig,
+}
+
+impl NoisyOracleVerifier {
+    /// The rollout's draw in [0, 1).
+    fn draw(&self, rollout: &Episode) -> f64 {
+        let p = &rollout.provenance;
+        let instruction = rollout.instruction.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+        let iteration = p.iteration.map_or(u64::MAX, u64::from);
+        s2s_data::Rng::new(s2s_data::Rng::derive(&[self.config.seed, 0x0015_E0AC, iteration, p.rollout_index, instruction])).uniform()
+    }
+}
+
+impl Verifier for NoisyOracleVerifier {
+    fn name(&self) -> &str {
+        "noisy-oracle"
+    }
+
+    fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement {
+        let judgement = OracleVerifier.verify(rollout, reference);
+        let Judgement::Scored(verdict) = &judgement else { return judgement };
+        let u = self.draw(rollout);
+        let flipped = |score: f32, success: bool, what: &str| {
+            Judgement::Scored(Verdict {
+                score,
+                success,
+                rationale: format!("noisy oracle: {what} (the oracle said: {})", verdict.rationale),
+                raw_response: verdict.raw_response.clone(),
+                latency_secs: verdict.latency_secs,
+            })
+        };
+        if !verdict.success && u < self.config.false_positive_rate {
+            flipped(10.0, true, "a failure passed (false positive)")
+        } else if verdict.success && u < self.config.false_negative_rate {
+            flipped(0.0, false, "a success rejected (false negative)")
+        } else {
+            judgement
         }
     }
 }
@@ -313,5 +409,48 @@ mod tests {
         assert!(matches!(no_outcome, Judgement::Unscored { .. }));
         assert!(!no_outcome.admitted(0.0));
         assert!(AdmitAllVerifier.verify(&episode("place", Some(false), 0.0, 50), &reference).admitted(10.0));
+    }
+
+    #[test]
+    fn the_noisy_oracle_flips_the_asked_fractions_the_same_way_every_time() {
+        let reference = episode("place", Some(true), 0.0, 60);
+        let config = NoisyOracleConfig { false_positive_rate: 0.3, false_negative_rate: 0.1, seed: 4 };
+        let verifier = VerifierKind::NoisyOracle.build(None, Some(&config), None).unwrap();
+        let n = 2000u64;
+        let (mut passed_failures, mut rejected_successes) = (0, 0);
+        for index in 0..n {
+            for success in [false, true] {
+                let mut rollout = episode("place", Some(success), 0.0, 60);
+                rollout.provenance.rollout_index = index;
+                let judgement = verifier.verify(&rollout, &reference);
+                // The same rollout gets the same verdict (a resumed run flips the same ones).
+                let again = verifier.verify(&rollout, &reference);
+                assert_eq!((judgement.score(), judgement.success()), (again.score(), again.success()));
+                match (success, judgement.admitted(6.0)) {
+                    (false, true) => {
+                        passed_failures += 1;
+                        assert_eq!(judgement.score(), Some(10.0));
+                        let Judgement::Scored(verdict) = &judgement else { unreachable!() };
+                        assert!(verdict.rationale.contains("false positive"), "{verdict:?}");
+                    }
+                    (true, false) => {
+                        rejected_successes += 1;
+                        assert_eq!(judgement.score(), Some(0.0));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let (fp, fnr) = (f64::from(passed_failures) / n as f64, f64::from(rejected_successes) / n as f64);
+        assert!((fp - 0.3).abs() < 0.035 && (fnr - 0.1).abs() < 0.025, "false positives {fp}, false negatives {fnr}");
+        // At rates 0 it is the oracle; rates outside 0-1 are refused, naming the key.
+        let exact = VerifierKind::NoisyOracle
+            .build(None, Some(&NoisyOracleConfig { false_positive_rate: 0.0, false_negative_rate: 0.0, seed: 4 }), None)
+            .unwrap();
+        let rollout = episode("place", Some(false), 0.0, 60);
+        let (noisy, plain) = (exact.verify(&rollout, &reference), OracleVerifier.verify(&rollout, &reference));
+        assert_eq!((noisy.score(), noisy.success()), (plain.score(), plain.success()));
+        let error = VerifierKind::NoisyOracle.build(None, Some(&NoisyOracleConfig { false_positive_rate: 1.5, ..config }), None).err().unwrap();
+        assert!(error.contains("noisy-oracle.false-positive-rate"), "{error}");
     }
 }

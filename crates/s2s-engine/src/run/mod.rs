@@ -81,7 +81,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // a mistake leaves nothing behind that would block the corrected rerun.
     config.validate()?;
     let kind = config.verifier;
-    kind.build(Some(&config.vlm), None).map_err(EngineError::Config)?;
+    kind.build(Some(&config.vlm), Some(&config.noisy_oracle), None).map_err(EngineError::Config)?;
     let text_encoder = text_encoder(config)?;
     let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
     for sim in &sims {
@@ -89,7 +89,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     }
     let features = sims[0].dataset_features(config.image_size, config.image_size);
     let dir = prepare(root, config)?;
-    let verifier = kind.build(Some(&config.vlm), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
+    let verifier = kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
     // D(0): the 4 corner seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;

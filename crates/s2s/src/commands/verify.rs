@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use s2s_data::{Episode, LeRobotDataset};
-use s2s_verify::{Judgement, Verifier, VerifierKind, VlmConfig};
+use s2s_verify::{Judgement, NoisyOracleConfig, Verifier, VerifierKind, VlmConfig};
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -72,6 +72,15 @@ pub struct VlmArgs {
     /// Keep the model's answers here, keyed by request hash, so a rerun does not pay twice.
     #[arg(long, value_name = "DIR")]
     cache: Option<PathBuf>,
+    /// `noisy-oracle`: the chance a failure passes (0-1, default 0.1).
+    #[arg(long)]
+    false_positive_rate: Option<f64>,
+    /// `noisy-oracle`: the chance a success is rejected (0-1, default 0).
+    #[arg(long)]
+    false_negative_rate: Option<f64>,
+    /// `noisy-oracle`: the seed of which episodes are flipped (default 0).
+    #[arg(long)]
+    noise_seed: Option<u64>,
 }
 
 impl VlmArgs {
@@ -109,7 +118,13 @@ impl VlmArgs {
     fn build(&self, name: &str) -> anyhow::Result<Box<dyn Verifier>> {
         let kind = VerifierKind::parse(name).ok_or_else(|| bad(format!("unknown verifier '{name}' ({})", VerifierKind::NAMES)))?;
         let config = self.resolve()?;
-        kind.build(Some(&config), self.cache.as_deref()).map_err(bad)
+        let defaults = NoisyOracleConfig::default();
+        let noisy = NoisyOracleConfig {
+            false_positive_rate: self.false_positive_rate.unwrap_or(defaults.false_positive_rate),
+            false_negative_rate: self.false_negative_rate.unwrap_or(defaults.false_negative_rate),
+            seed: self.noise_seed.unwrap_or(defaults.seed),
+        };
+        kind.build(Some(&config), Some(&noisy), self.cache.as_deref()).map_err(bad)
     }
 }
 
@@ -192,7 +207,7 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
 
 fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     let verifier = args.vlm.build(&args.verifier)?;
-    let oracle = VerifierKind::Oracle.build(None, None).map_err(bad)?;
+    let oracle = VerifierKind::Oracle.build(None, None, None).map_err(bad)?;
     let (judged, references) = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut pairs = Vec::new();
     for (_, episode, judgement) in &judged {
