@@ -222,6 +222,22 @@ impl RunConfig {
         Ok(config)
     }
 
+    /// A run directory's saved config.toml. One written before a setting existed gets the value
+    /// that reproduces what that run did: `rollout-starts = "uniform"` and a target
+    /// `noise-scale` of 1 (SmolVLA's sampling), whatever today's defaults are.
+    pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
+        let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
+        table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
+        if let Some(toml::Value::Table(target)) = table.get_mut("target") {
+            target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
+        } else if !table.contains_key("target") {
+            let mut target = toml::Table::new();
+            target.insert("noise-scale".into(), toml::Value::Float(1.0));
+            table.insert("target".into(), toml::Value::Table(target));
+        }
+        RunConfig::from_toml(&toml::to_string(&table).expect("a parsed table serialises"), origin)
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("config serialises")
     }
@@ -319,6 +335,21 @@ mod tests {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");
         }
+    }
+
+    #[test]
+    fn a_config_saved_before_a_setting_existed_keeps_what_that_run_did() {
+        let mut legacy: toml::Table = RunConfig::default().to_toml().parse().unwrap();
+        legacy.remove("rollout-starts");
+        legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
+        let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
+        assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
+        assert_eq!(saved.target.noise_scale, 1.0);
+        // A config that names them keeps its values.
+        let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();
+        assert_eq!(current, RunConfig::default());
+        // Garbage is still named as such.
+        assert!(RunConfig::from_saved_toml("gamma = ", "config.toml").unwrap_err().to_string().contains("config.toml"));
     }
 
     #[test]

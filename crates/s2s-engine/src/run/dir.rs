@@ -46,7 +46,7 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
     let config_path = root.join("config.toml");
     if config_path.is_file() {
         let text = std::fs::read_to_string(&config_path).map_err(|e| EngineError::io(&config_path, e))?;
-        let saved = RunConfig::from_toml(&text, &config_path.display().to_string())?;
+        let saved = RunConfig::from_saved_toml(&text, &config_path.display().to_string())?;
         // How to reach the VLM server may change between sessions (a new host, more
         // concurrency); what it is asked, and everything else, may not.
         let comparable = RunConfig { vlm: saved.vlm.with_transport_of(&config.vlm), ..saved.clone() };
@@ -78,7 +78,7 @@ pub fn saved_config(root: &Path) -> Result<RunConfig, EngineError> {
     let path = root.join("config.toml");
     let text =
         std::fs::read_to_string(&path).map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())))?;
-    RunConfig::from_toml(&text, &path.display().to_string())
+    RunConfig::from_saved_toml(&text, &path.display().to_string())
 }
 
 pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), EngineError> {
