@@ -92,6 +92,11 @@ pub struct RunConfig {
     /// The `vlm` verifier's endpoint, model and client settings (used when verifier = "vlm").
     #[serde(default)]
     pub vlm: s2s_verify::VlmConfig,
+    /// After the loop, train the collector on the seeds alone, from scratch, for as many steps as
+    /// the loop's final collector had in total, and evaluate it (report.json `baseline`).
+    /// Default false (it adds one long training to the run).
+    #[serde(default)]
+    pub compute_matched_baseline: bool,
     /// The `noisy-oracle` verifier's error rates and seed (used when verifier = "noisy-oracle").
     #[serde(default)]
     pub noisy_oracle: s2s_verify::NoisyOracleConfig,

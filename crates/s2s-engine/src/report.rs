@@ -48,11 +48,14 @@ pub struct Report {
     /// The target model's success trained on the seeds alone and on the curated data.
     #[serde(default)]
     pub target: Vec<crate::run::TargetRow>,
+    /// The compute-matched baseline's success (empty unless the run trains it).
+    #[serde(default)]
+    pub baseline: Vec<crate::run::BaselineRow>,
 }
 
 impl Report {
     pub fn new(config: RunConfig) -> Self {
-        Report { config, iterations: Vec::new(), target: Vec::new() }
+        Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new() }
     }
 
     /// Rows for report.json's `iterations` (one per iteration and task).
@@ -82,7 +85,7 @@ impl Report {
     }
 
     pub fn write(&self, root: &Path) -> Result<(), EngineError> {
-        let json = serde_json::json!({ "config": self.config, "iterations": self.rows(), "target": self.target });
+        let json = serde_json::json!({ "config": self.config, "iterations": self.rows(), "target": self.target, "baseline": self.baseline });
         write_atomic(&root.join("report.json"), &serde_json::to_vec_pretty(&json).expect("serialises"))?;
         let plots = root.join("plots");
         std::fs::create_dir_all(&plots).map_err(|e| EngineError::io(&plots, e))?;
@@ -126,6 +129,9 @@ impl Report {
             c.tasks, c.verifier, c.gamma, c.iterations, c.rollouts_per_iteration, c.preset, c.train_steps, c.seed
         );
         out.push_str(&self.table());
+        if !self.baseline.is_empty() {
+            out.push_str(&self.baseline_table());
+        }
         if !self.target.is_empty() {
             out.push_str(&self.target_table());
         }
@@ -134,6 +140,21 @@ impl Report {
             for (stage, secs) in &it.stage_secs {
                 let _ = writeln!(out, "| {} | {stage} | {secs:.0} |", it.iteration);
             }
+        }
+        out
+    }
+
+    /// The compute-matched baseline beside the loop's final collector.
+    pub fn baseline_table(&self) -> String {
+        let mut out = String::from(
+            "\n## Compute-matched baseline: the collector on the 4 seeds alone, as many steps as the loop's\n\n| task | steps | seeds only | the loop's final collector |\n|---|---|---|---|\n",
+        );
+        let last = self.iterations.last();
+        for row in &self.baseline {
+            let looped = last
+                .and_then(|it| it.tasks.iter().find(|t| t.task == row.task))
+                .map_or("-".to_string(), |t| format!("{:.1}%", t.success_rate * 100.0));
+            let _ = writeln!(out, "| {} | {} | {:.1}% | {looped} |", row.task, row.steps, row.success_rate * 100.0);
         }
         out
     }

@@ -11,6 +11,7 @@
 //! One module per part: `dir` (the run directory, its config and resume), `train_stage`,
 //! `eval_stage`, `rollouts` (roll out, verify, admit); this file orders them.
 
+mod baseline_stage;
 mod dir;
 mod eval_stage;
 mod rollouts;
@@ -34,6 +35,7 @@ use crate::collector::EnsembleSettings;
 use crate::config::RunConfig;
 use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
+pub use baseline_stage::{BaselineRow, matched_steps};
 use eval_stage::eval_stage;
 use rollouts::roll_out_task;
 pub use target_stage::TargetRow;
@@ -211,6 +213,10 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             });
         }
         report.iterations.push(IterationReport { iteration, dataset_episodes, tasks: per_task, stage_secs: stage_secs.clone() });
+        report.write(&dir.root)?;
+    }
+    if config.compute_matched_baseline {
+        report.baseline = baseline_stage::baseline_stage(&dir, config, &tasks, &features, &text_encoder, threads, settings, &mut cache, &mut events)?;
         report.write(&dir.root)?;
     }
     if config.target.enabled {

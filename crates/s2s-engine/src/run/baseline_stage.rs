@@ -1,0 +1,98 @@
+//! The compute-matched baseline, after the loop (`compute-matched-baseline = true`): the
+//! collector trained from scratch on the seeds alone for as many optimiser steps as the loop's
+//! final collector had in total (every iteration's steps with warm start, one training's
+//! without), then evaluated on every task's grid. Without it a gain of the loop could be "more
+//! training", not "more data".
+
+use std::time::Instant;
+
+use s2s_data::{DatasetFeatures, Origin};
+use s2s_policy::{CollectorPolicy, EpisodeCache, TextEncoder, TrainConfig, TrainingSet, train};
+use s2s_sim::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{Event, RunDir, TaskContext, read_json, write_json};
+use crate::EngineError;
+use crate::collector::EnsembleSettings;
+use crate::config::RunConfig;
+use crate::evaluation::evaluate;
+
+/// One task's row: the baseline's grid success and the steps it trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselineRow {
+    pub task: String,
+    pub steps: u64,
+    pub success_rate: f64,
+}
+
+/// The optimiser steps the loop's final collector had in total.
+pub fn matched_steps(config: &RunConfig) -> u64 {
+    if config.warm_start { config.train_steps.saturating_mul(u64::from(config.iterations)) } else { config.train_steps }
+}
+
+/// Trains (or, resumed, reuses) the baseline in RUN_DIR/baseline and evaluates it.
+#[expect(clippy::too_many_arguments, reason = "the run's parts a stage reads, as the other stages take them")]
+pub(super) fn baseline_stage(
+    dir: &RunDir,
+    config: &RunConfig,
+    tasks: &[TaskContext],
+    features: &DatasetFeatures,
+    text_encoder: &TextEncoder,
+    threads: usize,
+    settings: EnsembleSettings,
+    cache: &mut EpisodeCache,
+    events: &mut dyn FnMut(Event),
+) -> Result<Vec<BaselineRow>, EngineError> {
+    let root = dir.root.join("baseline");
+    let checkpoint_dir = root.join("checkpoint");
+    let steps = matched_steps(config);
+    let stage = "baseline (seeds only, compute-matched)";
+    if !checkpoint_dir.join("checkpoint.json").is_file() {
+        let started = Instant::now();
+        let seeds_only = |meta: &s2s_data::EpisodeMeta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed);
+        let set = TrainingSet::load_cached(&[dir.dataset().as_path()], seeds_only, cache, |_, _| {})?;
+        let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
+        model.text_dim = text_encoder.dim();
+        let train_config = TrainConfig {
+            steps,
+            batch_size: config.batch_size,
+            learning_rate: config.learning_rate,
+            seed: Rng::derive(&[config.seed, 0xBA5E]),
+            ..TrainConfig::default()
+        };
+        events(Event::Stage { iteration: config.iterations, stage, total: steps });
+        let checkpoint = train(&set, &model, text_encoder, &train_config, None, |p| events(Event::Progress { done: p.step + 1 }))?;
+        checkpoint.save(&checkpoint_dir)?;
+        events(Event::StageDone {
+            iteration: config.iterations,
+            stage,
+            secs: started.elapsed().as_secs_f64(),
+            summary: format!("{} episodes, {steps} steps, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+        });
+    }
+    let eval_path = root.join("eval.json");
+    let rates: Vec<(String, f64)> = match read_json(&eval_path) {
+        Some(rates) => rates,
+        None => {
+            let started = Instant::now();
+            let policy = CollectorPolicy::load(&checkpoint_dir)?;
+            let total = tasks.iter().map(|t| config.eval_episodes.map_or(t.sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
+            let eval_stage = format!("{stage} eval");
+            events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });
+            let mut done = 0;
+            let mut rates = Vec::new();
+            for task in tasks {
+                let result = evaluate(&policy, &task.sim, config.envs, threads, settings, config.eval_episodes, |_| {
+                    done += 1;
+                    events(Event::Progress { done });
+                })?;
+                rates.push((task.sim.task.name().to_string(), result.success_rate));
+            }
+            write_json(&eval_path, &rates)?;
+            let summary = rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
+            events(Event::StageDone { iteration: config.iterations, stage: &eval_stage, secs: started.elapsed().as_secs_f64(), summary });
+            rates
+        }
+    };
+    Ok(rates.into_iter().map(|(task, success_rate)| BaselineRow { task, steps, success_rate }).collect())
+}
