@@ -12,6 +12,7 @@ pub mod report;
 pub mod run;
 pub mod seeds;
 pub mod starts;
+pub mod sweep;
 
 pub use config::RunConfig;
 pub use report::Report;

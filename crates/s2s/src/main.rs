@@ -25,6 +25,8 @@ enum Command {
     Run(commands::run::Args),
     /// Compare runs: success per iteration side by side.
     Compare(commands::compare::Args),
+    /// Run one configuration under several run seeds; report the mean and spread over them.
+    Sweep(commands::sweep::Args),
     /// List the built-in tasks.
     Tasks(commands::tasks::Args),
     /// Run the scripted expert over a task's evaluation grid and print its success rate.
@@ -70,6 +72,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => commands::run::run(args),
         Command::Compare(args) => commands::compare::run(args),
+        Command::Sweep(args) => commands::sweep::run(args),
         Command::Tasks(args) => commands::tasks::run(args),
         Command::Expert(args) => commands::expert::run(args),
         Command::Seeds(args) => commands::seeds::run(args),

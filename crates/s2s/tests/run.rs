@@ -255,3 +255,41 @@ fn verify_the_curated_dataset(dataset: &Path) {
 fn stdout_of(output: &std::process::Output) -> serde_json::Value {
     serde_json::from_slice(&output.stdout).unwrap()
 }
+
+/// `s2s sweep`: each seed an ordinary run in OUT/seed-S, the figures' mean and spread over the
+/// seeds; a rerun reuses the finished runs; repeated seeds are refused.
+#[test]
+fn a_sweep_runs_each_seed_and_reports_the_spread() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, TINY.replace("compute-matched-baseline = true\n", "")).unwrap();
+    let out = dir.path().join("sweep");
+    let sweep =
+        |seeds: &str| s2s().args(["sweep", "--quiet", "--json", "--seeds", seeds, "--config"]).arg(&config).arg("--out").arg(&out).output().unwrap();
+    let output = sweep("3,5");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(report["seeds"], serde_json::json!([3, 5]));
+    let rows = report["iterations"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{report}");
+    for (seed, run) in [(3, "seed-3"), (5, "seed-5")] {
+        let saved: toml::Value = toml::from_str(&std::fs::read_to_string(out.join(run).join("config.toml")).unwrap()).unwrap();
+        assert_eq!(saved["seed"].as_integer(), Some(seed));
+        let single: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(run).join("report.json")).unwrap()).unwrap();
+        let index = if seed == 3 { 0 } else { 1 };
+        assert_eq!(rows[0]["success_rate"]["values"][index], single["iterations"][0]["success_rate"]);
+    }
+    let values: Vec<f64> = rows[1]["dataset_episodes"]["values"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let mean = values.iter().sum::<f64>() / 2.0;
+    assert!((rows[1]["dataset_episodes"]["mean"].as_f64().unwrap() - mean).abs() < 1e-9);
+    assert_eq!(report["target"].as_array().unwrap().len(), 1);
+    assert!(std::fs::read_to_string(out.join("sweep.md")).unwrap().contains("mean ± sample standard deviation"));
+    // A rerun reuses the finished runs: nothing is trained again.
+    let checkpoint = out.join("seed-3/iterations/iter-000/checkpoint/model.bpk");
+    let before = std::fs::metadata(&checkpoint).unwrap().modified().unwrap();
+    assert!(sweep("3,5").status.success());
+    assert_eq!(std::fs::metadata(&checkpoint).unwrap().modified().unwrap(), before);
+    let repeated = sweep("3,3");
+    assert_eq!(repeated.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&repeated.stderr).contains("the sweep's seeds repeat"));
+}

@@ -12,6 +12,7 @@ pub mod replay;
 pub mod run;
 pub mod seeds;
 pub mod sim;
+pub mod sweep;
 pub mod tasks;
 pub mod train;
 pub mod verify;

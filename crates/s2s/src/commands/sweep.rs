@@ -1,0 +1,53 @@
+use std::path::PathBuf;
+
+use anyhow::Context;
+use s2s_engine::RunConfig;
+
+/// Runs one configuration under several run seeds, each an ordinary run in OUT/seed-S (resumed
+/// or reused when it is there), and reports the mean and spread of every figure over the seeds
+/// (OUT/sweep.json, OUT/sweep.md).
+#[derive(clap::Args)]
+pub struct Args {
+    /// A TOML file of run settings (as `s2s run --config`; its `seed` is replaced by each of --seeds).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The run seeds, comma-separated (at least one, no repeats).
+    #[arg(long, value_delimiter = ',', required = true)]
+    seeds: Vec<u64>,
+    /// The sweep directory.
+    #[arg(long, default_value = "runs/sweep")]
+    out: PathBuf,
+    /// No progress bars or stage lines.
+    #[arg(long)]
+    quiet: bool,
+    /// Print sweep.json at the end.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+            RunConfig::from_toml(&text, &path.display().to_string())?
+        }
+        None => RunConfig::default(),
+    };
+    let quiet = args.quiet || args.json;
+    let mut display = super::run::stage_display(quiet);
+    let mut current = None;
+    let report = s2s_engine::sweep::sweep(&args.out, &config, &args.seeds, super::default_threads(), |seed, event| {
+        if current != Some(seed) && !quiet {
+            eprintln!("seed {seed}: {}", s2s_engine::sweep::seed_dir(&args.out, seed).display());
+        }
+        current = Some(seed);
+        display(event);
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report).expect("serialises"));
+    } else {
+        println!("{}", report.markdown());
+        println!("sweep: {}", args.out.join("sweep.md").display());
+    }
+    Ok(())
+}
