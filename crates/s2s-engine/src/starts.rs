@@ -36,8 +36,10 @@ pub struct StartSampler {
 
 impl StartSampler {
     /// `anchors`: the starts of the dataset's episodes (for `frontier`; without any, every start
-    /// is uniform). Each anchor weighs 1 / (1 + its neighbours within `radius_m`).
+    /// is uniform; one that is not finite, read from a damaged dataset, is left out). Each anchor
+    /// weighs 1 / (1 + its neighbours within `radius_m`).
     pub fn new(area: StartArea, sampling: StartSampling, anchors: Vec<[f64; 2]>, fraction: f64, radius_m: f64) -> StartSampler {
+        let anchors: Vec<[f64; 2]> = anchors.into_iter().filter(|a| a.iter().all(|v| v.is_finite())).collect();
         let mut total = 0.0;
         let cumulative = anchors
             .iter()
@@ -137,7 +139,8 @@ mod tests {
 
     #[test]
     fn without_anchors_frontier_is_uniform() {
-        let sampler = StartSampler::new(area(), StartSampling::Frontier, Vec::new(), 1.0, 0.04);
+        // A non-finite start (a damaged dataset) is no anchor.
+        let sampler = StartSampler::new(area(), StartSampling::Frontier, vec![[f64::NAN, 0.0]], 1.0, 0.04);
         let (mut a, mut b) = (Rng::new(9), Rng::new(9));
         assert_eq!(sampler.draw(&mut a), area().lerp(b.uniform(), b.uniform()));
     }
