@@ -97,6 +97,10 @@ pub struct RunConfig {
     /// Default false (it adds one long training to the run).
     #[serde(default)]
     pub compute_matched_baseline: bool,
+    /// Last, evaluate the final collector, the baseline and both target models on the first N of
+    /// each task's held-out starts (report.json `held_out`; 0: none). Default 100.
+    #[serde(default = "default_held_out_episodes")]
+    pub held_out_episodes: u32,
     /// The `noisy-oracle` verifier's error rates and seed (used when verifier = "noisy-oracle").
     #[serde(default)]
     pub noisy_oracle: s2s_verify::NoisyOracleConfig,
@@ -179,6 +183,9 @@ pub enum WarmNormalizer {
     Refit,
     Keep,
 }
+fn default_held_out_episodes() -> u32 {
+    100
+}
 fn default_frontier_fraction() -> f64 {
     0.5
 }
@@ -252,6 +259,9 @@ impl RunConfig {
         let bad = |message: String| Err(EngineError::Config(message));
         if !(0.0..=10.0).contains(&self.gamma) {
             return bad(format!("gamma must be within 0-10, got {}", self.gamma));
+        }
+        if self.held_out_episodes > 100_000 {
+            return bad(format!("held-out-episodes must be at most 100000, got {}", self.held_out_episodes));
         }
         if !(0.0..=1.0).contains(&self.frontier_fraction) {
             return bad(format!("frontier-fraction must be within 0-1, got {}", self.frontier_fraction));

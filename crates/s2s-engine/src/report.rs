@@ -51,11 +51,14 @@ pub struct Report {
     /// The compute-matched baseline's success (empty unless the run trains it).
     #[serde(default)]
     pub baseline: Vec<crate::run::BaselineRow>,
+    /// Every model's success on the held-out starts (empty with `held-out-episodes = 0`).
+    #[serde(default)]
+    pub held_out: Vec<crate::run::HeldOutRow>,
 }
 
 impl Report {
     pub fn new(config: RunConfig) -> Self {
-        Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new() }
+        Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new(), held_out: Vec::new() }
     }
 
     /// Rows for report.json's `iterations` (one per iteration and task).
@@ -85,7 +88,21 @@ impl Report {
     }
 
     pub fn write(&self, root: &Path) -> Result<(), EngineError> {
-        let json = serde_json::json!({ "config": self.config, "iterations": self.rows(), "target": self.target, "baseline": self.baseline });
+        let held_out: Vec<serde_json::Value> = self
+            .held_out
+            .iter()
+            .map(|row| {
+                let n = row.episodes as usize;
+                serde_json::json!({
+                    "model": row.model, "task": row.task, "successes": row.successes, "episodes": row.episodes,
+                    "success_rate": row.successes as f64 / n.max(1) as f64,
+                    "wilson_95": crate::evaluation::wilson_95(row.successes as usize, n),
+                })
+            })
+            .collect();
+        let json = serde_json::json!({
+            "config": self.config, "iterations": self.rows(), "target": self.target, "baseline": self.baseline, "held_out": held_out,
+        });
         write_atomic(&root.join("report.json"), &serde_json::to_vec_pretty(&json).expect("serialises"))?;
         let plots = root.join("plots");
         std::fs::create_dir_all(&plots).map_err(|e| EngineError::io(&plots, e))?;
@@ -135,11 +152,38 @@ impl Report {
         if !self.target.is_empty() {
             out.push_str(&self.target_table());
         }
+        if !self.held_out.is_empty() {
+            out.push_str(&self.held_out_table());
+        }
         out.push_str("\n## Stage times (s)\n\n| iteration | stage | seconds |\n|---|---|---|\n");
         for it in &self.iterations {
             for (stage, secs) in &it.stage_secs {
                 let _ = writeln!(out, "| {} | {stage} | {secs:.0} |", it.iteration);
             }
+        }
+        out
+    }
+
+    /// Every model on the held-out starts, with Wilson 95 % intervals.
+    pub fn held_out_table(&self) -> String {
+        let mut out = format!(
+            "\n## Held-out evaluation ({} starts per task, never used for rollouts, training or settings)\n\n| model | task | success | Wilson 95 % |\n|---|---|---|---|\n",
+            self.config.held_out_episodes
+        );
+        for row in &self.held_out {
+            let (low, high) = crate::evaluation::wilson_95(row.successes as usize, row.episodes as usize);
+            let rate = row.successes as f64 / row.episodes.max(1) as f64;
+            let _ = writeln!(
+                out,
+                "| {} | {} | {}/{} = {:.1}% | {:.1}-{:.1}% |",
+                row.model,
+                row.task,
+                row.successes,
+                row.episodes,
+                rate * 100.0,
+                low * 100.0,
+                high * 100.0
+            );
         }
         out
     }

@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\nrollout-starts = \"frontier\"\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\ncompute-matched-baseline = true\n[target]\nsteps = 4\nbatch-size = 4\n";
+const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\nrollout-starts = \"frontier\"\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\ncompute-matched-baseline = true\nheld-out-episodes = 2\n[target]\nsteps = 4\nbatch-size = 4\n";
 
 fn s2s() -> Command {
     Command::new(env!("CARGO_BIN_EXE_s2s"))
@@ -38,7 +38,7 @@ fn result_of(run: &Path) -> serde_json::Value {
     assert_eq!(check["problems"], serde_json::json!([]), "{check}");
     let metrics = json(&["metrics", dataset.to_str().unwrap(), "--json"]);
     let info = json(&["data", "info", dataset.to_str().unwrap(), "--json"]);
-    serde_json::json!({"rows": rows, "target": report["target"], "baseline": report["baseline"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
+    serde_json::json!({"rows": rows, "target": report["target"], "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
 }
 
 #[test]
@@ -68,11 +68,16 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(reference.join("baseline/checkpoint/checkpoint.json")).unwrap()).unwrap();
     assert_eq!((meta["training"]["episodes"].as_u64(), meta["training"]["steps"].as_u64()), (Some(4), Some(8)));
+    // Every model on the held-out starts, with its interval.
+    let held_out = expected["held_out"].as_array().unwrap();
+    let models: Vec<&str> = held_out.iter().map(|r| r["model"].as_str().unwrap()).collect();
+    assert_eq!(models, ["collector", "baseline", "target seeds-only", "target curated"], "{expected}");
+    assert!(held_out.iter().all(|r| r["episodes"] == 2 && r["wilson_95"].as_array().unwrap().len() == 2));
     // Seeds (4) plus every admitted rollout of iteration 0 (verifier none admits all 4).
     assert_eq!(expected["origins"], serde_json::json!({"collector": 4, "seed": 4}));
     let md = std::fs::read_to_string(reference.join("report.md")).unwrap();
     assert!(md.contains("| 0 | cylinder-to-box |") && md.contains("plots/success.svg") && md.contains("Table I"));
-    assert!(md.contains("Compute-matched baseline") && md.contains("rollout starts frontier"), "{md}");
+    assert!(md.contains("Compute-matched baseline") && md.contains("rollout starts frontier") && md.contains("Held-out evaluation"), "{md}");
     assert!(std::fs::read_to_string(reference.join("plots/success.svg")).unwrap().starts_with("<svg"));
 
     verify_the_curated_dataset(&reference.join("dataset"));

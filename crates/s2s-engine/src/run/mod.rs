@@ -14,6 +14,7 @@
 mod baseline_stage;
 mod dir;
 mod eval_stage;
+mod held_out;
 mod rollouts;
 mod target_stage;
 mod train_stage;
@@ -37,6 +38,7 @@ use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
 pub use baseline_stage::{BaselineRow, matched_steps};
 use eval_stage::eval_stage;
+pub use held_out::HeldOutRow;
 use rollouts::roll_out_task;
 pub use target_stage::TargetRow;
 use target_stage::target_stage;
@@ -223,5 +225,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut cache, &mut events)?;
         report.write(&dir.root)?;
     }
+    report.held_out = held_out::held_out_stage(&dir, config, &tasks, threads, settings, &mut events)?;
+    report.write(&dir.root)?;
     Ok(report)
 }

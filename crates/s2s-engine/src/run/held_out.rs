@@ -1,0 +1,85 @@
+//! The held-out evaluation, last (`held-out-episodes`, default 100): the final collector, the
+//! compute-matched baseline and both target models, each on the first N of every task's
+//! held-out starts, which no rollout, training or choice of settings used. The grid figures
+//! stay the development set's.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use s2s_policy::{CollectorPolicy, Policy, TargetPolicy};
+use serde::{Deserialize, Serialize};
+
+use super::{Event, RunDir, TaskContext, read_json, write_json};
+use crate::EngineError;
+use crate::collector::EnsembleSettings;
+use crate::config::RunConfig;
+use crate::evaluation::{EvalSet, evaluate_on};
+
+/// One model's held-out result on one task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutRow {
+    /// `collector` (the loop's final one), `baseline`, `target seeds-only` or `target curated`.
+    pub model: String,
+    pub task: String,
+    pub successes: u64,
+    pub episodes: u64,
+}
+
+/// Evaluates (or, resumed, reads) every model the run has on the held-out starts.
+pub(super) fn held_out_stage(
+    dir: &RunDir,
+    config: &RunConfig,
+    tasks: &[TaskContext],
+    threads: usize,
+    settings: EnsembleSettings,
+    events: &mut dyn FnMut(Event),
+) -> Result<Vec<HeldOutRow>, EngineError> {
+    let n = config.held_out_episodes;
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let last = dir.checkpoint(config.iterations.saturating_sub(1));
+    let mut models: Vec<(&str, PathBuf)> = vec![("collector", last)];
+    for (name, root) in [
+        ("baseline", dir.root.join("baseline")),
+        ("target seeds-only", dir.root.join("target/seeds-only")),
+        ("target curated", dir.root.join("target/curated")),
+    ] {
+        if root.join("checkpoint/checkpoint.json").is_file() {
+            models.push((name, root.join("checkpoint")));
+        }
+    }
+    let mut rows = Vec::new();
+    for (model, checkpoint) in models {
+        let path = checkpoint.parent().map_or_else(|| dir.root.join("held-out.json"), |p| p.join("held-out.json"));
+        if let Some(saved) = read_json::<Vec<HeldOutRow>>(&path) {
+            rows.extend(saved);
+            continue;
+        }
+        let started = Instant::now();
+        let policy: Box<dyn Policy> = if model.starts_with("target") {
+            let mut target = TargetPolicy::load(&checkpoint)?;
+            target.set_noise_scale(config.target.noise_scale)?;
+            Box::new(target)
+        } else {
+            Box::new(CollectorPolicy::load(&checkpoint)?)
+        };
+        let stage = format!("held-out {model}");
+        events(Event::Stage { iteration: config.iterations, stage: &stage, total: u64::from(n) * tasks.len() as u64 });
+        let mut done = 0;
+        let mut these = Vec::new();
+        for task in tasks {
+            let result = evaluate_on(policy.as_ref(), &task.sim, config.envs, threads, settings, EvalSet::HeldOut(n), |_| {
+                done += 1;
+                events(Event::Progress { done });
+            })?;
+            let successes = result.episodes.iter().filter(|e| e.success).count() as u64;
+            these.push(HeldOutRow { model: model.to_string(), task: task.sim.task.name().to_string(), successes, episodes: u64::from(n) });
+        }
+        write_json(&path, &these)?;
+        let summary = these.iter().map(|r| format!("{} {}/{}", r.task, r.successes, r.episodes)).collect::<Vec<_>>().join(", ");
+        events(Event::StageDone { iteration: config.iterations, stage: &stage, secs: started.elapsed().as_secs_f64(), summary });
+        rows.extend(these);
+    }
+    Ok(rows)
+}
