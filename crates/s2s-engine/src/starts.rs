@@ -3,13 +3,11 @@
 //! `uniform` draws every start uniformly in the task's start area. `frontier` draws a fraction
 //! of them near the starts the dataset already covers: it picks one of D's episodes, favouring
 //! those with few neighbours (the edge of what the collector can do), and moves the object a
-//! random distance within a radius from that episode's start. A collector that succeeds at a
-//! start often succeeds close to it, so these rollouts are admitted more often than uniform
-//! ones and push the covered region outwards a step per iteration, where uniform starts keep
-//! rewarding the regions the seeds already cover (README, "Where rollouts start").
+//! random distance within a radius from that episode's start, so that a collector that succeeds
+//! near a covered start gets the chance to push outwards. Measured on the built-in default
+//! (README, "Frontier starts"): it admits about three times as many rollouts, but from the same
+//! corners, and the collector is no better; `uniform` is the default.
 
-use s2s_sim::Rng;
-use s2s_sim::task::StartArea;
 use serde::{Deserialize, Serialize};
 
 /// How rollout starts are drawn (run config `rollout-starts`).
