@@ -8,6 +8,8 @@
 //! (README, "Frontier starts"): it admits about three times as many rollouts, but from the same
 //! corners, and the collector is no better; `uniform` is the default.
 
+use s2s_sim::Rng;
+use s2s_sim::task::StartArea;
 use serde::{Deserialize, Serialize};
 
 /// How rollout starts are drawn (run config `rollout-starts`).
