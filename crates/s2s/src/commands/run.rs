@@ -29,7 +29,7 @@ pub struct Args {
     /// Override `gamma`.
     #[arg(long)]
     gamma: Option<f32>,
-    /// Override `verifier` (oracle, success-only, none, vlm).
+    /// Override `verifier` (oracle, success-only, none, vlm, noisy-oracle).
     #[arg(long)]
     verifier: Option<String>,
     /// Override `vlm.endpoint` (an OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1).

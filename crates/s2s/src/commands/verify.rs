@@ -14,7 +14,7 @@ pub struct Args {
     /// The dataset whose episodes to score.
     #[arg(long, required = true)]
     data: Option<PathBuf>,
-    /// `oracle` (default), `success-only`, `none` or `vlm`.
+    /// `oracle` (default), `success-only`, `none`, `vlm` or `noisy-oracle`.
     #[arg(long, default_value = "oracle")]
     verifier: String,
     /// Where the reference seed episodes are (default: the seeds in --data itself).
@@ -143,7 +143,7 @@ pub struct CalibrateArgs {
     /// Episodes with simulator outcomes (e.g. an iteration's rollouts).
     #[arg(long)]
     data: PathBuf,
-    /// The verifier to calibrate: success-only, none or vlm (the oracle is the reference).
+    /// The verifier to calibrate: success-only, none, vlm or noisy-oracle (the oracle is the reference).
     #[arg(long)]
     verifier: String,
     #[arg(long)]
