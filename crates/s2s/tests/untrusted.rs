@@ -326,6 +326,26 @@ fn eval_on_held_out_starts_reports_the_set_and_its_interval() {
     assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "0"]), "--held-out must be 1-100000");
 }
 
+/// A sweep writes only into its own directory, and a config file that cannot be read is bad
+/// input for `run` and `sweep` alike.
+#[test]
+fn a_sweep_refuses_a_directory_that_is_not_a_sweeps_and_a_missing_config() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("notes.txt"), "mine").unwrap();
+    let out = dir.path().to_str().unwrap();
+    assert_bad_input(&run(&["sweep", "--seeds", "0", "--out", out]), "holds notes.txt, which is not a sweep's");
+    assert!(!dir.path().join("seed-0").exists());
+    let file = dir.path().join("notes.txt");
+    assert_bad_input(&run(&["sweep", "--seeds", "0", "--out", file.to_str().unwrap()]), "a sweep needs a directory");
+    let new = dir.path().join("new");
+    let new = new.to_str().unwrap();
+    for args in [vec!["run", "--out", new], vec!["sweep", "--seeds", "0", "--out", new]] {
+        let output = run(&[args.as_slice(), &["--config", "/nonexistent/run.toml"]].concat());
+        assert_bad_input(&output, "cannot read /nonexistent/run.toml");
+    }
+    assert!(!dir.path().join("new").exists());
+}
+
 /// A training whose --data is wrong creates no output directory.
 #[test]
 fn a_training_with_missing_data_leaves_no_output() {

@@ -164,6 +164,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// refused for a collector.
 fn open_policy(dir: &std::path::Path, noise_scale: Option<f32>) -> anyhow::Result<Box<dyn Policy>> {
     let Some(scale) = noise_scale else { return Ok(load_policy(dir)?) };
+    s2s_policy::flow::check_noise_scale(scale).map_err(|error| super::bad_input(format!("--{error}")))?;
     let family = s2s_policy::checkpoint::read_family(dir)?;
     if family != PolicyFamily::FlowMatching {
         return Err(super::bad_input(format!(
@@ -173,7 +174,7 @@ fn open_policy(dir: &std::path::Path, noise_scale: Option<f32>) -> anyhow::Resul
         )));
     }
     let mut policy = TargetPolicy::load(dir)?;
-    policy.set_noise_scale(scale).map_err(|error| super::bad_input(format!("--noise-scale: {error}")))?;
+    policy.set_noise_scale(scale)?;
     Ok(Box::new(policy))
 }
 

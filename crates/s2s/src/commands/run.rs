@@ -1,6 +1,5 @@
 use std::path::PathBuf;
 
-use anyhow::Context;
 use s2s_engine::{Event, RunConfig};
 
 /// Runs the self-evolving loop. Without --config it uses the built-in default (every key is
@@ -82,13 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (root.clone(), config)
         }
         None => {
-            let mut config = match &args.config {
-                Some(path) => {
-                    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-                    RunConfig::from_toml(&text, &path.display().to_string())?
-                }
-                None => RunConfig::default(),
-            };
+            let mut config = read_config(args.config.as_deref())?;
             if let Some(tasks) = args.tasks.clone() {
                 config.tasks = tasks;
             }
@@ -130,6 +123,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("report: {}", root.join("report.md").display());
     }
     Ok(())
+}
+
+/// The run settings of a `--config` file (bad input when it cannot be read), or the built-in
+/// default without one.
+pub fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<RunConfig> {
+    let Some(path) = path else { return Ok(RunConfig::default()) };
+    let text = std::fs::read_to_string(path).map_err(|error| super::bad_input(format!("cannot read {}: {error}", path.display())))?;
+    Ok(RunConfig::from_toml(&text, &path.display().to_string())?)
 }
 
 /// Shows a run's events: a progress bar per stage, a line as each ends (nothing when `quiet`).

@@ -1,8 +1,5 @@
 use std::path::PathBuf;
 
-use anyhow::Context;
-use s2s_engine::RunConfig;
-
 /// Runs one configuration under several run seeds, each an ordinary run in OUT/seed-S (resumed
 /// or reused when it is there), and reports the mean and spread of every figure over the seeds
 /// (OUT/sweep.json, OUT/sweep.md).
@@ -26,13 +23,20 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-            RunConfig::from_toml(&text, &path.display().to_string())?
+    let config = super::run::read_config(args.config.as_deref())?;
+    // A sweep writes only into its own directory: a new or empty one, or an earlier sweep's.
+    if args.out.exists() {
+        let entries: Vec<String> = std::fs::read_dir(&args.out)
+            .map_err(|error| super::bad_input(format!("--out {}: {error} (a sweep needs a directory)", args.out.display())))?
+            .filter_map(|entry| entry.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .collect();
+        if let Some(other) = entries.iter().find(|name| !(name.starts_with("seed-") || *name == "sweep.json" || *name == "sweep.md")) {
+            return Err(super::bad_input(format!(
+                "--out {} holds {other}, which is not a sweep's; choose a new or empty directory",
+                args.out.display()
+            )));
         }
-        None => RunConfig::default(),
-    };
+    }
     let quiet = args.quiet || args.json;
     let mut display = super::run::stage_display(quiet);
     let mut current = None;
