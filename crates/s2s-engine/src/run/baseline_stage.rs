@@ -11,11 +11,10 @@ use s2s_policy::{CollectorPolicy, EpisodeCache, TextEncoder, TrainConfig, Traini
 use s2s_sim::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{Event, RunDir, TaskContext, read_json, write_json};
+use super::{Event, RunDir, TaskContext, read_json};
 use crate::EngineError;
 use crate::collector::EnsembleSettings;
 use crate::config::RunConfig;
-use crate::evaluation::evaluate;
 
 /// One task's row: the baseline's grid success and the steps it trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,24 +73,10 @@ pub(super) fn baseline_stage(
     let rates: Vec<(String, f64)> = match read_json(&eval_path) {
         Some(rates) => rates,
         None => {
-            let started = Instant::now();
             let policy = CollectorPolicy::load(&checkpoint_dir)?;
-            let total = tasks.iter().map(|t| config.eval_episodes.map_or(t.sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
+            let sims: Vec<_> = tasks.iter().map(|t| t.sim.clone()).collect();
             let eval_stage = format!("{stage} eval");
-            events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });
-            let mut done = 0;
-            let mut rates = Vec::new();
-            for task in tasks {
-                let result = evaluate(&policy, &task.sim, config.envs, threads, settings, config.eval_episodes, |_| {
-                    done += 1;
-                    events(Event::Progress { done });
-                })?;
-                rates.push((task.sim.task.name().to_string(), result.success_rate));
-            }
-            write_json(&eval_path, &rates)?;
-            let summary = rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
-            events(Event::StageDone { iteration: config.iterations, stage: &eval_stage, secs: started.elapsed().as_secs_f64(), summary });
-            rates
+            super::eval_stage::evaluate_grids(&policy, &sims, config, threads, settings, config.iterations, &eval_stage, &eval_path, None, events)?
         }
     };
     Ok(rates.into_iter().map(|(task, success_rate)| BaselineRow { task, steps, success_rate }).collect())

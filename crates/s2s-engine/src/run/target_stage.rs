@@ -12,11 +12,10 @@ use s2s_policy::{EpisodeCache, FlowCheckpoint, TargetPolicy, TextEncoder, TrainC
 use s2s_sim::{Rng, SimModel};
 use serde::{Deserialize, Serialize};
 
-use super::{Event, RunDir, TaskContext, debug_pause, read_json, write_json};
+use super::{Event, RunDir, TaskContext, debug_pause, read_json};
 use crate::EngineError;
 use crate::collector::EnsembleSettings;
 use crate::config::RunConfig;
-use crate::evaluation::evaluate;
 
 /// One task's Table I row: the target's grid success trained on each dataset.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -125,25 +124,21 @@ pub(crate) fn train_and_evaluate_target(
     if let Some(rates) = read_json(&eval_path) {
         return Ok(rates);
     }
-    let started = Instant::now();
     let mut policy = TargetPolicy::load(&checkpoint_dir)?;
     // The config's noise scale, also for a checkpoint trained before the setting existed.
     policy.set_noise_scale(settings.noise_scale)?;
-    let total = sims.iter().map(|sim| config.eval_episodes.map_or(sim.task.evaluation_grid().len(), |n| n as usize) as u64).sum();
+    // Receding horizon: the ensembling settings do not apply to the target.
     let eval_stage = format!("{stage} eval");
-    events(Event::Stage { iteration: config.iterations, stage: &eval_stage, total });
-    let mut done = 0;
-    let mut rates = Vec::new();
-    for sim in sims {
-        // Receding horizon: the ensembling settings do not apply to the target.
-        let result = evaluate(&policy, sim, config.envs, threads, EnsembleSettings::default(), config.eval_episodes, |_| {
-            done += 1;
-            events(Event::Progress { done });
-        })?;
-        rates.push((sim.task.name().to_string(), result.success_rate));
-    }
-    write_json(&eval_path, &rates)?;
-    let summary = rates.iter().map(|(t, r)| format!("{t} {:.1}%", r * 100.0)).collect::<Vec<_>>().join(", ");
-    events(Event::StageDone { iteration: config.iterations, stage: &eval_stage, secs: started.elapsed().as_secs_f64(), summary });
-    Ok(rates)
+    super::eval_stage::evaluate_grids(
+        &policy,
+        sims,
+        config,
+        threads,
+        EnsembleSettings::default(),
+        config.iterations,
+        &eval_stage,
+        &eval_path,
+        None,
+        events,
+    )
 }
