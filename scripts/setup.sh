@@ -7,7 +7,8 @@
 # A user who already has MuJoCo 3.17.0 may set MUJOCO_DYNAMIC_LINK_DIR instead; then no fetch.
 #
 # Options:
-#   --test     also a Python venv (${S2S_CACHE_DIR}/test-venv) with pyarrow, which the test suite
+#   --test     also Debian's chromium (for the test that renders report.html headless), and a
+#              Python venv (${S2S_CACHE_DIR}/test-venv) with pyarrow, which the test suite
 #              uses to check datasets independently of our own reader, and with the seed2scale
 #              Python package built from python/ (maturin) and its test tools (gymnasium, pytest),
 #              for scripts/test-python.sh;
@@ -26,7 +27,7 @@ log() { printf 'setup: %s\n' "$*" >&2; }
 
 install_system_packages() {
     local missing=()
-    for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri ffmpeg; do
+    for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri ffmpeg "$@"; do
         dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
     done
     if [ ${#missing[@]} -eq 0 ]; then return; fi
@@ -94,7 +95,12 @@ for arg in "$@"; do
     esac
 done
 
-install_system_packages
+if [ "$want_test" = 1 ]; then
+    # The browser test of report.html renders it in headless Chromium.
+    install_system_packages chromium
+else
+    install_system_packages
+fi
 if [ -n "${MUJOCO_DYNAMIC_LINK_DIR:-}" ]; then
     log "using MUJOCO_DYNAMIC_LINK_DIR=$MUJOCO_DYNAMIC_LINK_DIR"
 else

@@ -22,6 +22,16 @@ pub struct VideoEncoder {
 
 impl VideoEncoder {
     pub fn create(path: &Path, width: u32, height: u32, fps: u32) -> Result<VideoEncoder, DataError> {
+        Self::spawn(path, width, height, fps, GOP_FRAMES, 20)
+    }
+
+    /// An encoder for a clip to watch, not to train on (a report's video): one keyframe every
+    /// 2 s and a lower quality (CRF 28), so that the file is a fraction of a dataset video's size.
+    pub fn create_preview(path: &Path, width: u32, height: u32, fps: u32) -> Result<VideoEncoder, DataError> {
+        Self::spawn(path, width, height, fps, fps.saturating_mul(2).max(1), 28)
+    }
+
+    fn spawn(path: &Path, width: u32, height: u32, fps: u32, gop: u32, crf: u32) -> Result<VideoEncoder, DataError> {
         if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
             return Err(DataError::Video { path: path.to_path_buf(), message: format!("yuv420p needs even sizes, got {width}x{height}") });
         }
@@ -30,8 +40,8 @@ impl VideoEncoder {
         let mut child = Command::new("ffmpeg")
             .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
             .args(["-s", &format!("{width}x{height}"), "-r", &fps.to_string(), "-i", "-"])
-            .args(["-c:v", "libx264", "-preset", "veryfast", "-crf", "20", "-pix_fmt", "yuv420p"])
-            .args(["-g", &GOP_FRAMES.to_string(), "-movflags", "+faststart", "-f", "mp4"])
+            .args(["-c:v", "libx264", "-preset", "veryfast", "-crf", &crf.to_string(), "-pix_fmt", "yuv420p"])
+            .args(["-g", &gop.to_string(), "-movflags", "+faststart", "-f", "mp4"])
             .arg(path)
             .stdin(Stdio::piped())
             .stdout(Stdio::null())

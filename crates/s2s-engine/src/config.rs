@@ -18,6 +18,10 @@ pub struct RunConfig {
     /// ["cylinder-to-box"].
     #[serde(default = "default_tasks")]
     pub tasks: Vec<String>,
+    /// Where the 4 seed demonstrations of each task start: `corners` of the start area or
+    /// `centres` of its quadrants (see [`crate::seeds`]).
+    #[serde(default)]
+    pub seed_starts: crate::seeds::SeedPlacement,
     /// Collector trainings; rollouts follow each but the last. Default 5.
     #[serde(default = "default_iterations")]
     pub iterations: u32,
@@ -240,6 +244,7 @@ impl RunConfig {
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
+        table.entry("seed-starts").or_insert_with(|| toml::Value::String("corners".into()));
         if let Some(toml::Value::Table(target)) = table.get_mut("target") {
             target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
         } else if !table.contains_key("target") {
@@ -356,9 +361,11 @@ mod tests {
     fn a_config_saved_before_a_setting_existed_keeps_what_that_run_did() {
         let mut legacy: toml::Table = RunConfig::default().to_toml().parse().unwrap();
         legacy.remove("rollout-starts");
+        legacy.remove("seed-starts");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
+        assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
         assert_eq!(saved.target.noise_scale, 1.0);
         // A config that names them keeps its values.
         let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();

@@ -6,6 +6,7 @@ pub mod collector;
 pub mod config;
 pub mod evaluation;
 pub mod experiment;
+pub mod html;
 pub mod mimicgen;
 pub mod replay;
 pub mod report;

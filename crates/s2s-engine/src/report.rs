@@ -135,15 +135,24 @@ impl Report {
         out
     }
 
-    fn markdown(&self) -> String {
+    /// report.md.
+    pub fn markdown(&self) -> String {
         let c = &self.config;
         let starts = match c.rollout_starts {
             crate::starts::StartSampling::Uniform => "uniform".to_string(),
             crate::starts::StartSampling::Frontier => format!("frontier ({} within {} mm of D's starts)", c.frontier_fraction, c.frontier_radius_mm),
         };
         let mut out = format!(
-            "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, rollout starts {starts}, preset `{}`, {} training steps, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
-            c.tasks, c.verifier, c.gamma, c.iterations, c.rollouts_per_iteration, c.preset, c.train_steps, c.seed
+            "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {} training steps, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
+            c.tasks,
+            c.verifier,
+            c.gamma,
+            c.iterations,
+            c.rollouts_per_iteration,
+            c.seed_starts.name(),
+            c.preset,
+            c.train_steps,
+            c.seed
         );
         out.push_str(&self.table());
         if !self.baseline.is_empty() {

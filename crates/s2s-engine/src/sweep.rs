@@ -61,6 +61,8 @@ pub struct SweepReport {
     pub target: Vec<(String, Spread, Spread)>,
     /// Per task: the compute-matched baseline, over the seeds (when the config trains it).
     pub baseline: Vec<(String, Spread)>,
+    /// Per model and task: success on the held-out starts, over the seeds.
+    pub held_out: Vec<(String, String, Spread)>,
 }
 
 /// The directory of one seed's run.
@@ -91,6 +93,7 @@ pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut
     let report = aggregate(root, config, seeds, &reports);
     write_atomic(&root.join("sweep.json"), &serde_json::to_vec_pretty(&report).expect("serialises"))?;
     write_atomic(&root.join("sweep.md"), report.markdown().as_bytes())?;
+    write_atomic(&root.join("report.html"), crate::html::sweep_html(&report, root).as_bytes())?;
     Ok(report)
 }
 
@@ -134,6 +137,19 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
             (task.clone(), Spread::of(&values))
         })
         .collect();
+    let keys: Vec<(String, String)> =
+        reports.first().map(|r| r.held_out.iter().map(|h| (h.model.clone(), h.task.clone())).collect()).unwrap_or_default();
+    let held_out = keys
+        .into_iter()
+        .map(|(model, task)| {
+            let values: Vec<f64> = reports
+                .iter()
+                .filter_map(|r| r.held_out.iter().find(|h| h.model == model && h.task == task))
+                .map(|h| h.successes as f64 / h.episodes.max(1) as f64)
+                .collect();
+            (model, task, Spread::of(&values))
+        })
+        .collect();
     SweepReport {
         seeds: seeds.to_vec(),
         runs: seeds.iter().map(|&s| seed_dir(root, s)).collect(),
@@ -141,6 +157,7 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
         iterations,
         target,
         baseline,
+        held_out,
     }
 }
 
@@ -173,6 +190,15 @@ impl SweepReport {
             );
             for (task, spread) in &self.baseline {
                 let _ = writeln!(out, "| {task} | {} |", spread.percent());
+            }
+        }
+        if !self.held_out.is_empty() {
+            out.push_str(&format!(
+                "\n## Held-out evaluation ({} starts per task and seed)\n\n| model | task | success |\n|---|---|---|\n",
+                self.config.held_out_episodes
+            ));
+            for (model, task, spread) in &self.held_out {
+                let _ = writeln!(out, "| {model} | {task} | {} |", spread.percent());
             }
         }
         if !self.target.is_empty() {

@@ -18,7 +18,7 @@ fn settings(noise: f64, interpolation_steps: usize) -> MimicGenSettings {
 #[test]
 fn at_a_seeds_own_start_the_identity_transform_retraces_its_tool_path() {
     let sim = SimModel::load(Task::load("cylinder-to-box").unwrap()).unwrap();
-    let seeds = s2s_engine::seeds::record_seeds(&sim, 16, 0, 2).unwrap();
+    let seeds = s2s_engine::seeds::record_seeds(&sim, s2s_engine::seeds::SeedPlacement::Corners, 16, 0, 2).unwrap();
     let mut ik = Ik::new(sim.model.clone(), sim.arm_chain());
     let seed = &seeds[1];
     let source = Source::prepare(seed, 1, &mut ik).unwrap();
@@ -47,7 +47,7 @@ fn at_a_seeds_own_start_the_identity_transform_retraces_its_tool_path() {
 #[test]
 fn elsewhere_the_grasp_follows_the_object() {
     let sim = SimModel::load(Task::load("cylinder-to-box").unwrap()).unwrap();
-    let seeds = s2s_engine::seeds::record_seeds(&sim, 16, 0, 2).unwrap();
+    let seeds = s2s_engine::seeds::record_seeds(&sim, s2s_engine::seeds::SeedPlacement::Corners, 16, 0, 2).unwrap();
     let mut ik = Ik::new(sim.model.clone(), sim.arm_chain());
     let source = Source::prepare(&seeds[0], 0, &mut ik).unwrap();
     let grasp_frame = source.segments.close_event;

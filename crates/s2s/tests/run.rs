@@ -257,6 +257,50 @@ fn verify_the_curated_dataset(dataset: &Path) {
     assert!(summary.contains("8 unscored: cannot reach") && summary.contains("nothing could be scored"), "{summary}");
 }
 
+/// Opens `page` in headless Chromium (scripts/setup.sh --test installs it), asserts that it
+/// logs nothing to the console, that its self-check found no error, and that a screenshot of it
+/// (written to `png`) is not blank; returns the self-check's attributes.
+fn the_page_renders_in_headless_chromium(page: &Path, png: &Path) -> std::collections::BTreeMap<String, String> {
+    let url = format!("file://{}", page.canonicalize().unwrap().display());
+    let chromium = |extra: &[&str]| {
+        let output = Command::new("chromium")
+            .args(["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--enable-logging=stderr", "--v=0"])
+            .args(["--window-size=1200,2400", "--virtual-time-budget=10000"])
+            .args(extra)
+            .arg(&url)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot start chromium ({e}); scripts/setup.sh --test installs it"));
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+        let console: Vec<&str> = stderr.lines().filter(|l| l.contains(":CONSOLE")).collect();
+        assert!(console.is_empty(), "{} logged to the console: {console:#?}", page.display());
+        String::from_utf8_lossy(&output.stdout).to_string()
+    };
+    let dom = chromium(&["--dump-dom"]);
+    let start = dom.find("id=\"self-check\"").unwrap_or_else(|| panic!("no self-check in the page's DOM:\n{dom}"));
+    let tag = &dom[start..start + dom[start..].find('>').unwrap()];
+    let attributes: std::collections::BTreeMap<String, String> =
+        tag.split(" data-").skip(1).filter_map(|a| a.split_once('=').map(|(k, v)| (format!("data-{k}"), v.trim_matches('"').to_string()))).collect();
+    assert_eq!(attributes.get("data-errors").map(String::as_str), Some("0"), "{tag}");
+    chromium(&[&format!("--screenshot={}", png.display())]);
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(png).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut pixels).unwrap();
+    let channels = info.color_type.samples();
+    let pixels = &pixels[..info.buffer_size()];
+    let inked = pixels.chunks(channels).filter(|p| p.iter().take(3).any(|&v| v < 200)).count();
+    let colours: std::collections::HashSet<&[u8]> = pixels.chunks(channels).collect();
+    let total = pixels.len() / channels;
+    assert!(
+        inked * 100 > total && colours.len() > 20,
+        "{}: the screenshot looks blank ({inked} of {total} pixels inked, {} colours)",
+        png.display(),
+        colours.len()
+    );
+    attributes
+}
+
 fn stdout_of(output: &std::process::Output) -> serde_json::Value {
     serde_json::from_slice(&output.stdout).unwrap()
 }
@@ -288,7 +332,21 @@ fn a_sweep_runs_each_seed_and_reports_the_spread() {
     let mean = values.iter().sum::<f64>() / 2.0;
     assert!((rows[1]["dataset_episodes"]["mean"].as_f64().unwrap() - mean).abs() < 1e-9);
     assert_eq!(report["target"].as_array().unwrap().len(), 1);
+    // Held-out success per model, each seed's value in seed order.
+    let held_out = report["held_out"].as_array().unwrap();
+    assert_eq!(held_out.len(), 3, "{report}");
+    let single: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("seed-5/report.json")).unwrap()).unwrap();
+    assert_eq!(held_out[0][2]["values"][1], single["held_out"][0]["success_rate"], "{report}");
     assert!(std::fs::read_to_string(out.join("sweep.md")).unwrap().contains("mean ± sample standard deviation"));
+    // report.html of the sweep and of a run, in a real browser: each loads without a console
+    // message or error, holds its plot (and the run's its rollout videos, all decodable), and
+    // its screenshot is not blank.
+    let check = the_page_renders_in_headless_chromium(&out.join("seed-3/report.html"), &dir.path().join("run.png"));
+    assert_eq!(check["data-plots"], "1", "{check:?}");
+    // Iteration 0's 4 rollouts, all admitted (verifier none): 2 clips.
+    assert_eq!((check["data-videos"].as_str(), check["data-videos-loaded"].as_str()), ("2", "2"), "{check:?}");
+    let check = the_page_renders_in_headless_chromium(&out.join("report.html"), &dir.path().join("sweep.png"));
+    assert_eq!((check["data-plots"].as_str(), check["data-videos"].as_str()), ("1", "0"), "{check:?}");
     // A rerun reuses the finished runs: nothing is trained again.
     let checkpoint = out.join("seed-3/iterations/iter-000/checkpoint/model.bpk");
     let before = std::fs::metadata(&checkpoint).unwrap().modified().unwrap();

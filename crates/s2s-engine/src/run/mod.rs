@@ -95,7 +95,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     let dir = prepare(root, config)?;
     let verifier = kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
-    // D(0): the 4 corner seeds of every task, one append per task (a rerun adds what is missing).
+    // D(0): the 4 seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;
     for (task_index, sim) in sims.iter().enumerate() {
         let has_seeds = dataset
@@ -105,7 +105,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         if !has_seeds {
             let started = Instant::now();
             events(Event::Stage { iteration: 0, stage: "seeds", total: 4 });
-            let seeds = record_seeds(sim, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?;
+            let seeds = record_seeds(sim, config.seed_starts, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?;
             dataset.append(&seeds)?;
             events(Event::StageDone {
                 iteration: 0,
@@ -227,5 +227,6 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     }
     report.held_out = held_out::held_out_stage(&dir, config, &tasks, threads, settings, &mut events)?;
     report.write(&dir.root)?;
+    crate::html::write_run_html(&report, &dir.root)?;
     Ok(report)
 }

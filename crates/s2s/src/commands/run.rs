@@ -120,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::json!({ "run_dir": root, "iterations": report.rows() }));
     } else {
         println!("{}", report.table());
-        println!("report: {}", root.join("report.md").display());
+        println!("report: {} and {}", root.join("report.md").display(), root.join("report.html").display());
     }
     Ok(())
 }

@@ -18,6 +18,10 @@ pub struct Args {
     /// Seed of the expert's tremor and timing.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where the 4 seeds start: `corners` of the start area or `centres` of its quadrants
+    /// (default: the run's default, `seed-starts` in examples/run.toml).
+    #[arg(long)]
+    at: Option<s2s_engine::seeds::SeedPlacement>,
     /// Add the seeds to an existing dataset at --out (e.g. to build a multi-task seed set).
     #[arg(long, conflicts_with = "force")]
     append: bool,
@@ -34,7 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.append && !args.force {
         super::guard_output(&args.out, &[], false, |_| false)?;
     }
-    let episodes = s2s_engine::seeds::record_seeds(&sim, args.image_size, args.seed, super::default_threads())?;
+    let episodes = s2s_engine::seeds::record_seeds(&sim, args.at.unwrap_or_default(), args.image_size, args.seed, super::default_threads())?;
     let failed = episodes.iter().filter(|e| e.success() != Some(true)).count();
     if args.force && args.out.join("meta/info.json").is_file() {
         // Only ever delete something that is a dataset.

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 /// Runs one configuration under several run seeds, each an ordinary run in OUT/seed-S (resumed
 /// or reused when it is there), and reports the mean and spread of every figure over the seeds
-/// (OUT/sweep.json, OUT/sweep.md).
+/// (OUT/sweep.json, OUT/sweep.md, OUT/report.html).
 #[derive(clap::Args)]
 pub struct Args {
     /// A TOML file of run settings (as `s2s run --config`; its `seed` is replaced by each of --seeds).
@@ -30,7 +30,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map_err(|error| super::bad_input(format!("--out {}: {error} (a sweep needs a directory)", args.out.display())))?
             .filter_map(|entry| entry.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
             .collect();
-        if let Some(other) = entries.iter().find(|name| !(name.starts_with("seed-") || *name == "sweep.json" || *name == "sweep.md")) {
+        if let Some(other) =
+            entries.iter().find(|name| !(name.starts_with("seed-") || *name == "sweep.json" || *name == "sweep.md" || *name == "report.html"))
+        {
             return Err(super::bad_input(format!(
                 "--out {} holds {other}, which is not a sweep's; choose a new or empty directory",
                 args.out.display()
@@ -51,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&report).expect("serialises"));
     } else {
         println!("{}", report.markdown());
-        println!("sweep: {}", args.out.join("sweep.md").display());
+        println!("sweep: {} (and report.html beside it)", args.out.join("sweep.md").display());
     }
     Ok(())
 }
