@@ -101,10 +101,14 @@ pub struct RunConfig {
     /// Default false (it adds one long training to the run).
     #[serde(default)]
     pub compute_matched_baseline: bool,
-    /// Last, evaluate the final collector, the baseline and both target models on the first N of
+    /// Last, evaluate iteration 0's and the final collector, the baseline and both target models on the first N of
     /// each task's held-out starts (report.json `held_out`; 0: none). Default 100.
     #[serde(default = "default_held_out_episodes")]
     pub held_out_episodes: u32,
+    /// Evaluate every iteration's collector on the held-out starts, not only iteration 0's and
+    /// the final one. Default false (each adds about 2 minutes per task on 2 cores).
+    #[serde(default)]
+    pub held_out_every_iteration: bool,
     /// The `noisy-oracle` verifier's error rates and seed (used when verifier = "noisy-oracle").
     #[serde(default)]
     pub noisy_oracle: s2s_verify::NoisyOracleConfig,

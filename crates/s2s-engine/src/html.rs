@@ -200,7 +200,7 @@ fn run_plot(report: &Report) -> String {
     let mut tasks: Vec<String> = report.iterations.iter().flat_map(|i| i.tasks.iter().map(|t| t.task.clone())).collect();
     tasks.sort();
     tasks.dedup();
-    let last = report.iterations.last().map_or(0, |it| it.iteration);
+    let last = report.config.iterations.saturating_sub(1);
     let mut curves = Vec::new();
     let mut markers = Vec::new();
     for task in &tasks {
@@ -216,11 +216,22 @@ fn run_plot(report: &Report) -> String {
             .collect();
         let label = if tasks.len() > 1 { format!("collector, grid: {task}") } else { "collector, grid".to_string() };
         curves.push(Curve { label, points, dashed: false });
+        let suffix = if tasks.len() > 1 { format!(", held-out: {task}") } else { ", held-out".to_string() };
+        // The collectors' held-out figures as a dashed curve, the other models as markers.
+        let mut collectors = Curve { label: format!("collector{suffix}"), points: Vec::new(), dashed: true };
         for row in report.held_out.iter().filter(|r| &r.task == task) {
             let rate = row.successes as f64 / row.episodes.max(1) as f64;
             let (low, high) = wilson_95(row.successes as usize, row.episodes as usize);
-            let label = if tasks.len() > 1 { format!("{}, held-out: {task}", row.model) } else { format!("{}, held-out", row.model) };
-            markers.push(Curve { label, points: vec![(f64::from(last), rate, low, high)], dashed: false });
+            match crate::run::collector_iteration(&row.model, last) {
+                Some(i) => collectors.points.push((f64::from(i), rate, low, high)),
+                None => {
+                    markers.push(Curve { label: format!("{}{suffix}", row.model), points: vec![(f64::from(last), rate, low, high)], dashed: false })
+                }
+            }
+        }
+        collectors.points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if !collectors.points.is_empty() {
+            curves.push(collectors);
         }
     }
     success_plot("success with Wilson 95 % intervals", &curves, &markers, report.iterations.len() as u32)

@@ -71,7 +71,7 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     // Every model on the held-out starts, with its interval.
     let held_out = expected["held_out"].as_array().unwrap();
     let models: Vec<&str> = held_out.iter().map(|r| r["model"].as_str().unwrap()).collect();
-    assert_eq!(models, ["collector", "baseline", "target seeds-only", "target curated"], "{expected}");
+    assert_eq!(models, ["collector iteration 0", "collector", "baseline", "target seeds-only", "target curated"], "{expected}");
     assert!(held_out.iter().all(|r| r["episodes"] == 2 && r["wilson_95"].as_array().unwrap().len() == 2));
     // Seeds (4) plus every admitted rollout of iteration 0 (verifier none admits all 4).
     assert_eq!(expected["origins"], serde_json::json!({"collector": 4, "seed": 4}));
@@ -334,7 +334,7 @@ fn a_sweep_runs_each_seed_and_reports_the_spread() {
     assert_eq!(report["target"].as_array().unwrap().len(), 1);
     // Held-out success per model, each seed's value in seed order.
     let held_out = report["held_out"].as_array().unwrap();
-    assert_eq!(held_out.len(), 3, "{report}");
+    assert_eq!(held_out.len(), 4, "{report}");
     let single: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("seed-5/report.json")).unwrap()).unwrap();
     assert_eq!(held_out[0][2]["values"][1], single["held_out"][0]["success_rate"], "{report}");
     assert!(std::fs::read_to_string(out.join("sweep.md")).unwrap().contains("mean ± sample standard deviation"));

@@ -1,4 +1,5 @@
-//! The held-out evaluation, last (`held-out-episodes`, default 100): the final collector, the
+//! The held-out evaluation, last (`held-out-episodes`, default 100): iteration 0's collector
+//! (the seeds alone), every later one with `held-out-every-iteration`, the final collector, the
 //! compute-matched baseline and both target models, each on the first N of every task's
 //! held-out starts, which no rollout, training or choice of settings used. The grid figures
 //! stay the development set's.
@@ -18,11 +19,25 @@ use crate::evaluation::{EvalSet, evaluate_on};
 /// One model's held-out result on one task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HeldOutRow {
-    /// `collector` (the loop's final one), `baseline`, `target seeds-only` or `target curated`.
+    /// `collector` (the loop's final one), `collector iteration i`, `baseline`, `target seeds-only` or `target curated`.
     pub model: String,
     pub task: String,
     pub successes: u64,
     pub episodes: u64,
+}
+
+/// The held-out model name of iteration `i`'s collector: `collector` for the final one,
+/// `collector iteration i` for the others.
+pub fn collector_model(i: u32, last: u32) -> String {
+    if i == last { "collector".to_string() } else { format!("collector iteration {i}") }
+}
+
+/// The iteration of a held-out row's collector, `None` for another model.
+pub fn collector_iteration(model: &str, last: u32) -> Option<u32> {
+    if model == "collector" {
+        return Some(last);
+    }
+    model.strip_prefix("collector iteration ")?.parse().ok()
 }
 
 /// Evaluates (or, resumed, reads) every model the run has on the held-out starts.
@@ -38,15 +53,19 @@ pub(super) fn held_out_stage(
     if n == 0 {
         return Ok(Vec::new());
     }
-    let last = dir.checkpoint(config.iterations.saturating_sub(1));
-    let mut models: Vec<(&str, PathBuf)> = vec![("collector", last)];
+    let last = config.iterations.saturating_sub(1);
+    // The collectors: iteration 0's (trained on the seeds alone), every one between with
+    // `held-out-every-iteration`, and the final one.
+    let mut models: Vec<(String, PathBuf)> =
+        (0..last).filter(|&i| i == 0 || config.held_out_every_iteration).map(|i| (collector_model(i, last), dir.checkpoint(i))).collect();
+    models.push((collector_model(last, last), dir.checkpoint(last)));
     for (name, root) in [
         ("baseline", dir.root.join("baseline")),
         ("target seeds-only", dir.root.join("target/seeds-only")),
         ("target curated", dir.root.join("target/curated")),
     ] {
         if root.join("checkpoint/checkpoint.json").is_file() {
-            models.push((name, root.join("checkpoint")));
+            models.push((name.to_string(), root.join("checkpoint")));
         }
     }
     let mut rows = Vec::new();
@@ -65,6 +84,7 @@ pub(super) fn held_out_stage(
             Box::new(CollectorPolicy::load(&checkpoint)?)
         };
         let stage = format!("held-out {model}");
+        let model = model.as_str();
         events(Event::Stage { iteration: config.iterations, stage: &stage, total: u64::from(n) * tasks.len() as u64 });
         let mut done = 0;
         let mut these = Vec::new();

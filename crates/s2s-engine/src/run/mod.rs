@@ -38,7 +38,7 @@ use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
 pub use baseline_stage::{BaselineRow, matched_steps};
 use eval_stage::eval_stage;
-pub use held_out::HeldOutRow;
+pub use held_out::{HeldOutRow, collector_iteration, collector_model};
 use rollouts::roll_out_task;
 pub use target_stage::TargetRow;
 use target_stage::target_stage;
