@@ -131,7 +131,18 @@ fn success_plot(title: &str, curves: &[Curve], markers: &[Curve], iterations: u3
     }
     let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">iteration</text>", margin + plot_w / 2.0, height - 14.0);
     let colours = ["#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf"];
-    let mut legend = 0;
+    // Legend entries, one under another right of the plot.
+    let mut legend = 0.0;
+    let mut legend_entry = |svg: &mut String, colour: &str, symbol: &str, label: &str| {
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{symbol}{}</text>",
+            margin + plot_w + 12.0,
+            margin + 12.0 + 16.0 * legend,
+            escape(label)
+        );
+        legend += 1.0;
+    };
     for (k, curve) in curves.iter().enumerate() {
         let colour = colours[k % colours.len()];
         if curve.points.is_empty() {
@@ -147,14 +158,7 @@ fn success_plot(title: &str, curves: &[Curve], markers: &[Curve], iterations: u3
         for p in &curve.points {
             let _ = writeln!(svg, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3.5\" fill=\"{colour}\"/>", x(p.0), y(p.1));
         }
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{}</text>",
-            margin + plot_w + 12.0,
-            margin + 12.0 + 16.0 * f64::from(legend),
-            escape(&curve.label)
-        );
-        legend += 1;
+        legend_entry(&mut svg, colour, "", &curve.label);
     }
     for (k, marker) in markers.iter().enumerate() {
         let colour = colours[(curves.len() + k) % colours.len()];
@@ -169,14 +173,7 @@ fn success_plot(title: &str, curves: &[Curve], markers: &[Curve], iterations: u3
             );
             let _ = writeln!(svg, "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"7\" height=\"7\" fill=\"{colour}\"/>", px - 3.5, y(p.1) - 3.5);
         }
-        let _ = writeln!(
-            svg,
-            "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">&#9632; {}</text>",
-            margin + plot_w + 12.0,
-            margin + 12.0 + 16.0 * f64::from(legend),
-            escape(&marker.label)
-        );
-        legend += 1;
+        legend_entry(&mut svg, colour, "&#9632; ", &marker.label);
     }
     svg.push_str("</svg>\n");
     svg
@@ -261,21 +258,10 @@ fn rationales(path: &Path) -> std::collections::HashMap<(String, u64), String> {
     out
 }
 
-/// The cameras of each frame side by side, as one image.
+/// The cameras of each frame side by side, as one image (`None` if their heights differ).
 fn side_by_side(images: &[Image]) -> Option<Image> {
     let height = images.first()?.height;
-    if images.iter().any(|i| i.height != height) {
-        return None;
-    }
-    let width: u32 = images.iter().map(|i| i.width).sum();
-    let mut rgb = Vec::with_capacity((width * height * 3) as usize);
-    for row in 0..height as usize {
-        for image in images {
-            let stride = image.width as usize * 3;
-            rgb.extend_from_slice(&image.rgb[row * stride..(row + 1) * stride]);
-        }
-    }
-    Some(Image::new(width, height, rgb))
+    images.iter().all(|i| i.height == height).then(|| Image::side_by_side(&images.iter().collect::<Vec<_>>()))
 }
 
 /// The clips of the rollouts dataset at `rollouts`: per task, the first admitted and rejected
