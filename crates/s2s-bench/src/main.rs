@@ -476,6 +476,18 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
             conv(3, w0, k, stride),
         ),
         (
+            format!("stem conv {k}x{k}/{stride} 5->{w0} (3 channels zero-padded to 5)"),
+            [images, 5, side, side],
+            serde_json::json!({"kind": "conv", "cin": 5, "cout": w0, "kernel": k, "stride": stride}),
+            conv(5, w0, k, stride),
+        ),
+        (
+            format!("stem conv {k}x{k}/{stride} 3->{} ({w0} + 1 output channel)", w0 + 1),
+            [images, 3, side, side],
+            serde_json::json!({"kind": "conv", "cin": 3, "cout": w0 + 1, "kernel": k, "stride": stride}),
+            conv(3, w0 + 1, k, stride),
+        ),
+        (
             format!("stem batch norm + relu ({w0})"),
             [images, w0, res, res],
             serde_json::json!({"kind": "batch_norm_relu", "channels": w0}),

@@ -295,7 +295,7 @@ impl ResNet {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let mut x = relu(self.stem_bn.forward(self.stem.forward(x)));
+        let mut x = relu(self.stem_bn.forward(stem_forward(&self.stem, x)));
         if let Some(pool) = &self.pool {
             x = pool.forward(x);
         }
@@ -306,6 +306,31 @@ impl ResNet {
         }
         x
     }
+}
+
+/// burn-flex sends a convolution with at most this many output channels (and at most 4 input
+/// channels: every RGB stem) down a direct "small-channel" kernel that is 3-4 times slower than
+/// its im2col + gemm path (`s2s-bench ops`, BENCHMARKS.md).
+const FLEX_SMALL_CHANNEL_OUT: usize = 16;
+
+/// The stem convolution. Where burn-flex would take its slow small-channel path, one zero output
+/// channel is appended to the weight and sliced off the result: the same convolution, through
+/// the gemm path (forward 29 -> 8 ms, forward + backward 81 -> 35 ms, for the cpu preset's stem
+/// at batch 16). The parameters, and so checkpoints, are unchanged; the appended channel is a
+/// constant, so gradients are those of the plain convolution.
+fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let weight = stem.weight.val();
+    let [out_channels, in_channels, kh, kw] = weight.dims();
+    let PaddingConfig2d::Explicit(top, left, bottom, right) = stem.padding else {
+        return stem.forward(x);
+    };
+    if in_channels > 4 || out_channels > FLEX_SMALL_CHANNEL_OUT || stem.bias.is_some() {
+        return stem.forward(x);
+    }
+    let options = burn::tensor::ops::ConvOptions::new_with_padding(stem.stride, [(top, bottom), (left, right)], stem.dilation, stem.groups);
+    let zero = Tensor::<4>::zeros([1, in_channels, kh, kw], &weight.device());
+    let widened = Tensor::cat(vec![weight, zero], 0);
+    burn::tensor::module::conv2d(x, widened, None, options).narrow(1, 0, out_channels)
 }
 
 /// The SuperTiny collector network.
@@ -447,5 +472,46 @@ impl Preset {
 impl std::fmt::Display for Preset {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::optim::GradientsParams;
+    use burn::tensor::Distribution;
+
+    fn values(tensor: Tensor<4>) -> Vec<f32> {
+        tensor.into_data().try_to_vec::<f32>().expect("f32 values")
+    }
+
+    fn max_difference(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn the_widened_stem_is_the_plain_convolution_forward_and_backward() {
+        let device = crate::train::device().autodiff();
+        device.seed(3);
+        let stem =
+            Conv2dConfig::new([3, 16], [5, 5]).with_stride([2, 2]).with_padding(PaddingConfig2d::Explicit(2, 2, 2, 2)).with_bias(false).init(&device);
+        let x = Tensor::<4>::random([2, 3, 21, 19], Distribution::Normal(0.0, 1.0), &device);
+        let plain = stem.forward(x.clone());
+        let widened = stem_forward(&stem, x);
+        assert_eq!(plain.dims(), widened.dims());
+        assert_eq!(plain.dims(), [2, 16, 11, 10]);
+        let difference = max_difference(&values(plain.clone()), &values(widened.clone()));
+        assert!(difference < 1e-4, "outputs differ by {difference}");
+        // The same weight gradient under a loss that weighs every output differently.
+        let weights = Tensor::<4>::random(plain.dims(), Distribution::Normal(0.0, 1.0), &device);
+        let grad = |out: Tensor<4>| {
+            let grads = GradientsParams::from_grads((out * weights.clone()).sum().backward(), &stem);
+            values(grads.get::<4>(stem.weight.id).expect("the stem's weight has a gradient"))
+        };
+        let (plain_grad, widened_grad) = (grad(plain), grad(widened));
+        let difference = max_difference(&plain_grad, &widened_grad);
+        assert!(difference < 1e-3, "weight gradients differ by {difference}");
+        assert!(plain_grad.iter().any(|g| g.abs() > 1e-3), "the gradient is not trivially zero");
     }
 }
