@@ -31,9 +31,12 @@ impl EnsembleSettings {
     }
 }
 
+/// Query every 10 steps: on the development grid no worse than every step (53/240 against 43/240
+/// over six collectors, README "The SuperTiny collector") at a tenth of the forwards, which are
+/// most of a rollout step's time.
 impl Default for EnsembleSettings {
     fn default() -> Self {
-        EnsembleSettings { query_every: 1, lambda: 0.1 }
+        EnsembleSettings { query_every: 10, lambda: 0.1 }
     }
 }
 

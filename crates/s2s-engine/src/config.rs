@@ -219,7 +219,7 @@ fn default_image_size() -> u32 {
     96
 }
 fn default_query_every() -> u32 {
-    1
+    crate::collector::EnsembleSettings::default().query_every
 }
 fn default_lambda() -> f64 {
     0.1

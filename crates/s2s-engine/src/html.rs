@@ -17,7 +17,7 @@ use s2s_data::{Image, LeRobotDataset};
 
 use crate::EngineError;
 use crate::evaluation::wilson_95;
-use crate::report::Report;
+use crate::report::{Report, grid_episodes};
 use crate::sweep::SweepReport;
 
 /// Rollouts shown per iteration and task, of each kind (admitted, rejected).
@@ -179,12 +179,6 @@ fn success_plot(title: &str, curves: &[Curve], markers: &[Curve], iterations: u3
     svg
 }
 
-/// The number of grid points a run evaluates each task on (its `eval-episodes`, or the grid).
-fn grid_episodes(report: &Report, task: &str) -> Option<u64> {
-    let grid = s2s_sim::Task::load(task).ok()?.evaluation_grid().len() as u64;
-    Some(report.config.eval_episodes.map_or(grid, |n| u64::from(n).min(grid)))
-}
-
 /// A rate of `n` episodes with its Wilson interval (the successes are the rate times n, rounded).
 fn interval(rate: f64, n: Option<u64>) -> (f64, f64) {
     match n {
@@ -201,7 +195,7 @@ fn run_plot(report: &Report) -> String {
     let mut curves = Vec::new();
     let mut markers = Vec::new();
     for task in &tasks {
-        let n = grid_episodes(report, task);
+        let n = grid_episodes(&report.config, task);
         let points = report
             .iterations
             .iter()

@@ -56,6 +56,13 @@ pub struct Report {
     pub held_out: Vec<crate::run::HeldOutRow>,
 }
 
+/// The number of grid points a run evaluates a task on (its `eval-episodes`, or the whole grid);
+/// None where the task cannot be loaded.
+pub(crate) fn grid_episodes(config: &RunConfig, task: &str) -> Option<u64> {
+    let grid = s2s_sim::Task::load(task).ok()?.evaluation_grid().len() as u64;
+    Some(config.eval_episodes.map_or(grid, |n| u64::from(n).min(grid)))
+}
+
 impl Report {
     pub fn new(config: RunConfig) -> Self {
         Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new(), held_out: Vec::new() }
@@ -111,19 +118,32 @@ impl Report {
         Ok(())
     }
 
+    /// A success rate on a task's grid as `k/n = x% [low, high]` (Wilson 95 %), or `x%` where
+    /// the number of grid episodes is unknown (a task that no longer loads).
+    fn grid_rate(&self, task: &str, rate: f64) -> String {
+        match grid_episodes(&self.config, task) {
+            Some(n) if n > 0 => {
+                let k = (rate * n as f64).round() as u64;
+                let (low, high) = crate::evaluation::wilson_95(k as usize, n as usize);
+                format!("{k}/{n} = {:.1}% [{:.1}, {:.1}]", rate * 100.0, low * 100.0, high * 100.0)
+            }
+            _ => format!("{:.1}%", rate * 100.0),
+        }
+    }
+
     /// The table of report.md (also what README embeds).
     pub fn table(&self) -> String {
         let mut out = String::from(
-            "| iteration | task | collector success (grid) | rollouts | admitted | rollout successes | verifier precision | dataset episodes |\n|---|---|---|---|---|---|---|---|\n",
+            "| iteration | task | collector success (grid, Wilson 95 %) | rollouts | admitted | rollout successes | verifier precision | dataset episodes |\n|---|---|---|---|---|---|---|---|\n",
         );
         for it in &self.iterations {
             for t in &it.tasks {
                 let _ = writeln!(
                     out,
-                    "| {} | {} | {:.1}% | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} |",
                     t.iteration,
                     t.task,
-                    t.success_rate * 100.0,
+                    self.grid_rate(&t.task, t.success_rate),
                     t.rollouts,
                     t.admitted,
                     t.rollout_successes,
@@ -204,10 +224,9 @@ impl Report {
         );
         let last = self.iterations.last();
         for row in &self.baseline {
-            let looped = last
-                .and_then(|it| it.tasks.iter().find(|t| t.task == row.task))
-                .map_or("-".to_string(), |t| format!("{:.1}%", t.success_rate * 100.0));
-            let _ = writeln!(out, "| {} | {} | {:.1}% | {looped} |", row.task, row.steps, row.success_rate * 100.0);
+            let looped =
+                last.and_then(|it| it.tasks.iter().find(|t| t.task == row.task)).map_or("-".to_string(), |t| self.grid_rate(&t.task, t.success_rate));
+            let _ = writeln!(out, "| {} | {} | {} | {looped} |", row.task, row.steps, self.grid_rate(&row.task, row.success_rate));
         }
         out
     }
@@ -220,7 +239,7 @@ impl Report {
             self.config.target.preset, self.config.target.steps, self.config.target.noise_scale
         );
         for row in &self.target {
-            let _ = writeln!(out, "| {} | {:.1}% | {:.1}% |", row.task, row.seeds_only * 100.0, row.curated * 100.0);
+            let _ = writeln!(out, "| {} | {} | {} |", row.task, self.grid_rate(&row.task, row.seeds_only), self.grid_rate(&row.task, row.curated));
         }
         out.push_str("| (the paper, SmolVLA, mean of its tasks) | 22.18% | 68.57% |\n");
         out

@@ -9,7 +9,8 @@ use s2s_data::lerobot::write_atomic;
 use serde::Serialize;
 
 use crate::config::RunConfig;
-use crate::report::Report;
+use crate::evaluation::wilson_95;
+use crate::report::{Report, grid_episodes};
 use crate::run::Event;
 use crate::{EngineError, run};
 
@@ -23,6 +24,18 @@ pub struct Spread {
     pub max: f64,
     /// Each seed's value, in the sweep's seed order.
     pub values: Vec<f64>,
+    /// For a success rate: every seed's episodes taken together, with their Wilson interval.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pooled: Option<Pooled>,
+}
+
+/// Successes over all the seeds' episodes of one evaluation, and the Wilson 95 % interval.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Pooled {
+    pub successes: u64,
+    pub episodes: u64,
+    pub low: f64,
+    pub high: f64,
 }
 
 impl Spread {
@@ -32,11 +45,23 @@ impl Spread {
         let std = if values.len() > 1 { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
         let min = values.iter().copied().fold(f64::INFINITY, f64::min);
         let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        Spread { mean, std, min, max, values: values.to_vec() }
+        Spread { mean, std, min, max, values: values.to_vec(), pooled: None }
+    }
+
+    /// The spread of success rates given as (successes, episodes) per seed, and their pool.
+    pub fn of_counts(counts: &[(u64, u64)]) -> Spread {
+        let rates: Vec<f64> = counts.iter().map(|&(k, n)| k as f64 / n.max(1) as f64).collect();
+        let (successes, episodes) = counts.iter().fold((0, 0), |(k, n), &(ki, ni)| (k + ki, n + ni));
+        let (low, high) = wilson_95(successes as usize, episodes as usize);
+        Spread { pooled: Some(Pooled { successes, episodes, low, high }), ..Spread::of(&rates) }
     }
 
     fn percent(&self) -> String {
-        format!("{:.1} ± {:.1} % ({:.1}-{:.1})", self.mean * 100.0, self.std * 100.0, self.min * 100.0, self.max * 100.0)
+        let spread = format!("{:.1} ± {:.1} % ({:.1}-{:.1})", self.mean * 100.0, self.std * 100.0, self.min * 100.0, self.max * 100.0);
+        match &self.pooled {
+            Some(p) => format!("{spread}; pooled {}/{} [{:.1}, {:.1}]", p.successes, p.episodes, p.low * 100.0, p.high * 100.0),
+            None => spread,
+        }
     }
 }
 
@@ -97,6 +122,17 @@ pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut
     Ok(report)
 }
 
+/// The spread of one task's grid rates, one per report, pooled over the grid episodes each
+/// report's config evaluates (plain spread where the task's grid cannot be loaded).
+fn grid_spread(reports: &[Report], task: &str, rates: &[f64]) -> Spread {
+    let counts: Option<Vec<(u64, u64)>> =
+        reports.iter().zip(rates).map(|(report, rate)| grid_episodes(&report.config, task).map(|n| ((rate * n as f64).round() as u64, n))).collect();
+    match counts {
+        Some(counts) if counts.len() == rates.len() => Spread::of_counts(&counts),
+        _ => Spread::of(rates),
+    }
+}
+
 fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report]) -> SweepReport {
     let mut iterations = Vec::new();
     if let Some(first) = reports.first() {
@@ -110,7 +146,7 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
                 iterations.push(SweepRow {
                     iteration: it.iteration,
                     task: task.task.clone(),
-                    success_rate: Spread::of(&rows.iter().map(|t| t.success_rate).collect::<Vec<_>>()),
+                    success_rate: grid_spread(reports, &task.task, &rows.iter().map(|t| t.success_rate).collect::<Vec<_>>()),
                     admitted: Spread::of(&rows.iter().map(|t| f64::from(t.admitted)).collect::<Vec<_>>()),
                     dataset_episodes: Spread::of(&rows.iter().map(|t| t.dataset_episodes as f64).collect::<Vec<_>>()),
                 });
@@ -124,8 +160,8 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
             let rows: Vec<_> = reports.iter().filter_map(|r| r.target.iter().find(|t| &t.task == task)).collect();
             (
                 task.clone(),
-                Spread::of(&rows.iter().map(|t| t.seeds_only).collect::<Vec<_>>()),
-                Spread::of(&rows.iter().map(|t| t.curated).collect::<Vec<_>>()),
+                grid_spread(reports, task, &rows.iter().map(|t| t.seeds_only).collect::<Vec<_>>()),
+                grid_spread(reports, task, &rows.iter().map(|t| t.curated).collect::<Vec<_>>()),
             )
         })
         .collect();
@@ -134,7 +170,7 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
         .iter()
         .map(|task| {
             let values: Vec<f64> = reports.iter().filter_map(|r| r.baseline.iter().find(|b| &b.task == task)).map(|b| b.success_rate).collect();
-            (task.clone(), Spread::of(&values))
+            (task.clone(), grid_spread(reports, task, &values))
         })
         .collect();
     let keys: Vec<(String, String)> =
@@ -142,12 +178,12 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
     let held_out = keys
         .into_iter()
         .map(|(model, task)| {
-            let values: Vec<f64> = reports
+            let counts: Vec<(u64, u64)> = reports
                 .iter()
                 .filter_map(|r| r.held_out.iter().find(|h| h.model == model && h.task == task))
-                .map(|h| h.successes as f64 / h.episodes.max(1) as f64)
+                .map(|h| (h.successes as u64, h.episodes as u64))
                 .collect();
-            (model, task, Spread::of(&values))
+            (model, task, Spread::of_counts(&counts))
         })
         .collect();
     SweepReport {
@@ -164,7 +200,7 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
 impl SweepReport {
     pub fn markdown(&self) -> String {
         let mut out = format!(
-            "# seed2scale sweep\n\n{} run seeds {:?} (runs in seed-S/), verifier `{}`, {} iterations of {} rollouts. Figures: mean ± sample standard deviation over the seeds (min-max).\n\n| iteration | task | collector success (grid) | admitted | dataset episodes |\n|---|---|---|---|---|\n",
+            "# seed2scale sweep\n\n{} run seeds {:?} (runs in seed-S/), verifier `{}`, {} iterations of {} rollouts. Figures: mean ± sample standard deviation over the seeds (min-max); success rates also pooled over every seed's episodes, with the Wilson 95 % interval of the pool.\n\n| iteration | task | collector success (grid) | admitted | dataset episodes |\n|---|---|---|---|---|\n",
             self.seeds.len(),
             self.seeds,
             self.config.verifier,
@@ -223,5 +259,11 @@ mod tests {
         let one = Spread::of(&[0.25]);
         assert_eq!((one.mean, one.std, one.min, one.max), (0.25, 0.0, 0.25, 0.25));
         assert_eq!(Spread::of(&[0.1, 0.3]).percent(), "20.0 ± 14.1 % (10.0-30.0)");
+        let pooled = Spread::of_counts(&[(2, 40), (6, 40), (4, 40)]);
+        assert!((pooled.mean - 0.1).abs() < 1e-12 && (pooled.std - 0.05).abs() < 1e-12, "{pooled:?}");
+        let p = pooled.pooled.as_ref().expect("counts pool");
+        assert_eq!((p.successes, p.episodes), (12, 120));
+        assert_eq!((p.low, p.high), wilson_95(12, 120));
+        assert_eq!(pooled.percent(), format!("10.0 ± 5.0 % (5.0-15.0); pooled 12/120 [{:.1}, {:.1}]", p.low * 100.0, p.high * 100.0));
     }
 }

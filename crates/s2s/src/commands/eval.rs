@@ -35,8 +35,9 @@ pub struct Args {
     #[arg(long, default_value_t = 8)]
     envs: usize,
     /// Predict a new chunk every this many steps (1: every step, ensembling all overlaps).
-    #[arg(long, default_value_t = EnsembleSettings::default().query_every)]
-    query_every: u32,
+    /// Default: the run config's default (10), or the policy's chunk length if that is shorter.
+    #[arg(long)]
+    query_every: Option<u32>,
     /// Temporal-ensembling decay lambda (weights exp(-lambda * age)).
     #[arg(long, default_value_t = EnsembleSettings::default().lambda)]
     lambda: f64,
@@ -55,7 +56,6 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let settings = EnsembleSettings { query_every: args.query_every, lambda: args.lambda };
     if !(1..=256).contains(&args.envs) {
         return Err(super::bad_input(format!("--envs must be 1-256, got {}", args.envs)));
     }
@@ -67,6 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let sim = SimModel::load(task)?;
     let policy = open_policy(&args.policy, args.noise_scale)?;
+    let query_every = args.query_every.unwrap_or_else(|| EnsembleSettings::default().query_every.min(policy.chunk_len() as u32));
+    let settings = EnsembleSettings { query_every, lambda: args.lambda };
     settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
         super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
