@@ -181,7 +181,7 @@ fn aggregate(root: &Path, config: &RunConfig, seeds: &[u64], reports: &[Report])
             let counts: Vec<(u64, u64)> = reports
                 .iter()
                 .filter_map(|r| r.held_out.iter().find(|h| h.model == model && h.task == task))
-                .map(|h| (h.successes as u64, h.episodes as u64))
+                .map(|h| (h.successes, h.episodes))
                 .collect();
             (model, task, Spread::of_counts(&counts))
         })
