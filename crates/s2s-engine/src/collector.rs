@@ -13,6 +13,9 @@ pub struct EnsembleSettings {
     pub query_every: u32,
     /// Decay of the ensembling weights exp(-lambda * age).
     pub lambda: f64,
+    /// Ramp each new chunk's weight up over the query interval instead of at once, so the
+    /// executed action does not jump at each query (no effect at `query_every` 1).
+    pub fade_in: bool,
 }
 
 impl EnsembleSettings {
@@ -29,6 +32,12 @@ impl EnsembleSettings {
         }
         Ok(())
     }
+
+    /// A new ensembler for one environment's chunks.
+    pub fn ensembler(&self, chunk_len: usize, action_dim: usize) -> TemporalEnsembler {
+        let fade = if self.fade_in { self.query_every as usize } else { 1 };
+        TemporalEnsembler::new(chunk_len, action_dim, self.lambda).with_fade_in(fade)
+    }
 }
 
 /// Query every 10 steps: on the development grid no worse than every step (53/240 against 43/240
@@ -36,7 +45,7 @@ impl EnsembleSettings {
 /// most of a rollout step's time.
 impl Default for EnsembleSettings {
     fn default() -> Self {
-        EnsembleSettings { query_every: 10, lambda: 0.1 }
+        EnsembleSettings { query_every: 10, lambda: 0.1, fade_in: false }
     }
 }
 
@@ -83,7 +92,7 @@ impl<'a> PolicyController<'a> {
 impl BatchController for PolicyController<'_> {
     fn begin(&mut self, env: usize, _first: &Observation, _seed: u64) {
         self.plans.remove(&env);
-        self.ensemblers.insert(env, TemporalEnsembler::new(self.policy.chunk_len(), self.policy.action_dim(), self.settings.lambda));
+        self.ensemblers.insert(env, self.settings.ensembler(self.policy.chunk_len(), self.policy.action_dim()));
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {

@@ -77,13 +77,16 @@ pub struct RunConfig {
     /// Camera images, pixels square. Default 96.
     #[serde(default = "default_image_size")]
     pub image_size: u32,
-    /// Predict a new chunk every this many steps (overlaps are ensembled). Default 1 (every
-    /// step, as the paper); 2 halves the inference cost.
+    /// Predict a new chunk every this many steps (overlaps are ensembled). Default 10; 1 is
+    /// every step, as the paper.
     #[serde(default = "default_query_every")]
     pub query_every: u32,
     /// Temporal-ensembling decay lambda. Default 0.1.
     #[serde(default = "default_lambda")]
     pub lambda: f64,
+    /// Fade each new chunk in over the query interval (see [`s2s_policy::TemporalEnsembler`]).
+    #[serde(default = "default_fade_in")]
+    pub fade_in: bool,
     /// Every random draw derives from this and (iteration, index). Default 0.
     #[serde(default)]
     pub seed: u64,
@@ -224,6 +227,9 @@ fn default_query_every() -> u32 {
 fn default_lambda() -> f64 {
     0.1
 }
+fn default_fade_in() -> bool {
+    crate::collector::EnsembleSettings::default().fade_in
+}
 
 impl Default for RunConfig {
     fn default() -> Self {
@@ -249,6 +255,7 @@ impl RunConfig {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
         table.entry("seed-starts").or_insert_with(|| toml::Value::String("corners".into()));
+        table.entry("fade-in").or_insert(toml::Value::Boolean(false));
         if let Some(toml::Value::Table(target)) = table.get_mut("target") {
             target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
         } else if !table.contains_key("target") {
@@ -257,6 +264,11 @@ impl RunConfig {
             table.insert("target".into(), toml::Value::Table(target));
         }
         RunConfig::from_toml(&toml::to_string(&table).expect("a parsed table serialises"), origin)
+    }
+
+    /// How the collector's chunks become actions in this run.
+    pub fn ensemble(&self) -> crate::collector::EnsembleSettings {
+        crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda, fade_in: self.fade_in }
     }
 
     pub fn to_toml(&self) -> String {
@@ -321,8 +333,7 @@ impl RunConfig {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
-        crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda }
-            .validate(model.chunk_len)
+        self.ensemble().validate(model.chunk_len)
             .map_err(EngineError::Config)?;
         Ok(())
     }
@@ -366,10 +377,12 @@ mod tests {
         let mut legacy: toml::Table = RunConfig::default().to_toml().parse().unwrap();
         legacy.remove("rollout-starts");
         legacy.remove("seed-starts");
+        legacy.remove("fade-in");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
         assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
+        assert!(!saved.fade_in);
         assert_eq!(saved.target.noise_scale, 1.0);
         // A config that names them keeps its values.
         let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();

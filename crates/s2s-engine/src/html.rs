@@ -17,7 +17,7 @@ use s2s_data::{Image, LeRobotDataset};
 
 use crate::EngineError;
 use crate::evaluation::wilson_95;
-use crate::report::{Report, grid_episodes};
+use crate::report::{GridSize, Report};
 use crate::sweep::SweepReport;
 
 /// Rollouts shown per iteration and task, of each kind (admitted, rejected).
@@ -179,14 +179,6 @@ fn success_plot(title: &str, curves: &[Curve], markers: &[Curve], iterations: u3
     svg
 }
 
-/// A rate of `n` episodes with its Wilson interval (the successes are the rate times n, rounded).
-fn interval(rate: f64, n: Option<u64>) -> (f64, f64) {
-    match n {
-        Some(n) if n > 0 => wilson_95((rate * n as f64).round() as usize, n as usize),
-        _ => (rate, rate),
-    }
-}
-
 fn run_plot(report: &Report) -> String {
     let mut tasks: Vec<String> = report.iterations.iter().flat_map(|i| i.tasks.iter().map(|t| t.task.clone())).collect();
     tasks.sort();
@@ -195,13 +187,13 @@ fn run_plot(report: &Report) -> String {
     let mut curves = Vec::new();
     let mut markers = Vec::new();
     for task in &tasks {
-        let n = grid_episodes(&report.config, task);
+        let grid = GridSize::of(&report.config, task);
         let points = report
             .iterations
             .iter()
             .filter_map(|it| it.tasks.iter().find(|t| &t.task == task).map(|t| (it.iteration, t.success_rate)))
             .map(|(i, rate)| {
-                let (low, high) = interval(rate, n);
+                let (low, high) = grid.interval(rate);
                 (f64::from(i), rate, low, high)
             })
             .collect();

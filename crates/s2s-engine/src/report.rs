@@ -56,11 +56,27 @@ pub struct Report {
     pub held_out: Vec<crate::run::HeldOutRow>,
 }
 
-/// The number of grid points a run evaluates a task on (its `eval-episodes`, or the whole grid);
-/// None where the task cannot be loaded.
-pub(crate) fn grid_episodes(config: &RunConfig, task: &str) -> Option<u64> {
-    let grid = s2s_sim::Task::load(task).ok()?.evaluation_grid().len() as u64;
-    Some(config.eval_episodes.map_or(grid, |n| u64::from(n).min(grid)))
+/// The number of grid points a run evaluates a task on (its `eval-episodes`, or the whole grid),
+/// looked up once; unknown where the task cannot be loaded. Reports keep rates; this turns them
+/// back into counts for intervals and pools.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GridSize(Option<u64>);
+
+impl GridSize {
+    pub(crate) fn of(config: &RunConfig, task: &str) -> GridSize {
+        let grid = s2s_sim::Task::load(task).ok().map(|task| task.evaluation_grid().len() as u64);
+        GridSize(grid.map(|grid| config.eval_episodes.map_or(grid, |n| u64::from(n).min(grid))).filter(|&n| n > 0))
+    }
+
+    /// A grid success rate as (successes, episodes): the rate times the episodes, rounded.
+    pub(crate) fn counts(self, rate: f64) -> Option<(u64, u64)> {
+        self.0.map(|n| ((rate * n as f64).round() as u64, n))
+    }
+
+    /// The rate's Wilson 95 % interval, or the rate itself where the episodes are unknown.
+    pub(crate) fn interval(self, rate: f64) -> (f64, f64) {
+        self.counts(rate).map_or((rate, rate), |(k, n)| crate::evaluation::wilson_95(k as usize, n as usize))
+    }
 }
 
 impl Report {
@@ -121,13 +137,13 @@ impl Report {
     /// A success rate on a task's grid as `k/n = x% [low, high]` (Wilson 95 %), or `x%` where
     /// the number of grid episodes is unknown (a task that no longer loads).
     fn grid_rate(&self, task: &str, rate: f64) -> String {
-        match grid_episodes(&self.config, task) {
-            Some(n) if n > 0 => {
-                let k = (rate * n as f64).round() as u64;
-                let (low, high) = crate::evaluation::wilson_95(k as usize, n as usize);
+        let grid = GridSize::of(&self.config, task);
+        match grid.counts(rate) {
+            Some((k, n)) => {
+                let (low, high) = grid.interval(rate);
                 format!("{k}/{n} = {:.1}% [{:.1}, {:.1}]", rate * 100.0, low * 100.0, high * 100.0)
             }
-            _ => format!("{:.1}%", rate * 100.0),
+            None => format!("{:.1}%", rate * 100.0),
         }
     }
 

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use crate::config::RunConfig;
 use crate::evaluation::wilson_95;
-use crate::report::{Report, grid_episodes};
+use crate::report::{GridSize, Report};
 use crate::run::Event;
 use crate::{EngineError, run};
 
@@ -126,7 +126,7 @@ pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut
 /// report's config evaluates (plain spread where the task's grid cannot be loaded).
 fn grid_spread(reports: &[Report], task: &str, rates: &[f64]) -> Spread {
     let counts: Option<Vec<(u64, u64)>> =
-        reports.iter().zip(rates).map(|(report, rate)| grid_episodes(&report.config, task).map(|n| ((rate * n as f64).round() as u64, n))).collect();
+        reports.iter().zip(rates).map(|(report, &rate)| GridSize::of(&report.config, task).counts(rate)).collect();
     match counts {
         Some(counts) if counts.len() == rates.len() => Spread::of_counts(&counts),
         _ => Spread::of(rates),

@@ -32,7 +32,6 @@ pub(crate) use dir::{read_json, write_json};
 pub use rollouts::trim_after_success;
 
 use crate::EngineError;
-use crate::collector::EnsembleSettings;
 use crate::config::RunConfig;
 use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
@@ -123,7 +122,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         tasks.push(TaskContext { sim: sim.clone(), reference });
     }
 
-    let settings = EnsembleSettings { query_every: config.query_every, lambda: config.lambda };
+    let settings = config.ensemble();
     let mut report = Report::new(config.clone());
     // Decoded frames of D, kept across iterations (D only grows) and for the target stage.
     let mut cache = EpisodeCache::default();

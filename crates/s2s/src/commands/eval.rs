@@ -41,6 +41,10 @@ pub struct Args {
     /// Temporal-ensembling decay lambda (weights exp(-lambda * age)).
     #[arg(long, default_value_t = EnsembleSettings::default().lambda)]
     lambda: f64,
+    /// Fade each new chunk in over the query interval instead of giving it its full weight at
+    /// once (default: the run config's default)
+    #[arg(long)]
+    fade_in: Option<bool>,
     /// Target (flow-matching) checkpoints only: the standard deviation of the noise each chunk's
     /// integration starts from, 0-10 (default: the checkpoint's `noise-scale`; 1 samples as
     /// SmolVLA does, 0 is deterministic).
@@ -68,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sim = SimModel::load(task)?;
     let policy = open_policy(&args.policy, args.noise_scale)?;
     let query_every = args.query_every.unwrap_or_else(|| EnsembleSettings::default().query_every.min(policy.chunk_len() as u32));
-    let settings = EnsembleSettings { query_every, lambda: args.lambda };
+    let settings = EnsembleSettings { query_every, lambda: args.lambda, fade_in: args.fade_in.unwrap_or(EnsembleSettings::default().fade_in) };
     settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
         super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
