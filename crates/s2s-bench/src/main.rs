@@ -399,7 +399,8 @@ fn bench_rollouts(task: &str, envs: usize, steps: u32, query_every: &[u32]) -> a
     let checkpoint = s2s_policy::train(&set, &model, &TextEncoder::Hashed { dim: model.text_dim }, &config, None, |_| {})?;
     let policy = CollectorPolicy::from_checkpoint(checkpoint);
     for &every in query_every {
-        let mut controller = PolicyController::new(&policy, "benchmark the collector", EnsembleSettings { query_every: every, ..EnsembleSettings::default() });
+        let mut controller =
+            PolicyController::new(&policy, "benchmark the collector", EnsembleSettings { query_every: every, ..EnsembleSettings::default() });
         let requests: Vec<EpisodeRequest> = (0..envs)
             .map(|i| EpisodeRequest {
                 start_xy_m: sim.task.spec.start_area.lerp(0.5, i as f64 / envs.max(2) as f64),

@@ -51,6 +51,11 @@ pub struct RunConfig {
     /// Optimiser steps per training. Default 800.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
+    /// Passes over D(i) each training makes at least: a training runs `train-steps` or
+    /// ceil(train-epochs x frames / batch-size) steps, whichever is more. 0 (default): always
+    /// `train-steps`.
+    #[serde(default)]
+    pub train_epochs: f64,
     /// Default 16.
     #[serde(default = "default_batch_size")]
     pub batch_size: usize,
@@ -266,6 +271,12 @@ impl RunConfig {
         RunConfig::from_toml(&toml::to_string(&table).expect("a parsed table serialises"), origin)
     }
 
+    /// The optimiser steps of a collector training on `frames` frames (see `train-epochs`).
+    pub fn train_steps_for(&self, frames: usize) -> u64 {
+        let epochs = (self.train_epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
+        self.train_steps.max(epochs as u64)
+    }
+
     /// How the collector's chunks become actions in this run.
     pub fn ensemble(&self) -> crate::collector::EnsembleSettings {
         crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda, fade_in: self.fade_in }
@@ -283,6 +294,9 @@ impl RunConfig {
         }
         if self.held_out_episodes > 100_000 {
             return bad(format!("held-out-episodes must be at most 100000, got {}", self.held_out_episodes));
+        }
+        if !(self.train_epochs.is_finite() && (0.0..=10_000.0).contains(&self.train_epochs)) {
+            return bad(format!("train-epochs must be within 0-10000, got {}", self.train_epochs));
         }
         if !(0.0..=1.0).contains(&self.frontier_fraction) {
             return bad(format!("frontier-fraction must be within 0-1, got {}", self.frontier_fraction));
@@ -333,8 +347,7 @@ impl RunConfig {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
-        self.ensemble().validate(model.chunk_len)
-            .map_err(EngineError::Config)?;
+        self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;
         Ok(())
     }
 }
@@ -364,12 +377,27 @@ mod tests {
             ("rollout-starts = \"edges\"", "line 1: unknown variant `edges`, expected `uniform` or `frontier`"),
             ("frontier-fraction = 1.5", "frontier-fraction"),
             ("frontier-radius-mm = 0.0", "frontier-radius-mm"),
+            ("train-epochs = -1.0", "train-epochs"),
+            ("train-epochs = nan", "train-epochs"),
             ("[target]\nnoise-scale = -1.0", "noise-scale"),
             ("verifier = \"noisy-oracle\"\n[noisy-oracle]\nfalse-negative-rate = 2.0", "noisy-oracle.false-negative-rate"),
         ] {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");
         }
+    }
+
+    #[test]
+    fn train_epochs_raise_the_steps_as_the_data_grows() {
+        let mut config = RunConfig::default();
+        assert_eq!(config.train_steps_for(100_000), 800, "0 epochs: always train-steps");
+        config.train_epochs = 10.0;
+        // The 4 seeds (579 frames): 10 x 579 / 16 = 362 steps, fewer than train-steps.
+        assert_eq!(config.train_steps_for(579), 800);
+        // 44 episodes (6396 frames): 3997.5, rounded up.
+        assert_eq!(config.train_steps_for(6396), 3998);
+        config.batch_size = 32;
+        assert_eq!(config.train_steps_for(6396), 1999);
     }
 
     #[test]

@@ -178,8 +178,14 @@ impl Report {
             crate::starts::StartSampling::Uniform => "uniform".to_string(),
             crate::starts::StartSampling::Frontier => format!("frontier ({} within {} mm of D's starts)", c.frontier_fraction, c.frontier_radius_mm),
         };
+        let training = match (c.train_epochs > 0.0, c.warm_start) {
+            (false, true) => format!("{} training steps per iteration, warm-started", c.train_steps),
+            (false, false) => format!("{} training steps per iteration, from scratch", c.train_steps),
+            (true, true) => format!("at least {} training steps and {} epochs per iteration, warm-started", c.train_steps, c.train_epochs),
+            (true, false) => format!("at least {} training steps and {} epochs per iteration, from scratch", c.train_steps, c.train_epochs),
+        };
         let mut out = format!(
-            "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {} training steps, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
+            "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {training}, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
             c.tasks,
             c.verifier,
             c.gamma,
@@ -187,7 +193,6 @@ impl Report {
             c.rollouts_per_iteration,
             c.seed_starts.name(),
             c.preset,
-            c.train_steps,
             c.seed
         );
         out.push_str(&self.table());

@@ -125,8 +125,7 @@ pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut
 /// The spread of one task's grid rates, one per report, pooled over the grid episodes each
 /// report's config evaluates (plain spread where the task's grid cannot be loaded).
 fn grid_spread(reports: &[Report], task: &str, rates: &[f64]) -> Spread {
-    let counts: Option<Vec<(u64, u64)>> =
-        reports.iter().zip(rates).map(|(report, &rate)| GridSize::of(&report.config, task).counts(rate)).collect();
+    let counts: Option<Vec<(u64, u64)>> = reports.iter().zip(rates).map(|(report, &rate)| GridSize::of(&report.config, task).counts(rate)).collect();
     match counts {
         Some(counts) if counts.len() == rates.len() => Spread::of_counts(&counts),
         _ => Spread::of(rates),

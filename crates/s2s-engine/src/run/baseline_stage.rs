@@ -24,9 +24,16 @@ pub struct BaselineRow {
     pub success_rate: f64,
 }
 
-/// The optimiser steps the loop's final collector had in total.
-pub fn matched_steps(config: &RunConfig) -> u64 {
-    if config.warm_start { config.train_steps.saturating_mul(u64::from(config.iterations)) } else { config.train_steps }
+/// The optimiser steps the loop's final collector had in total: every iteration's with warm
+/// start, the last one's without. Read from the checkpoints, since with `train-epochs` they
+/// depend on D's size; an iteration whose checkpoint cannot be read counts `train-steps`.
+pub(crate) fn matched_steps(dir: &RunDir, config: &RunConfig) -> u64 {
+    let steps = |iteration: u32| {
+        read_json::<s2s_policy::CheckpointMeta>(&dir.checkpoint(iteration).join("checkpoint.json"))
+            .map_or(config.train_steps, |meta| meta.training.steps.min(100_000_000))
+    };
+    let last = config.iterations.saturating_sub(1);
+    if config.warm_start { (0..=last).map(steps).fold(0u64, u64::saturating_add) } else { steps(last) }
 }
 
 /// Trains (or, resumed, reuses) the baseline in RUN_DIR/baseline and evaluates it.
@@ -44,7 +51,7 @@ pub(super) fn baseline_stage(
 ) -> Result<Vec<BaselineRow>, EngineError> {
     let root = dir.root.join("baseline");
     let checkpoint_dir = root.join("checkpoint");
-    let steps = matched_steps(config);
+    let steps = matched_steps(dir, config);
     let stage = "baseline (seeds only, compute-matched)";
     if !checkpoint_dir.join("checkpoint.json").is_file() {
         let started = Instant::now();

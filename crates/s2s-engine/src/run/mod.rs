@@ -35,7 +35,7 @@ use crate::EngineError;
 use crate::config::RunConfig;
 use crate::report::{IterationReport, Report, TaskIteration};
 use crate::seeds::record_seeds;
-pub use baseline_stage::{BaselineRow, matched_steps};
+pub use baseline_stage::BaselineRow;
 use eval_stage::eval_stage;
 pub use held_out::{HeldOutRow, collector_iteration, collector_model};
 use rollouts::roll_out_task;

@@ -38,17 +38,18 @@ pub(super) fn train_stage(
         set.state_norm = warm.meta.state_norm.clone();
         set.action_norm = warm.meta.action_norm.clone();
     }
+    let steps = config.train_steps_for(set.frames());
     let train_config = TrainConfig {
-        steps: config.train_steps,
+        steps,
         batch_size: config.batch_size,
         learning_rate: config.learning_rate,
         seed: Rng::derive(&[config.seed, u64::from(iteration), 0x7A1E]),
         ..TrainConfig::default()
     };
-    events(Event::Stage { iteration, stage: "train", total: config.train_steps });
+    events(Event::Stage { iteration, stage: "train", total: steps });
     let checkpoint = train(&set, &model, text_encoder, &train_config, warm, |p| {
         events(Event::Progress { done: p.step + 1 });
-        if p.step + 1 == config.train_steps / 2 {
+        if p.step + 1 == steps / 2 {
             debug_pause("train");
         }
     })?;
@@ -59,7 +60,7 @@ pub(super) fn train_stage(
         stage: "train",
         secs,
         summary: format!(
-            "{} episodes ({decoded} decoded, {:.0} MiB of frames in memory), final loss {:.4}",
+            "{} episodes, {steps} steps ({decoded} decoded, {:.0} MiB of frames in memory), final loss {:.4}",
             set.episodes.len(),
             cache.image_bytes() as f64 / (1024.0 * 1024.0),
             checkpoint.meta.training.final_loss
