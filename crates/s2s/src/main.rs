@@ -31,7 +31,7 @@ enum Command {
     Tasks(commands::tasks::Args),
     /// Run the scripted expert over a task's evaluation grid and print its success rate.
     Expert(commands::expert::Args),
-    /// Record the 4 corner seed demonstrations of a task as a LeRobotDataset v3.0.
+    /// Record the 4 seed demonstrations of a task (quadrant centres or corners, `--at`) as a LeRobotDataset v3.0.
     Seeds(commands::seeds::Args),
     /// Dataset utilities: check, info, merge, recover.
     #[command(subcommand)]
