@@ -274,7 +274,8 @@ impl RunConfig {
     /// The optimiser steps of a collector training on `frames` frames (see `train-epochs`).
     pub fn train_steps_for(&self, frames: usize) -> u64 {
         let epochs = (self.train_epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
-        self.train_steps.max(epochs as u64)
+        // As `train-steps` itself, at most 1e8 steps.
+        self.train_steps.max(epochs as u64).min(100_000_000)
     }
 
     /// How the collector's chunks become actions in this run.
@@ -398,6 +399,8 @@ mod tests {
         assert_eq!(config.train_steps_for(6396), 3998);
         config.batch_size = 32;
         assert_eq!(config.train_steps_for(6396), 1999);
+        config.train_epochs = 10_000.0;
+        assert_eq!(config.train_steps_for(usize::MAX), 100_000_000, "capped as train-steps is");
     }
 
     #[test]

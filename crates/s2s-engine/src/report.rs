@@ -137,10 +137,9 @@ impl Report {
     /// A success rate on a task's grid as `k/n = x% [low, high]` (Wilson 95 %), or `x%` where
     /// the number of grid episodes is unknown (a task that no longer loads).
     fn grid_rate(&self, task: &str, rate: f64) -> String {
-        let grid = GridSize::of(&self.config, task);
-        match grid.counts(rate) {
+        match GridSize::of(&self.config, task).counts(rate) {
             Some((k, n)) => {
-                let (low, high) = grid.interval(rate);
+                let (low, high) = crate::evaluation::wilson_95(k as usize, n as usize);
                 format!("{k}/{n} = {:.1}% [{:.1}, {:.1}]", rate * 100.0, low * 100.0, high * 100.0)
             }
             None => format!("{:.1}%", rate * 100.0),
@@ -178,12 +177,12 @@ impl Report {
             crate::starts::StartSampling::Uniform => "uniform".to_string(),
             crate::starts::StartSampling::Frontier => format!("frontier ({} within {} mm of D's starts)", c.frontier_fraction, c.frontier_radius_mm),
         };
-        let training = match (c.train_epochs > 0.0, c.warm_start) {
-            (false, true) => format!("{} training steps per iteration, warm-started", c.train_steps),
-            (false, false) => format!("{} training steps per iteration, from scratch", c.train_steps),
-            (true, true) => format!("at least {} training steps and {} epochs per iteration, warm-started", c.train_steps, c.train_epochs),
-            (true, false) => format!("at least {} training steps and {} epochs per iteration, from scratch", c.train_steps, c.train_epochs),
+        let budget = if c.train_epochs > 0.0 {
+            format!("at least {} training steps and {} epochs", c.train_steps, c.train_epochs)
+        } else {
+            format!("{} training steps", c.train_steps)
         };
+        let training = format!("{budget} per iteration, {}", if c.warm_start { "warm-started" } else { "from scratch" });
         let mut out = format!(
             "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {training}, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
             c.tasks,
