@@ -8,7 +8,8 @@
 //! `glFinish` between them separates the two. Where the time goes, and why the built-in scenes
 //! ask for coarser tessellation (`<quality numslices numstacks numquads>`), is in BENCHMARKS.md.
 
-use std::sync::Arc;
+use std::mem::ManuallyDrop;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mujoco_rs::mujoco_c::mjr_finish;
@@ -54,13 +55,31 @@ impl RenderTimes {
     }
 }
 
-/// An offscreen renderer drawing the task's cameras. Not `Send`: create one per thread.
-pub struct Cameras {
-    // Fields drop in order: the scene and MuJoCo's GL resources go before the GL context.
+/// Held while a GL context and MuJoCo's resources in it are created or destroyed. Each
+/// [`crate::EnvPool`] worker thread builds its own renderer at the same moment as the others;
+/// Mesa's EGL set-up and tear-down on one display from several threads at once crashed once in
+/// `swrast_dri.so` (a segfault at the start of an evaluation's pool). Drawing needs no lock:
+/// each thread draws only in its own context.
+static GL_SETUP: Mutex<()> = Mutex::new(());
+
+fn gl_setup_lock() -> std::sync::MutexGuard<'static, ()> {
+    // The lock guards no data, so a panic while it was held leaves nothing to repair.
+    GL_SETUP.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// A renderer's GL objects. Fields drop in order: the scene and MuJoCo's GL resources go
+/// before the GL context.
+struct Gl {
     scene: MjvScene,
     context: MjrContext,
     /// Owns the EGL context and its surface (and draws nothing itself).
-    gl: MjRenderer,
+    renderer: MjRenderer,
+}
+
+/// An offscreen renderer drawing the task's cameras. Not `Send`: create one per thread.
+pub struct Cameras {
+    /// Dropped under [`GL_SETUP`] (see `Drop`).
+    gl: ManuallyDrop<Gl>,
     model: Arc<MjModel>,
     option: MjvOption,
     perturb: MjvPerturb,
@@ -77,20 +96,21 @@ impl Cameras {
     pub fn new(sim: &SimModel, width: u32, height: u32) -> Result<Cameras, SimError> {
         sim.check_image_size(width, height)?;
         let renderer_error = |error| SimError::Renderer(format!("{error:?}"));
+        let guard = gl_setup_lock();
         // The builder leaves its context current on this thread, which `MjrContext::new` needs.
-        let gl = MjRenderer::builder().width(width).height(height).rgb(true).depth(false).build(&sim.model).map_err(renderer_error)?;
-        // SAFETY: `gl`'s context is current on this thread (just built) and is made current
-        // again before every call that uses `context`; `gl` outlives `context` (field order).
+        let renderer = MjRenderer::builder().width(width).height(height).rgb(true).depth(false).build(&sim.model).map_err(renderer_error)?;
+        // SAFETY: `renderer`'s context is current on this thread (just built) and is made
+        // current again before every call that uses `context`; `renderer` outlives `context`
+        // (field order of `Gl`).
         let mut context = unsafe { MjrContext::new(&sim.model) };
         context.offscreen();
         let scene = MjvScene::new(&sim.model, sim.model.ffi().ngeom as usize + 16);
+        drop(guard);
         let cameras: Vec<MjvCamera> = sim.camera_ids.iter().map(|&id| MjvCamera::new_fixed(id)).collect();
         // Sites are the task code's markers (the target, the tool centre point), not scenery.
         let option = MjvOption { sitegroup: [0; 6], ..MjvOption::default() };
         Ok(Cameras {
-            scene,
-            context,
-            gl,
+            gl: ManuallyDrop::new(Gl { scene, context, renderer }),
             model: Arc::clone(&sim.model),
             option,
             perturb: MjvPerturb::default(),
@@ -122,7 +142,7 @@ impl Cameras {
     /// heightfields makes the context current and, with no heightfields, does nothing else.
     fn make_current(&self) -> Result<(), SimError> {
         if self.model.ffi().nhfield == 0 {
-            self.gl.update_hfields_from(&self.model).map_err(|error| SimError::Renderer(format!("{error:?}")))
+            self.gl.renderer.update_hfields_from(&self.model).map_err(|error| SimError::Renderer(format!("{error:?}")))
         } else {
             // A scene with heightfields would upload them on every frame: refuse instead.
             Err(SimError::Renderer("scenes with heightfields are not supported by the renderer".into()))
@@ -135,17 +155,18 @@ impl Cameras {
         clock.lap(|t| &mut t.make_current, &mut self.profile);
         let viewport = MjrRectangle::new(0, 0, self.width as i32, self.height as i32);
         let mut images = Vec::with_capacity(self.cameras.len());
+        let gl = &mut *self.gl;
         for camera in &mut self.cameras {
-            self.scene.update(data, &self.option, &self.perturb, camera);
+            gl.scene.update(data, &self.option, &self.perturb, camera);
             clock.lap(|t| &mut t.update_scene, &mut self.profile);
-            self.scene.render(&viewport, &self.context);
+            gl.scene.render(&viewport, &gl.context);
             clock.lap(|t| &mut t.draw, &mut self.profile);
             if self.profile.is_some() {
                 // SAFETY: this renderer's context is current (made so above).
                 unsafe { mjr_finish() };
                 clock.lap(|t| &mut t.finish, &mut self.profile);
             }
-            self.context
+            gl.context
                 .read_pixels(Some(&mut self.pixels), None, &viewport)
                 .map_err(|error| SimError::Renderer(format!("reading pixels: {error:?}")))?;
             clock.lap(|t| &mut t.read, &mut self.profile);
@@ -163,6 +184,16 @@ impl Cameras {
             profile.frames += images.len() as u64;
         }
         Ok(images)
+    }
+}
+
+impl Drop for Cameras {
+    fn drop(&mut self) {
+        let _guard = gl_setup_lock();
+        // MuJoCo frees its GL resources in the context, which must be current.
+        let _ = self.make_current();
+        // SAFETY: `gl` is dropped exactly once, here, and not used after.
+        unsafe { ManuallyDrop::drop(&mut self.gl) };
     }
 }
 

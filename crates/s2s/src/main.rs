@@ -60,6 +60,9 @@ enum Command {
     /// Simulator utilities.
     #[command(subcommand)]
     Sim(commands::sim::Command),
+    /// Work a run hands to a child process (internal).
+    #[command(subcommand, hide = true)]
+    Worker(commands::worker::Command),
 }
 
 /// Exit codes: 1 for a failure while running, 2 for bad input (clap uses 2 as well).
@@ -69,6 +72,13 @@ pub const EXIT_BAD_INPUT: u8 = 2;
 fn main() -> ExitCode {
     s2s_sim::render::rasterise_on_the_calling_thread();
     let cli = Cli::parse();
+    // Runs train their target models in child processes of this binary, beside the collector
+    // loop (the same results; S2S_BACKGROUND_TRAINING=0 trains them after the loop instead).
+    if std::env::var_os("S2S_BACKGROUND_TRAINING").is_none_or(|v| v != "0")
+        && let Ok(executable) = std::env::current_exe()
+    {
+        s2s_engine::run::enable_background_training(executable);
+    }
     let result = match cli.command {
         Command::Run(args) => commands::run::run(args),
         Command::Compare(args) => commands::compare::run(args),
@@ -86,6 +96,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => commands::replay::run(args),
         Command::Mimicgen(args) => commands::mimicgen::run(args),
         Command::Experiment(command) => commands::experiment::run(command),
+        Command::Worker(command) => commands::worker::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

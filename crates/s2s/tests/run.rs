@@ -17,6 +17,45 @@ fn run_to_end(config: &Path, out: &Path) {
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
 }
 
+/// As [`run_to_end`], with the target models trained after the loop in the run's own process
+/// instead of beside it in child processes.
+fn run_to_end_in_one_process(config: &Path, out: &Path) {
+    let output = s2s().args(["run", "--quiet", "--config"]).arg(config).arg("--out").arg(out).env("S2S_BACKGROUND_TRAINING", "0").output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+}
+
+/// Waits (up to 10 s) until no `s2s worker` process of the run in `out` is left.
+fn no_worker_outlives(out: &Path) {
+    let workers = || -> Vec<String> {
+        let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+        entries
+            .filter_map(|e| std::fs::read(e.ok()?.path().join("cmdline")).ok())
+            .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+            .filter(|c| c.contains("worker train-target") && c.contains(out.to_str().unwrap()))
+            .collect()
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !workers().is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert_eq!(workers(), Vec::<String>::new(), "a worker outlived its killed run");
+}
+
+/// A digest of a trained model's weights: every tensor's name and bytes (not the file's bytes,
+/// which hold burn's random parameter ids).
+fn weights_digest(checkpoint: &Path) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let reader = burn_pack::Reader::from_file_exact(checkpoint.join("model.bpk")).unwrap();
+    let mut names = reader.tensor_names();
+    names.sort_unstable();
+    assert!(!names.is_empty());
+    let mut hasher = std::hash::DefaultHasher::new();
+    for name in names {
+        (name, reader.tensor_data(name).unwrap()).hash(&mut hasher);
+    }
+    hasher.finish()
+}
+
 fn json(args: &[&str]) -> serde_json::Value {
     let output = s2s().args(args).output().unwrap();
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -38,7 +77,9 @@ fn result_of(run: &Path) -> serde_json::Value {
     assert_eq!(check["problems"], serde_json::json!([]), "{check}");
     let metrics = json(&["metrics", dataset.to_str().unwrap(), "--json"]);
     let info = json(&["data", "info", dataset.to_str().unwrap(), "--json"]);
-    serde_json::json!({"rows": rows, "target": report["target"], "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
+    // The target models bit for bit (trained beside the loop or after it, resumed or not).
+    let target_weights: Vec<u64> = ["seeds-only", "curated"].iter().map(|v| weights_digest(&run.join("target").join(v).join("checkpoint"))).collect();
+    serde_json::json!({"rows": rows, "target": report["target"], "target_weights": target_weights, "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
 }
 
 #[test]
@@ -47,7 +88,9 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     let config = dir.path().join("tiny.toml");
     std::fs::write(&config, TINY).unwrap();
     let reference = dir.path().join("reference");
-    run_to_end(&config, &reference);
+    // The reference trains its target models in its own process; every other run of this test
+    // trains them in child processes beside the loop, and must end with the same weights.
+    run_to_end_in_one_process(&config, &reference);
     let expected = result_of(&reference);
     assert_eq!(expected["rows"].as_array().unwrap().len(), 2);
     // Table I: the target trained on the seeds alone and on the curated data, both evaluated.
@@ -99,6 +142,8 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
         assert!(lines.any(|l| l.is_ok_and(|l| l.contains(&format!("paused in stage {stage}")))), "never reached {stage}");
         assert!(Command::new("kill").args(["-9", &child.id().to_string()]).status().unwrap().success());
         child.wait().unwrap();
+        // Its background trainings end with it (they see their stdin close).
+        no_worker_outlives(&out);
         // Rerunning the same command resumes.
         run_to_end(&config, &out);
         assert_eq!(result_of(&out), expected, "after a SIGKILL in {stage}");

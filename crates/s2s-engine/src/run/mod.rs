@@ -11,6 +11,7 @@
 //! One module per part: `dir` (the run directory, its config and resume), `train_stage`,
 //! `eval_stage`, `rollouts` (roll out, verify, admit); this file orders them.
 
+mod background;
 mod baseline_stage;
 mod dir;
 mod eval_stage;
@@ -23,10 +24,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use s2s_data::{Episode, LeRobotDataset, Origin};
+use s2s_data::{DatasetFeatures, Episode, LeRobotDataset, Origin};
 use s2s_policy::{CollectorPolicy, EpisodeCache, TextEncoder};
 use s2s_sim::{Rng, SimModel, Task};
 
+use background::Background;
+pub use background::{enable_background_training, serve_target_training};
 pub use dir::{RunDir, prepare, saved_config};
 pub(crate) use dir::{read_json, write_json};
 pub use rollouts::trim_after_success;
@@ -77,6 +80,17 @@ pub(crate) fn text_encoder(config: &RunConfig) -> Result<TextEncoder, EngineErro
     })
 }
 
+/// The simulator models of a run config's tasks (loaded and checked) and the dataset features
+/// they record.
+pub(crate) fn task_models(config: &RunConfig) -> Result<(Vec<Arc<SimModel>>, DatasetFeatures), EngineError> {
+    let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
+    for sim in &sims {
+        sim.check_image_size(config.image_size, config.image_size)?;
+    }
+    let features = sims[0].dataset_features(config.image_size, config.image_size);
+    Ok((sims, features))
+}
+
 /// Runs (or resumes) the loop to completion; returns the report.
 pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
     let mut events = |event: Event| events(event);
@@ -86,11 +100,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     let kind = config.verifier;
     kind.build(Some(&config.vlm), Some(&config.noisy_oracle), None).map_err(EngineError::Config)?;
     let text_encoder = text_encoder(config)?;
-    let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
-    for sim in &sims {
-        sim.check_image_size(config.image_size, config.image_size)?;
-    }
-    let features = sims[0].dataset_features(config.image_size, config.image_size);
+    let (sims, features) = task_models(config)?;
     let dir = prepare(root, config)?;
     let verifier = kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
@@ -122,6 +132,13 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         tasks.push(TaskContext { sim: sim.clone(), reference });
     }
 
+    // The target model on the seeds alone needs only D(0): it trains beside the loop (when the
+    // binary enabled background training), starting now that D(0) is complete.
+    let mut background = Background::default();
+    if config.target.enabled {
+        background.start(&dir, "seeds-only")?;
+    }
+
     let settings = config.ensemble();
     let mut report = Report::new(config.clone());
     // Decoded frames of D, kept across iterations (D only grows) and for the target stage.
@@ -133,6 +150,10 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             stage_secs.push((name.to_string(), secs));
             write_json(&dir.stage_times(iteration), stage_secs)
         };
+        // The last iteration trains on the final D: so can the curated target model, beside it.
+        if config.target.enabled && iteration + 1 == config.iterations {
+            background.start(&dir, "curated")?;
+        }
         // Train on D(i).
         let checkpoint_dir = dir.checkpoint(iteration);
         if !checkpoint_dir.join("checkpoint.json").is_file() {
@@ -221,7 +242,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         report.write(&dir.root)?;
     }
     if config.target.enabled {
-        report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut cache, &mut events)?;
+        report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut cache, &mut background, &mut events)?;
         report.write(&dir.root)?;
     }
     report.held_out = held_out::held_out_stage(&dir, config, &tasks, threads, settings, &mut events)?;

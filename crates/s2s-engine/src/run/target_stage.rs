@@ -12,6 +12,7 @@ use s2s_policy::{EpisodeCache, FlowCheckpoint, TargetPolicy, TextEncoder, TrainC
 use s2s_sim::{Rng, SimModel};
 use serde::{Deserialize, Serialize};
 
+use super::background::Background;
 use super::{Event, RunDir, TaskContext, debug_pause, read_json};
 use crate::EngineError;
 use crate::collector::EnsembleSettings;
@@ -29,7 +30,7 @@ pub struct TargetRow {
 type Keep = fn(&s2s_data::EpisodeMeta) -> bool;
 
 /// The two trainings: their directory name under RUN_DIR/target and their data.
-const VARIANTS: [(&str, Keep); 2] =
+pub(super) static VARIANTS: [(&str, Keep); 2] =
     [("seeds-only", |meta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed)), ("curated", |_| true)];
 
 /// Trains (or, resumed, reuses) both target models and evaluates them; returns the rows.
@@ -42,13 +43,16 @@ pub(super) fn target_stage(
     text_encoder: &TextEncoder,
     threads: usize,
     cache: &mut EpisodeCache,
+    background: &mut Background,
     events: &mut dyn FnMut(Event),
 ) -> Result<Vec<TargetRow>, EngineError> {
     let sims: Vec<Arc<SimModel>> = tasks.iter().map(|t| t.sim.clone()).collect();
     let dataset = dir.dataset();
     let mut rates: Vec<Vec<(String, f64)>> = Vec::new();
-    for (name, keep) in VARIANTS {
-        let variant = TargetVariant { root: dir.root.join("target").join(name), name, datasets: vec![dataset.as_path()], keep: &keep };
+    for (name, _) in &VARIANTS {
+        // A training started in the background ends here (its checkpoint is then reused).
+        background.finish(name, config.iterations, config.target.steps, events)?;
+        let variant = variant(dir, name, &dataset).expect("a variant's own name");
         rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, cache, events)?);
     }
     Ok(rates[0]
@@ -69,6 +73,46 @@ pub(crate) struct TargetVariant<'a> {
     pub name: &'a str,
     pub datasets: Vec<&'a Path>,
     pub keep: &'a dyn Fn(&s2s_data::EpisodeMeta) -> bool,
+}
+
+/// The variant `name` of a run's target trainings, or None.
+pub(super) fn variant<'a>(dir: &RunDir, name: &str, dataset: &'a Path) -> Option<TargetVariant<'a>> {
+    let (name, keep) = VARIANTS.iter().find(|(n, _)| *n == name)?;
+    Some(TargetVariant { root: dir.root.join("target").join(name), name, datasets: vec![dataset], keep })
+}
+
+/// Trains the target model of `config.target` on `set` (a variant's data) and saves it in
+/// `variant.root/checkpoint`; calls `progress` with the steps done; returns the summary of its
+/// stage line. The same seed for every variant: the data is the only difference. In the run
+/// process or in a background worker ([`super::background`]): the same computation.
+pub(crate) fn train_target_variant(
+    variant: &TargetVariant,
+    set: &TrainingSet,
+    config: &RunConfig,
+    features: &DatasetFeatures,
+    text_encoder: &TextEncoder,
+    progress: &mut dyn FnMut(u64),
+) -> Result<String, EngineError> {
+    let settings = &config.target;
+    let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
+        .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
+    model.base.text_dim = text_encoder.dim();
+    model.flow.noise_scale = settings.noise_scale;
+    let train_config = TrainConfig {
+        steps: settings.steps,
+        batch_size: settings.batch_size,
+        learning_rate: config.learning_rate,
+        seed: Rng::derive(&[config.seed, 0x7A26E7]),
+        ..TrainConfig::default()
+    };
+    let checkpoint: FlowCheckpoint = train_target(set, &model, text_encoder, &train_config, |p| {
+        progress(p.step + 1);
+        if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
+            debug_pause("target");
+        }
+    })?;
+    checkpoint.save(&variant.root.join("checkpoint"))?;
+    Ok(format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss))
 }
 
 /// Trains the target model of `config.target` on a variant's data (the same seed for every
@@ -94,31 +138,9 @@ pub(crate) fn train_and_evaluate_target(
     } else {
         let started = Instant::now();
         let set = TrainingSet::load_cached(&variant.datasets, variant.keep, cache, |_, _| {})?;
-        let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-            .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
-        model.base.text_dim = text_encoder.dim();
-        model.flow.noise_scale = settings.noise_scale;
-        let train_config = TrainConfig {
-            steps: settings.steps,
-            batch_size: settings.batch_size,
-            learning_rate: config.learning_rate,
-            seed: Rng::derive(&[config.seed, 0x7A26E7]),
-            ..TrainConfig::default()
-        };
         events(Event::Stage { iteration: config.iterations, stage: &stage, total: settings.steps });
-        let checkpoint: FlowCheckpoint = train_target(&set, &model, text_encoder, &train_config, |p| {
-            events(Event::Progress { done: p.step + 1 });
-            if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
-                debug_pause("target");
-            }
-        })?;
-        checkpoint.save(&checkpoint_dir)?;
-        events(Event::StageDone {
-            iteration: config.iterations,
-            stage: &stage,
-            secs: started.elapsed().as_secs_f64(),
-            summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
-        });
+        let summary = train_target_variant(variant, &set, config, features, text_encoder, &mut |done| events(Event::Progress { done }))?;
+        events(Event::StageDone { iteration: config.iterations, stage: &stage, secs: started.elapsed().as_secs_f64(), summary });
     }
     let eval_path = variant.root.join("eval.json");
     if let Some(rates) = read_json(&eval_path) {

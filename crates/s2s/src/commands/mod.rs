@@ -16,6 +16,7 @@ pub mod sweep;
 pub mod tasks;
 pub mod train;
 pub mod verify;
+pub mod worker;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,35 @@
+//! `s2s worker`: work a run hands to a child process of its own (not for users; hidden).
+
+use std::io::Read;
+use std::path::PathBuf;
+
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Train one of a run's target models (seeds-only or curated) and report on stdout; the run
+    /// starts this beside its collector loop (s2s-engine's `run::background`).
+    TrainTarget {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// seeds-only or curated.
+        name: String,
+    },
+}
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::TrainTarget { run_dir, name } => {
+            exit_when_stdin_closes();
+            Ok(s2s_engine::run::serve_target_training(&run_dir, &name, &mut std::io::stdout().lock())?)
+        }
+    }
+}
+
+/// The run holds this process's stdin open while it lives: when it closes (the run ended or was
+/// killed), this process ends at once, before it could write into a run that is gone or resumed.
+fn exit_when_stdin_closes() {
+    std::thread::spawn(|| {
+        let mut buffer = [0u8; 64];
+        while std::io::stdin().read(&mut buffer).is_ok_and(|n| n > 0) {}
+        std::process::exit(3);
+    });
+}
