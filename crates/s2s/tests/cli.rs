@@ -73,6 +73,42 @@ fn the_expert_solves_every_builtin_task() {
 }
 
 #[test]
+fn the_expert_records_from_the_starts_of_a_dataset() {
+    let seeds = shared_seeds();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("expert");
+    let (seeds_s, out_s) = (seeds.to_str().unwrap(), out.to_str().unwrap());
+    let json = stdout_json(&run(&[
+        "expert",
+        "--task",
+        "cylinder-to-box",
+        "--record",
+        out_s,
+        "--starts-of",
+        seeds_s,
+        "--origin",
+        "seed",
+        "--image-size",
+        "16",
+        "--json",
+    ]));
+    // One demonstration from each seed's start, in the seeds' order (the default placement).
+    let sim = s2s_sim::SimModel::load(s2s_sim::Task::load("cylinder-to-box").unwrap()).unwrap();
+    let expected = s2s_engine::seeds::SeedPlacement::default().starts(&sim.task.spec.start_area);
+    let starts: Vec<[f64; 2]> =
+        json["per_episode"].as_array().unwrap().iter().map(|e| serde_json::from_value(e["start_xy_m"].clone()).unwrap()).collect();
+    assert_eq!(starts, expected, "{json}");
+    let info = stdout_json(&run(&["data", "info", out_s, "--json"]));
+    assert_eq!((info["episodes"].as_u64(), info["origins"]["expert"].as_u64()), (Some(4), Some(4)), "{info}");
+    // No episode of that origin: refused, nothing written.
+    let none = dir.path().join("none");
+    let refused = run(&["expert", "--task", "cylinder-to-box", "--record", none.to_str().unwrap(), "--starts-of", seeds_s, "--origin", "collector"]);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("holds no episode of cylinder-to-box"), "{}", stderr(&refused));
+    assert!(!none.exists());
+}
+
+#[test]
 fn seeds_are_four_successful_corner_episodes_in_a_sound_dataset() {
     let seeds = shared_seeds();
     let check = run(&["data", "check", seeds.to_str().unwrap(), "--json"]);

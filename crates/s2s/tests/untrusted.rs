@@ -383,6 +383,14 @@ fn nonsense_flags_are_refused_before_any_work() {
     // The same command with a good size then works (nothing stale blocks it).
     let seeds = run(&["seeds", "--task", "cylinder-to-box", "--out", out_s, "--image-size", "16"]);
     assert!(seeds.status.success(), "{}", stderr(&seeds));
+    // The internal worker on what is not a run directory, or asked for no known training. The
+    // seeds directory holds a dataset but no config.toml, and is left as it was.
+    assert_bad_input(&run(&["worker", "train-target", out_s, "seeds-only"]), "not a run directory");
+    let run_dir = dir.path().join("run");
+    std::fs::create_dir(&run_dir).unwrap();
+    std::fs::write(run_dir.join("config.toml"), "").unwrap();
+    assert_bad_input(&run(&["worker", "train-target", run_dir.to_str().unwrap(), "everything"]), "'everything' is not one of");
+    assert_eq!(std::fs::read_dir(&run_dir).unwrap().count(), 1, "a refused worker writes nothing");
     for (flag, needle) in [("--gamma=11", "gamma"), ("--frames=0", "frames"), ("--verifier=vibes", "unknown verifier")] {
         let mut args = vec!["verify", "--data", out_s];
         if flag.starts_with("--frames") {

@@ -57,8 +57,9 @@ struct Job {
     started: Instant,
     /// Steps done, as the child last said.
     progress: Arc<AtomicU64>,
-    /// Reads the child's stdout to its end; returns the `done` summary if one came.
-    reader: Option<JoinHandle<Option<String>>>,
+    /// Reads the child's stdout to its end; returns the `done` summary, and when it came, if it
+    /// did.
+    reader: Option<JoinHandle<Option<(String, Instant)>>>,
     /// Passes the child's stderr on; returns its last lines.
     stderr: Option<JoinHandle<Vec<String>>>,
 }
@@ -106,7 +107,7 @@ impl Background {
                 if let Some(step) = line.strip_prefix("step ").and_then(|n| n.parse().ok()) {
                     progress.store(step, Ordering::Relaxed);
                 } else if let Some(done) = line.strip_prefix("done ") {
-                    summary = Some(done.to_string());
+                    summary = Some((done.to_string(), Instant::now()));
                 }
             }
             summary
@@ -131,8 +132,9 @@ impl Background {
         let summary = reader.join().ok().flatten();
         let succeeded = job.child.wait().is_ok_and(|status| status.success());
         match summary {
-            Some(summary) if succeeded => {
-                let secs = job.started.elapsed().as_secs_f64();
+            Some((summary, done)) if succeeded => {
+                // How long the training took, not how long it waited to be collected.
+                let secs = (done - job.started).as_secs_f64();
                 events(Event::StageDone { iteration, stage: &stage, secs, summary: format!("{summary} (trained beside the loop)") });
                 Ok(())
             }
@@ -162,24 +164,43 @@ impl Drop for Job {
     }
 }
 
-/// The worker's side (`s2s worker train-target RUN_DIR NAME`): trains the target variant `name`
-/// of the run in `root` exactly as the run would, saving its checkpoint there, and reports on
-/// `out` as the module's protocol says.
-pub fn serve_target_training(root: &Path, name: &str, out: &mut dyn Write) -> Result<(), EngineError> {
-    let config = saved_config(root)?;
-    config.validate()?;
-    let dir = RunDir { root: root.to_path_buf() };
-    let dataset = dir.dataset();
-    let variant = variant(&dir, name, &dataset)
-        .ok_or_else(|| EngineError::BadInput(format!("'{name}' is not one of the run's target trainings (seeds-only, curated)")))?;
-    let text_encoder = text_encoder(&config)?;
-    let (_, features) = task_models(&config)?;
-    let set = TrainingSet::load_cached(&variant.datasets, variant.keep, &mut EpisodeCache::default(), |_, _| {})?;
-    let said = |error: std::io::Error| EngineError::io(Path::new("stdout"), error);
-    writeln!(out, "loaded").and_then(|()| out.flush()).map_err(said)?;
-    let summary = train_target_variant(&variant, &set, &config, &features, &text_encoder, &mut |done| {
-        // A closed stdout means the run is gone; the stdin watch ends this process then.
-        let _ = writeln!(out, "step {done}").and_then(|()| out.flush());
-    })?;
-    writeln!(out, "done {summary}").and_then(|()| out.flush()).map_err(said)
+/// The worker's side (`s2s worker train-target RUN_DIR NAME`): the target variant `name` of
+/// the run in `root`, its settings and data read and checked, ready to train.
+pub struct TargetWorker {
+    root: PathBuf,
+    name: String,
+    config: crate::RunConfig,
+    features: s2s_data::DatasetFeatures,
+    text_encoder: s2s_policy::TextEncoder,
+    set: TrainingSet,
+}
+
+impl TargetWorker {
+    pub fn open(root: &Path, name: &str) -> Result<TargetWorker, EngineError> {
+        let config = saved_config(root)?;
+        config.validate()?;
+        let dir = RunDir { root: root.to_path_buf() };
+        let dataset = dir.dataset();
+        let variant = variant(&dir, name, &dataset)
+            .ok_or_else(|| EngineError::BadInput(format!("'{name}' is not one of the run's target trainings (seeds-only, curated)")))?;
+        let text_encoder = text_encoder(&config)?;
+        let (_, features) = task_models(&config)?;
+        let set = TrainingSet::load_cached(&variant.datasets, variant.keep, &mut EpisodeCache::default(), |_, _| {})?;
+        Ok(TargetWorker { root: root.to_path_buf(), name: variant.name.to_string(), config, features, text_encoder, set })
+    }
+
+    /// Trains exactly as the run would, saves the checkpoint in the run directory, and reports on
+    /// `out` as the module's protocol says.
+    pub fn serve(self, out: &mut dyn Write) -> Result<(), EngineError> {
+        let dir = RunDir { root: self.root.clone() };
+        let dataset = dir.dataset();
+        let variant = variant(&dir, &self.name, &dataset).expect("checked when opened");
+        let said = |error: std::io::Error| EngineError::io(Path::new("stdout"), error);
+        writeln!(out, "loaded").and_then(|()| out.flush()).map_err(said)?;
+        let summary = train_target_variant(&variant, &self.set, &self.config, &self.features, &self.text_encoder, &mut |done| {
+            // A closed stdout means the run is gone; the stdin watch ends this process then.
+            let _ = writeln!(out, "step {done}").and_then(|()| out.flush());
+        })?;
+        writeln!(out, "done {summary}").and_then(|()| out.flush()).map_err(said)
+    }
 }

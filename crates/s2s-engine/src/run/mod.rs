@@ -29,7 +29,7 @@ use s2s_policy::{CollectorPolicy, EpisodeCache, TextEncoder};
 use s2s_sim::{Rng, SimModel, Task};
 
 use background::Background;
-pub use background::{enable_background_training, serve_target_training};
+pub use background::{TargetWorker, enable_background_training};
 pub use dir::{RunDir, prepare, saved_config};
 pub(crate) use dir::{read_json, write_json};
 pub use rollouts::trim_after_success;

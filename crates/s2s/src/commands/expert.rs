@@ -23,7 +23,8 @@ pub struct Args {
     #[arg(long)]
     quiet: bool,
     /// Instead of the grid, record `--episodes` expert demonstrations from random start
-    /// positions (uniform in the start area) into a new dataset here.
+    /// positions (uniform in the start area), or one from each start of `--starts-of`, into a
+    /// new dataset here.
     #[arg(long)]
     record: Option<std::path::PathBuf>,
     /// Episodes to record with --record.
@@ -32,6 +33,53 @@ pub struct Args {
     /// Camera image size for --record.
     #[arg(long, default_value_t = 96, requires = "record")]
     image_size: u32,
+    /// With --record, one demonstration from the start of each episode of this dataset (the
+    /// task's own episodes, by instruction; read only) instead of random starts, in its order:
+    /// the expert's data at exactly the starts a run's data covers.
+    #[arg(long, requires = "record", conflicts_with = "episodes")]
+    starts_of: Option<std::path::PathBuf>,
+    /// With --starts-of, only the episodes of this origin (seed, expert, collector, baseline).
+    #[arg(long, requires = "starts_of")]
+    origin: Option<String>,
+}
+
+/// The recorded starts of `dir`'s episodes of the task `sim` (and of `origin`, if given), each
+/// checked to lie in the task's start area.
+fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> anyhow::Result<Vec<[f64; 2]>> {
+    let origin = match origin {
+        Some(name) => {
+            Some(Origin::parse(name).ok_or_else(|| super::bad_input(format!("--origin '{name}' is not one of seed, expert, collector, baseline")))?)
+        }
+        None => None,
+    };
+    let dataset = s2s_data::LeRobotDataset::open(dir)?;
+    let area = &sim.task.spec.start_area;
+    let mut starts = Vec::new();
+    for meta in dataset.episodes() {
+        if meta.tasks.first() != Some(&sim.task.spec.instruction) {
+            continue;
+        }
+        let Some(provenance) = &meta.provenance else {
+            return Err(super::bad_input(format!("{}: episode {} records no start (no provenance)", dir.display(), meta.episode_index)));
+        };
+        if origin.is_some_and(|o| o != provenance.origin) {
+            continue;
+        }
+        let [x, y] = provenance.start_xy_m;
+        if !(x.is_finite() && y.is_finite() && (area.x_min_m..=area.x_max_m).contains(&x) && (area.y_min_m..=area.y_max_m).contains(&y)) {
+            return Err(super::bad_input(format!(
+                "{}: episode {} starts at ({x}, {y}) m, outside {}'s start area",
+                dir.display(),
+                meta.episode_index,
+                sim.task.name()
+            )));
+        }
+        starts.push(provenance.start_xy_m);
+    }
+    if starts.is_empty() {
+        return Err(super::bad_input(format!("{} holds no episode of {} to take starts from", dir.display(), sim.task.name())));
+    }
+    Ok(starts)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -43,18 +91,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
-    if let Some(dir) = &args.record {
-        sim.check_image_size(args.image_size, args.image_size)?;
-        super::guard_output(dir, &[], false, |_| false)?;
-    }
-    let starts: Vec<[f64; 2]> = match &args.record {
-        None => sim.task.evaluation_grid(),
-        Some(_) => {
+    let starts: Vec<[f64; 2]> = match (&args.record, &args.starts_of) {
+        (None, _) => sim.task.evaluation_grid(),
+        (Some(_), Some(dir)) => starts_of(dir, &sim, args.origin.as_deref())?,
+        (Some(_), None) => {
             let mut rng = Rng::new(Rng::derive(&[args.seed, 0x57A27]));
             let area = &sim.task.spec.start_area;
             (0..args.episodes).map(|_| area.lerp(rng.uniform(), rng.uniform())).collect()
         }
     };
+    if let Some(dir) = &args.record {
+        sim.check_image_size(args.image_size, args.image_size)?;
+        super::guard_output(dir, &[], false, |_| false)?;
+    }
     let threads = args.threads.unwrap_or_else(super::default_threads);
     let image_size = args.record.as_ref().map(|_| (args.image_size, args.image_size));
     let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: args.envs.unwrap_or(threads), threads, image_size })?;

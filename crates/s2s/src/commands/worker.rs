@@ -18,8 +18,11 @@ pub enum Command {
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::TrainTarget { run_dir, name } => {
+            // What it is given is checked (and its data read) before the watch starts, so a
+            // mistake is reported even with stdin closed.
+            let worker = s2s_engine::run::TargetWorker::open(&run_dir, &name)?;
             exit_when_stdin_closes();
-            Ok(s2s_engine::run::serve_target_training(&run_dir, &name, &mut std::io::stdout().lock())?)
+            Ok(worker.serve(&mut std::io::stdout().lock())?)
         }
     }
 }
