@@ -190,8 +190,9 @@ impl Cameras {
 impl Drop for Cameras {
     fn drop(&mut self) {
         let _guard = gl_setup_lock();
-        // MuJoCo frees its GL resources in the context, which must be current.
-        let _ = self.make_current();
+        // MuJoCo frees its GL resources in the context, which must be current (this makes it
+        // so, whatever the scene; `make_current` refuses heightfield scenes).
+        let _ = self.gl.renderer.update_hfields_from(&self.model);
         // SAFETY: `gl` is dropped exactly once, here, and not used after.
         unsafe { ManuallyDrop::drop(&mut self.gl) };
     }

@@ -126,14 +126,17 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     verify_the_curated_dataset(&reference.join("dataset"));
     the_paper_tables_come_from_the_run_without_changing_it(&reference, &dir.path().join("paper"), &expected);
 
-    for stage in ["train", "eval", "rollouts", "target"] {
-        let out = dir.path().join(format!("killed-in-{stage}"));
+    // The target stage twice: its training in a child process beside the loop (the default),
+    // and in the run's own process.
+    for (stage, background) in [("train", "1"), ("eval", "1"), ("rollouts", "1"), ("target", "1"), ("target", "0")] {
+        let out = dir.path().join(format!("killed-in-{stage}-{background}"));
         let mut child = s2s()
             .args(["run", "--config"])
             .arg(&config)
             .arg("--out")
             .arg(&out)
             .env("S2S_DEBUG_PAUSE_STAGE", stage)
+            .env("S2S_BACKGROUND_TRAINING", background)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -146,7 +149,7 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
         no_worker_outlives(&out);
         // Rerunning the same command resumes.
         run_to_end(&config, &out);
-        assert_eq!(result_of(&out), expected, "after a SIGKILL in {stage}");
+        assert_eq!(result_of(&out), expected, "after a SIGKILL in {stage} (background training {background})");
     }
 
     // --resume continues a finished run without redoing anything, and other settings are refused.

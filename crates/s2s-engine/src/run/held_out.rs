@@ -4,10 +4,12 @@
 //! held-out starts, which no rollout, training or choice of settings used. The grid figures
 //! stay the development set's.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use s2s_policy::{CollectorPolicy, Policy, TargetPolicy};
+use s2s_sim::SimModel;
 use serde::{Deserialize, Serialize};
 
 use super::{Event, RunDir, TaskContext, read_json, write_json};
@@ -68,38 +70,57 @@ pub(super) fn held_out_stage(
             models.push((name.to_string(), root.join("checkpoint")));
         }
     }
+    let sims: Vec<Arc<SimModel>> = tasks.iter().map(|t| t.sim.clone()).collect();
     let mut rows = Vec::new();
     for (model, checkpoint) in models {
-        let path = checkpoint.parent().map_or_else(|| dir.root.join("held-out.json"), |p| p.join("held-out.json"));
-        if let Some(saved) = read_json::<Vec<HeldOutRow>>(&path) {
-            rows.extend(saved);
-            continue;
-        }
-        let started = Instant::now();
-        let policy: Box<dyn Policy> = if model.starts_with("target") {
-            let mut target = TargetPolicy::load(&checkpoint)?;
-            target.set_noise_scale(config.target.noise_scale)?;
-            Box::new(target)
-        } else {
-            Box::new(CollectorPolicy::load(&checkpoint)?)
-        };
-        let stage = format!("held-out {model}");
-        let model = model.as_str();
-        events(Event::Stage { iteration: config.iterations, stage: &stage, total: u64::from(n) * tasks.len() as u64 });
-        let mut done = 0;
-        let mut these = Vec::new();
-        for task in tasks {
-            let result = evaluate_on(policy.as_ref(), &task.sim, config.envs, threads, settings, EvalSet::HeldOut(n), |_| {
-                done += 1;
-                events(Event::Progress { done });
-            })?;
-            let successes = result.episodes.iter().filter(|e| e.success).count() as u64;
-            these.push(HeldOutRow { model: model.to_string(), task: task.sim.task.name().to_string(), successes, episodes: u64::from(n) });
-        }
-        write_json(&path, &these)?;
-        let summary = these.iter().map(|r| format!("{} {}/{}", r.task, r.successes, r.episodes)).collect::<Vec<_>>().join(", ");
-        events(Event::StageDone { iteration: config.iterations, stage: &stage, secs: started.elapsed().as_secs_f64(), summary });
-        rows.extend(these);
+        rows.extend(held_out_model(&model, &checkpoint, config, &sims, threads, settings, events)?);
     }
     Ok(rows)
+}
+
+/// Where a model's held-out result is kept: beside its checkpoint directory.
+pub(crate) fn held_out_path(checkpoint: &Path) -> PathBuf {
+    checkpoint.parent().map_or_else(|| PathBuf::from("held-out.json"), |p| p.join("held-out.json"))
+}
+
+/// Evaluates (or, done before, reads) the model `model` of `checkpoint` on the held-out starts
+/// of every task, and records the rows beside the checkpoint.
+pub(crate) fn held_out_model(
+    model: &str,
+    checkpoint: &Path,
+    config: &RunConfig,
+    sims: &[Arc<SimModel>],
+    threads: usize,
+    settings: EnsembleSettings,
+    events: &mut dyn FnMut(Event),
+) -> Result<Vec<HeldOutRow>, EngineError> {
+    let n = config.held_out_episodes;
+    let path = held_out_path(checkpoint);
+    if let Some(saved) = read_json::<Vec<HeldOutRow>>(&path) {
+        return Ok(saved);
+    }
+    let started = Instant::now();
+    let policy: Box<dyn Policy> = if model.starts_with("target") {
+        let mut target = TargetPolicy::load(checkpoint)?;
+        target.set_noise_scale(config.target.noise_scale)?;
+        Box::new(target)
+    } else {
+        Box::new(CollectorPolicy::load(checkpoint)?)
+    };
+    let stage = format!("held-out {model}");
+    events(Event::Stage { iteration: config.iterations, stage: &stage, total: u64::from(n) * sims.len() as u64 });
+    let mut done = 0;
+    let mut these = Vec::new();
+    for sim in sims {
+        let result = evaluate_on(policy.as_ref(), sim, config.envs, threads, settings, EvalSet::HeldOut(n), |_| {
+            done += 1;
+            events(Event::Progress { done });
+        })?;
+        let successes = result.episodes.iter().filter(|e| e.success).count() as u64;
+        these.push(HeldOutRow { model: model.to_string(), task: sim.task.name().to_string(), successes, episodes: u64::from(n) });
+    }
+    write_json(&path, &these)?;
+    let summary = these.iter().map(|r| format!("{} {}/{}", r.task, r.successes, r.episodes)).collect::<Vec<_>>().join(", ");
+    events(Event::StageDone { iteration: config.iterations, stage: &stage, secs: started.elapsed().as_secs_f64(), summary });
+    Ok(these)
 }

@@ -136,7 +136,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // binary enabled background training), starting now that D(0) is complete.
     let mut background = Background::default();
     if config.target.enabled {
-        background.start(&dir, "seeds-only")?;
+        background.start(&dir, config, "seeds-only", threads)?;
     }
 
     let settings = config.ensemble();
@@ -152,7 +152,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         };
         // The last iteration trains on the final D: so can the curated target model, beside it.
         if config.target.enabled && iteration + 1 == config.iterations {
-            background.start(&dir, "curated")?;
+            background.start(&dir, config, "curated", threads)?;
         }
         // Train on D(i).
         let checkpoint_dir = dir.checkpoint(iteration);

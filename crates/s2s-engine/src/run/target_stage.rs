@@ -51,7 +51,7 @@ pub(super) fn target_stage(
     let mut rates: Vec<Vec<(String, f64)>> = Vec::new();
     for (name, _) in &VARIANTS {
         // A training started in the background ends here (its checkpoint is then reused).
-        background.finish(name, config.iterations, config.target.steps, events)?;
+        background.finish(name, events)?;
         let variant = variant(dir, name, &dataset).expect("a variant's own name");
         rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, cache, events)?);
     }
@@ -85,7 +85,7 @@ pub(super) fn variant<'a>(dir: &RunDir, name: &str, dataset: &'a Path) -> Option
 /// `variant.root/checkpoint`; calls `progress` with the steps done; returns the summary of its
 /// stage line. The same seed for every variant: the data is the only difference. In the run
 /// process or in a background worker ([`super::background`]): the same computation.
-pub(crate) fn train_target_variant(
+fn train_target_variant(
     variant: &TargetVariant,
     set: &TrainingSet,
     config: &RunConfig,

@@ -79,6 +79,14 @@ fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> any
     if starts.is_empty() {
         return Err(super::bad_input(format!("{} holds no episode of {} to take starts from", dir.display(), sim.task.name())));
     }
+    if starts.len() > 100_000 {
+        return Err(super::bad_input(format!(
+            "{} holds {} episodes of {}; --starts-of takes at most 100000",
+            dir.display(),
+            starts.len(),
+            sim.task.name()
+        )));
+    }
     Ok(starts)
 }
 

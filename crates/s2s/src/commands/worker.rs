@@ -5,24 +5,30 @@ use std::path::PathBuf;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// Train one of a run's target models (seeds-only or curated) and report on stdout; the run
-    /// starts this beside its collector loop (s2s-engine's `run::background`).
+    /// Train and evaluate one of a run's target models (seeds-only or curated), reporting on
+    /// stdout; the run starts this beside its collector loop (s2s-engine's `run::background`).
     TrainTarget {
         /// The run directory.
         run_dir: PathBuf,
         /// seeds-only or curated.
         name: String,
+        /// Threads of its evaluations (the run's).
+        #[arg(long)]
+        threads: Option<usize>,
     },
 }
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
-        Command::TrainTarget { run_dir, name } => {
-            // What it is given is checked (and its data read) before the watch starts, so a
-            // mistake is reported even with stdin closed.
+        Command::TrainTarget { run_dir, name, threads } => {
+            if threads == Some(0) {
+                return Err(super::bad_input("--threads must be at least 1"));
+            }
+            // What it is given is checked before the watch starts, so a mistake is reported even
+            // with stdin closed; the data is read after, so a run killed meanwhile stops it too.
             let worker = s2s_engine::run::TargetWorker::open(&run_dir, &name)?;
             exit_when_stdin_closes();
-            Ok(worker.serve(&mut std::io::stdout().lock())?)
+            Ok(worker.serve(threads.unwrap_or_else(super::default_threads), &mut std::io::stdout().lock())?)
         }
     }
 }
