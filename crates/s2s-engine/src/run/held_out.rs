@@ -42,13 +42,16 @@ pub fn collector_iteration(model: &str, last: u32) -> Option<u32> {
     model.strip_prefix("collector iteration ")?.parse().ok()
 }
 
-/// Evaluates (or, resumed, reads) every model the run has on the held-out starts.
+/// Evaluates (or, resumed, reads) every model the run has on the held-out starts; with
+/// `targets` false, every model but the target models (which may still train or be evaluated
+/// in the background).
 pub(super) fn held_out_stage(
     dir: &RunDir,
     config: &RunConfig,
     tasks: &[TaskContext],
     threads: usize,
     settings: EnsembleSettings,
+    targets: bool,
     events: &mut dyn FnMut(Event),
 ) -> Result<Vec<HeldOutRow>, EngineError> {
     let n = config.held_out_episodes;
@@ -66,7 +69,7 @@ pub(super) fn held_out_stage(
         ("target seeds-only", dir.root.join("target/seeds-only")),
         ("target curated", dir.root.join("target/curated")),
     ] {
-        if root.join("checkpoint/checkpoint.json").is_file() {
+        if root.join("checkpoint/checkpoint.json").is_file() && (targets || !name.starts_with("target")) {
             models.push((name.to_string(), root.join("checkpoint")));
         }
     }

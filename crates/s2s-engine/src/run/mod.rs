@@ -241,11 +241,13 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
         report.baseline = baseline_stage::baseline_stage(&dir, config, &tasks, &features, &text_encoder, threads, settings, &mut cache, &mut events)?;
         report.write(&dir.root)?;
     }
+    // The collectors on the held-out starts while the target models' children may still work.
+    held_out::held_out_stage(&dir, config, &tasks, threads, settings, false, &mut events)?;
     if config.target.enabled {
         report.target = target_stage(&dir, config, &tasks, &features, &text_encoder, threads, &mut cache, &mut background, &mut events)?;
         report.write(&dir.root)?;
     }
-    report.held_out = held_out::held_out_stage(&dir, config, &tasks, threads, settings, &mut events)?;
+    report.held_out = held_out::held_out_stage(&dir, config, &tasks, threads, settings, true, &mut events)?;
     report.write(&dir.root)?;
     crate::html::write_run_html(&report, &dir.root)?;
     Ok(report)
