@@ -30,7 +30,7 @@ pub struct TargetRow {
 type Keep = fn(&s2s_data::EpisodeMeta) -> bool;
 
 /// The two trainings: their directory name under RUN_DIR/target and their data.
-pub(super) static VARIANTS: [(&str, Keep); 2] =
+static VARIANTS: [(&str, Keep); 2] =
     [("seeds-only", |meta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed)), ("curated", |_| true)];
 
 /// Trains (or, resumed, reuses) both target models and evaluates them; returns the rows.
@@ -81,43 +81,11 @@ pub(super) fn variant<'a>(dir: &RunDir, name: &str, dataset: &'a Path) -> Option
     Some(TargetVariant { root: dir.root.join("target").join(name), name, datasets: vec![dataset], keep })
 }
 
-/// Trains the target model of `config.target` on `set` (a variant's data) and saves it in
-/// `variant.root/checkpoint`; calls `progress` with the steps done; returns the summary of its
-/// stage line. The same seed for every variant: the data is the only difference. In the run
-/// process or in a background worker ([`super::background`]): the same computation.
-fn train_target_variant(
-    variant: &TargetVariant,
-    set: &TrainingSet,
-    config: &RunConfig,
-    features: &DatasetFeatures,
-    text_encoder: &TextEncoder,
-    progress: &mut dyn FnMut(u64),
-) -> Result<String, EngineError> {
-    let settings = &config.target;
-    let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-        .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
-    model.base.text_dim = text_encoder.dim();
-    model.flow.noise_scale = settings.noise_scale;
-    let train_config = TrainConfig {
-        steps: settings.steps,
-        batch_size: settings.batch_size,
-        learning_rate: config.learning_rate,
-        seed: Rng::derive(&[config.seed, 0x7A26E7]),
-        ..TrainConfig::default()
-    };
-    let checkpoint: FlowCheckpoint = train_target(set, &model, text_encoder, &train_config, |p| {
-        progress(p.step + 1);
-        if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
-            debug_pause("target");
-        }
-    })?;
-    checkpoint.save(&variant.root.join("checkpoint"))?;
-    Ok(format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss))
-}
-
 /// Trains the target model of `config.target` on a variant's data (the same seed for every
 /// variant: the data is the only difference) and evaluates it on every task's grid; a rerun
 /// reuses the checkpoint and the rates already written. Returns (task, success rate) pairs.
+/// The run calls it in its own process, or a background worker ([`super::background`]) does:
+/// the same computation.
 #[expect(clippy::too_many_arguments, reason = "the run's parts a stage reads, as the other stages take them")]
 pub(crate) fn train_and_evaluate_target(
     variant: &TargetVariant,
@@ -138,9 +106,31 @@ pub(crate) fn train_and_evaluate_target(
     } else {
         let started = Instant::now();
         let set = TrainingSet::load_cached(&variant.datasets, variant.keep, cache, |_, _| {})?;
+        let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
+            .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
+        model.base.text_dim = text_encoder.dim();
+        model.flow.noise_scale = settings.noise_scale;
+        let train_config = TrainConfig {
+            steps: settings.steps,
+            batch_size: settings.batch_size,
+            learning_rate: config.learning_rate,
+            seed: Rng::derive(&[config.seed, 0x7A26E7]),
+            ..TrainConfig::default()
+        };
         events(Event::Stage { iteration: config.iterations, stage: &stage, total: settings.steps });
-        let summary = train_target_variant(variant, &set, config, features, text_encoder, &mut |done| events(Event::Progress { done }))?;
-        events(Event::StageDone { iteration: config.iterations, stage: &stage, secs: started.elapsed().as_secs_f64(), summary });
+        let checkpoint: FlowCheckpoint = train_target(&set, &model, text_encoder, &train_config, |p| {
+            events(Event::Progress { done: p.step + 1 });
+            if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
+                debug_pause("target");
+            }
+        })?;
+        checkpoint.save(&checkpoint_dir)?;
+        events(Event::StageDone {
+            iteration: config.iterations,
+            stage: &stage,
+            secs: started.elapsed().as_secs_f64(),
+            summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+        });
     }
     let eval_path = variant.root.join("eval.json");
     if let Some(rates) = read_json(&eval_path) {
