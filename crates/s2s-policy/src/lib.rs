@@ -20,7 +20,7 @@ pub mod train;
 pub use checkpoint::{Checkpoint, CheckpointMeta, PolicyFamily};
 pub use ensemble::TemporalEnsembler;
 pub use error::PolicyError;
-pub use model::{Preset, SuperTiny, SuperTinyConfig};
+pub use model::{NormKind, Preset, SuperTiny, SuperTinyConfig};
 pub use policy::{CollectorPolicy, Policy, PolicyInput, load_policy};
 pub use samples::{EpisodeCache, Normalizer, TrainingEpisode, TrainingSet};
 pub use target::{FlowCheckpoint, TargetPolicy, train_target};

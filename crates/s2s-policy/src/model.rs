@@ -7,7 +7,7 @@ use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::transformer::{TransformerDecoder, TransformerDecoderConfig, TransformerDecoderInput};
-use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{BatchNorm, BatchNormConfig, GroupNorm, GroupNormConfig, Initializer, Linear, LinearConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
@@ -31,6 +31,21 @@ pub struct SuperTinyConfig {
     pub widths: Vec<usize>,
     /// Basic blocks per stage (ResNet-18: 2, 2, 2, 2).
     pub blocks: Vec<usize>,
+    /// The trunk's normalisation: `batch` (ResNet's own; a checkpoint written before the key
+    /// existed has it) or `group` (a group per 8 channels, as diffusion-policy trunks use: no
+    /// running statistics, so training and inference normalise alike).
+    #[serde(default)]
+    pub norm: NormKind,
+    /// Spatial-softmax keypoints per camera (0: none, the default and what checkpoints written
+    /// before the key have): a 1x1 convolution of the second-to-last stage's feature map gives
+    /// this many heat maps, each softmax-normalised into the expected (x, y) of its peak, and
+    /// the 2 x keypoints coordinates become one more memory token per camera.
+    #[serde(default)]
+    pub keypoints: usize,
+    /// Two channels of pixel coordinates (x and y in [-1, 1]) appended to every image before the
+    /// stem (CoordConv), so that the trunk's features can say where as well as what.
+    #[serde(default)]
+    pub coord_channels: bool,
     pub d_model: usize,
     pub heads: usize,
     pub decoder_layers: usize,
@@ -61,6 +76,9 @@ impl SuperTinyConfig {
             stem_max_pool: true,
             widths: vec![64, 64, 128, 256, 512],
             blocks: vec![2, 2, 2, 2],
+            norm: NormKind::Batch,
+            keypoints: 0,
+            coord_channels: false,
             d_model: 256,
             heads: 8,
             decoder_layers: 2,
@@ -116,6 +134,7 @@ impl SuperTinyConfig {
         range("action-dim", self.action_dim, 1, 4096)?;
         range("text-dim", self.text_dim, 1, 4096)?;
         range("max-text-tokens", self.max_text_tokens, 1, 512)?;
+        range("keypoints", self.keypoints, 0, 1024)?;
         if !(self.dropout.is_finite() && (0.0..1.0).contains(&self.dropout)) {
             return Err(format!("dropout = {} is not within [0, 1)", self.dropout));
         }
@@ -141,7 +160,7 @@ impl SuperTinyConfig {
     /// An upper bound on the parameter count, computed without building the model (so a
     /// checkpoint.json asking for a huge one is refused before any memory is taken).
     pub fn approx_parameters(&self) -> usize {
-        let mut backbone = self.stem_kernel.saturating_pow(2).saturating_mul(3).saturating_mul(*self.widths.first().unwrap_or(&0));
+        let mut backbone = self.stem_kernel.saturating_pow(2).saturating_mul(5).saturating_mul(*self.widths.first().unwrap_or(&0));
         for (i, blocks) in self.blocks.iter().enumerate() {
             let (w_in, w_out) = (*self.widths.get(i).unwrap_or(&0), *self.widths.get(i + 1).unwrap_or(&0));
             backbone = backbone
@@ -162,7 +181,8 @@ impl SuperTinyConfig {
                 .saturating_add(self.state_dim)
                 .saturating_add(*self.widths.last().unwrap_or(&0)),
         );
-        backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs)
+        let keypoints = self.keypoints.saturating_mul(self.widths.iter().copied().max().unwrap_or(0).saturating_add(1).saturating_add(2 * d));
+        backbone.saturating_mul(backbones).saturating_add(decoder).saturating_add(heads_and_inputs).saturating_add(keypoints)
     }
 
     /// Side of the backbone's output feature map.
@@ -177,9 +197,16 @@ impl SuperTinyConfig {
         side
     }
 
-    /// Memory tokens: image tokens of every camera, text tokens, one state token.
+    /// Memory tokens: image tokens (and a keypoint token, if any) of every camera, text
+    /// tokens, one state token.
     pub fn memory_tokens(&self) -> usize {
-        self.cameras * self.feature_side().pow(2) + self.max_text_tokens + 1
+        self.cameras * (self.feature_side().pow(2) + usize::from(self.keypoints > 0)) + self.max_text_tokens + 1
+    }
+
+    /// Channels of the feature map the keypoints are computed from (the second-to-last stage's
+    /// output, or the last stage's when there is only one).
+    fn keypoint_channels(&self) -> usize {
+        self.widths[self.blocks.len().saturating_sub(1).max(1)]
     }
 
     pub fn init(&self, device: &Device) -> SuperTiny {
@@ -198,6 +225,8 @@ impl SuperTinyConfig {
             state_out: LinearConfig::new(d, d).init(device),
             state_position: embedding(1),
             queries: embedding(self.chunk_len),
+            keypoint_conv: (self.keypoints > 0).then(|| Conv2dConfig::new([self.keypoint_channels(), self.keypoints], [1, 1]).init(device)),
+            keypoint_proj: (self.keypoints > 0).then(|| LinearConfig::new(2 * self.keypoints, d).init(device)),
             decoder: TransformerDecoderConfig::new(d, self.d_ff, self.heads, self.decoder_layers)
                 .with_dropout(self.dropout)
                 .with_norm_first(true)
@@ -210,19 +239,49 @@ impl SuperTinyConfig {
     }
 }
 
-/// A ResNet basic block: two 3x3 convolutions with batch norm, and a projected shortcut when
-/// the shape changes.
+/// The trunk's normalisation layers (see [`SuperTinyConfig::norm`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NormKind {
+    #[default]
+    Batch,
+    Group,
+}
+
+/// One normalisation layer of the trunk: exactly one of the two is present. Two options of
+/// one field each rather than a wrapper, so that a batch-norm trunk keeps the parameter names
+/// (`bn1.gamma`, ...) that checkpoints written before group norm existed have.
+fn norm_layer(kind: NormKind, channels: usize, device: &Device) -> (Option<BatchNorm>, Option<GroupNorm>) {
+    match kind {
+        NormKind::Batch => (Some(BatchNormConfig::new(channels).init(device)), None),
+        NormKind::Group => (None, Some(GroupNormConfig::new((channels / 8).max(1), channels).init(device))),
+    }
+}
+
+fn normalise(layer: (&Option<BatchNorm>, &Option<GroupNorm>), x: Tensor<4>) -> Tensor<4> {
+    match layer {
+        (Some(batch), _) => batch.forward(x),
+        (None, Some(group)) => group.forward(x),
+        (None, None) => x,
+    }
+}
+
+/// A ResNet basic block: two 3x3 convolutions with normalisation, and a projected shortcut
+/// when the shape changes.
 #[derive(Module, Debug)]
 pub struct BasicBlock {
     conv1: Conv2d,
-    bn1: BatchNorm,
+    bn1: Option<BatchNorm>,
+    gn1: Option<GroupNorm>,
     conv2: Conv2d,
-    bn2: BatchNorm,
-    downsample: Option<(Conv2d, BatchNorm)>,
+    bn2: Option<BatchNorm>,
+    gn2: Option<GroupNorm>,
+    downsample: Option<(Conv2d, Option<BatchNorm>)>,
+    downsample_gn: Option<GroupNorm>,
 }
 
 impl BasicBlock {
-    fn new(in_channels: usize, out_channels: usize, stride: usize, device: &Device) -> Self {
+    fn new(in_channels: usize, out_channels: usize, stride: usize, norm: NormKind, device: &Device) -> Self {
         let conv3 = |cin: usize, cout: usize, s: usize| {
             Conv2dConfig::new([cin, cout], [3, 3])
                 .with_stride([s, s])
@@ -230,26 +289,26 @@ impl BasicBlock {
                 .with_bias(false)
                 .init(device)
         };
-        let downsample = (stride != 1 || in_channels != out_channels).then(|| {
-            (
-                Conv2dConfig::new([in_channels, out_channels], [1, 1]).with_stride([stride, stride]).with_bias(false).init(device),
-                BatchNormConfig::new(out_channels).init(device),
-            )
-        });
-        BasicBlock {
-            conv1: conv3(in_channels, out_channels, stride),
-            bn1: BatchNormConfig::new(out_channels).init(device),
-            conv2: conv3(out_channels, out_channels, 1),
-            bn2: BatchNormConfig::new(out_channels).init(device),
-            downsample,
-        }
+        let projected = stride != 1 || in_channels != out_channels;
+        let conv1 = conv3(in_channels, out_channels, stride);
+        let (bn1, gn1) = norm_layer(norm, out_channels, device);
+        let conv2 = conv3(out_channels, out_channels, 1);
+        let (bn2, gn2) = norm_layer(norm, out_channels, device);
+        let (downsample, downsample_gn) = if projected {
+            let conv = Conv2dConfig::new([in_channels, out_channels], [1, 1]).with_stride([stride, stride]).with_bias(false).init(device);
+            let (batch, group) = norm_layer(norm, out_channels, device);
+            (Some((conv, batch)), group)
+        } else {
+            (None, None)
+        };
+        BasicBlock { conv1, bn1, gn1, conv2, bn2, gn2, downsample, downsample_gn }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let out = relu(self.bn1.forward(self.conv1.forward(x.clone())));
-        let out = self.bn2.forward(self.conv2.forward(out));
+        let out = relu(normalise((&self.bn1, &self.gn1), self.conv1.forward(x.clone())));
+        let out = normalise((&self.bn2, &self.gn2), self.conv2.forward(out));
         let shortcut = match &self.downsample {
-            Some((conv, bn)) => bn.forward(conv.forward(x)),
+            Some((conv, batch)) => normalise((batch, &self.downsample_gn), conv.forward(x)),
             None => x,
         };
         relu(out + shortcut)
@@ -260,16 +319,48 @@ impl BasicBlock {
 #[derive(Module, Debug)]
 pub struct ResNet {
     stem: Conv2d,
-    stem_bn: BatchNorm,
+    stem_bn: Option<BatchNorm>,
+    stem_gn: Option<GroupNorm>,
     pool: Option<MaxPool2d>,
     stages: Vec<Vec<BasicBlock>>,
+    coord_channels: bool,
+}
+
+/// Coordinates from -1 to 1 across `side` cells (cell centres).
+fn cell_coordinates(side: usize) -> impl Iterator<Item = f32> {
+    (0..side).map(move |i| (2.0 * i as f32 + 1.0) / side as f32 - 1.0)
+}
+
+/// Per heat map of `logits` `[B, N, H, W]`, the softmax-weighted mean (x, y) of its cell
+/// centres (in [-1, 1]): `[B, 2N]`, x and y of each map in turn.
+fn spatial_softmax(logits: Tensor<4>) -> Tensor<2> {
+    let [batch, maps, height, width] = logits.dims();
+    let weights = burn::tensor::activation::softmax(logits.reshape([batch, maps, height * width]), 2);
+    let device = weights.device();
+    let xs: Vec<f32> = (0..height).flat_map(|_| cell_coordinates(width)).collect();
+    let ys: Vec<f32> = cell_coordinates(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
+    let axis = |values: Vec<f32>| Tensor::<1>::from_data(TensorData::new(values, [height * width]), &device).reshape([1, 1, height * width]);
+    let x = (weights.clone() * axis(xs)).sum_dim(2);
+    let y = (weights * axis(ys)).sum_dim(2);
+    Tensor::cat(vec![x, y], 2).reshape([batch, 2 * maps])
+}
+
+/// `[B, C, H, W]` with two channels appended: x (across the width) and y, in [-1, 1].
+fn with_coordinates(x: Tensor<4>) -> Tensor<4> {
+    let [batch, _, height, width] = x.dims();
+    let xs: Vec<f32> = (0..height).flat_map(|_| cell_coordinates(width)).collect();
+    let ys: Vec<f32> = cell_coordinates(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
+    let coordinates = Tensor::<1>::from_data(TensorData::new([xs, ys].concat(), [2 * height * width]), &x.device())
+        .reshape([1, 2, height, width])
+        .repeat_dim(0, batch);
+    Tensor::cat(vec![x, coordinates], 1)
 }
 
 impl ResNet {
     fn new(config: &SuperTinyConfig, device: &Device) -> Self {
         let k = config.stem_kernel;
         let pad = k / 2;
-        let stem = Conv2dConfig::new([3, config.widths[0]], [k, k])
+        let stem = Conv2dConfig::new([3 + 2 * usize::from(config.coord_channels), config.widths[0]], [k, k])
             .with_stride([config.stem_stride, config.stem_stride])
             .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
             .with_bias(false)
@@ -284,27 +375,36 @@ impl ResNet {
             let blocks = (0..count)
                 .map(|i| {
                     let stride = if stage > 0 && i == 0 { 2 } else { 1 };
-                    let block = BasicBlock::new(channels, out, stride, device);
+                    let block = BasicBlock::new(channels, out, stride, config.norm, device);
                     channels = out;
                     block
                 })
                 .collect();
             stages.push(blocks);
         }
-        ResNet { stem, stem_bn: BatchNormConfig::new(config.widths[0]).init(device), pool, stages }
+        let (stem_bn, stem_gn) = norm_layer(config.norm, config.widths[0], device);
+        ResNet { stem, stem_bn, stem_gn, pool, stages, coord_channels: config.coord_channels }
     }
 
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let mut x = relu(self.stem_bn.forward(stem_forward(&self.stem, x)));
+    /// The last stage's feature map, and the second-to-last stage's (the last's when there is
+    /// one stage) when `tap` asks for it.
+    fn forward(&self, x: Tensor<4>, tap: bool) -> (Tensor<4>, Option<Tensor<4>>) {
+        let x = if self.coord_channels { with_coordinates(x) } else { x };
+        let mut x = relu(normalise((&self.stem_bn, &self.stem_gn), stem_forward(&self.stem, x)));
         if let Some(pool) = &self.pool {
             x = pool.forward(x);
         }
-        for stage in &self.stages {
+        let tap_stage = self.stages.len().saturating_sub(2);
+        let mut tapped = None;
+        for (index, stage) in self.stages.iter().enumerate() {
             for block in stage {
                 x = block.forward(x);
             }
+            if tap && index == tap_stage {
+                tapped = Some(x.clone());
+            }
         }
-        x
+        (x, tapped)
     }
 }
 
@@ -346,6 +446,8 @@ pub struct SuperTiny {
     state_out: Linear,
     state_position: Param<Tensor<2>>,
     queries: Param<Tensor<2>>,
+    keypoint_conv: Option<Conv2d>,
+    keypoint_proj: Option<Linear>,
     decoder: TransformerDecoder,
     head: Linear,
     chunk_len: usize,
@@ -383,11 +485,15 @@ impl SuperTiny {
         for camera in 0..cameras {
             let images = input.images.clone().narrow(1, camera, 1).reshape([batch, channels, height, width]);
             let backbone = &self.backbones[camera.min(self.backbones.len() - 1)];
-            let features = self.projection.forward(backbone.forward(images));
+            let (features, tapped) = backbone.forward(images, self.keypoint_conv.is_some());
+            let features = self.projection.forward(features);
             let [_, _, fh, fw] = features.dims();
             let tokens = features.reshape([batch, d, fh * fw]).swap_dims(1, 2);
             let camera_code = self.camera_embedding.val().narrow(0, camera, 1).unsqueeze_dim::<3>(0);
-            memory.push(tokens + self.image_position.val().unsqueeze_dim::<3>(0) + camera_code);
+            memory.push(tokens + self.image_position.val().unsqueeze_dim::<3>(0) + camera_code.clone());
+            if let Some(token) = tapped.and_then(|map| self.keypoint_token(map)) {
+                memory.push(token + camera_code);
+            }
         }
         let text = self.text_projection.forward(input.text) + self.text_position.val().unsqueeze_dim::<3>(0);
         memory.push(text);
@@ -406,6 +512,12 @@ impl SuperTiny {
             1,
         );
         (memory, pad)
+    }
+
+    /// The keypoint token `[B, 1, d_model]` of one camera's feature map `[B, C, H, W]`.
+    fn keypoint_token(&self, map: Tensor<4>) -> Option<Tensor<3>> {
+        let (conv, proj) = (self.keypoint_conv.as_ref()?, self.keypoint_proj.as_ref()?);
+        Some(proj.forward(spatial_softmax(conv.forward(map))).unsqueeze_dim::<3>(1))
     }
 
     /// The decoder over `tokens` `[B, K, d_model]` cross-attending to `memory`, then the head.
@@ -513,5 +625,70 @@ mod tests {
         let difference = max_difference(&plain_grad, &widened_grad);
         assert!(difference < 1e-3, "weight gradients differ by {difference}");
         assert!(plain_grad.iter().any(|g| g.abs() > 1e-3), "the gradient is not trivially zero");
+    }
+
+    fn small(config: SuperTinyConfig) -> SuperTinyConfig {
+        SuperTinyConfig { image_size: 32, d_model: 16, heads: 2, d_ff: 16, chunk_len: 4, text_dim: 8, max_text_tokens: 3, ..config }
+    }
+
+    fn input(config: &SuperTinyConfig, batch: usize, device: &Device) -> SuperTinyInput {
+        let side = config.image_size;
+        SuperTinyInput {
+            images: Tensor::random([batch, config.cameras, 3, side, side], Distribution::Uniform(-1.0, 1.0), device),
+            state: Tensor::random([batch, config.state_dim], Distribution::Normal(0.0, 1.0), device),
+            text: Tensor::random([batch, config.max_text_tokens, config.text_dim], Distribution::Normal(0.0, 1.0), device),
+            text_pad: Tensor::from_data(TensorData::new(vec![false; batch * config.max_text_tokens], [batch, config.max_text_tokens]), device),
+        }
+    }
+
+    #[test]
+    fn keypoints_coordinates_and_group_norm_build_and_add_their_token() {
+        let device = crate::train::device();
+        device.seed(5);
+        let plain = small(SuperTinyConfig::cpu(2, 3, 4));
+        let options = SuperTinyConfig { keypoints: 6, coord_channels: true, norm: NormKind::Group, ..plain.clone() };
+        options.validate().expect("a valid config");
+        for config in [&plain, &options] {
+            let model = config.init(&device);
+            let (memory, pad) = model.memory(input(config, 3, &device));
+            assert_eq!(memory.dims(), [3, config.memory_tokens(), config.d_model]);
+            assert_eq!(pad.dims(), [3, config.memory_tokens()]);
+            assert_eq!(model.forward(input(config, 3, &device)).dims(), [3, config.chunk_len, config.action_dim]);
+        }
+        assert_eq!(options.memory_tokens(), plain.memory_tokens() + 2, "one keypoint token per camera");
+        // The options change the parameters: a coordinate-channel stem takes 5 channels.
+        let stem_weights = |config: &SuperTinyConfig| config.init(&device).backbones[0].stem.weight.val().dims();
+        assert_eq!(stem_weights(&plain)[1], 3);
+        assert_eq!(stem_weights(&options)[1], 5);
+    }
+
+    #[test]
+    fn a_config_written_before_the_options_existed_reads_as_the_old_model() {
+        let mut json = serde_json::to_value(SuperTinyConfig::cpu(2, 8, 8)).expect("serialises");
+        for key in ["norm", "keypoints", "coord-channels"] {
+            json.as_object_mut().expect("an object").remove(key);
+        }
+        let config: SuperTinyConfig = serde_json::from_value(json).expect("an old config reads");
+        assert_eq!(config, SuperTinyConfig::cpu(2, 8, 8));
+        assert_eq!((config.norm, config.keypoints, config.coord_channels), (NormKind::Batch, 0, false));
+        let bad = SuperTinyConfig { keypoints: 5000, ..SuperTinyConfig::cpu(2, 8, 8) };
+        assert!(bad.validate().unwrap_err().contains("keypoints"));
+    }
+
+    #[test]
+    fn spatial_softmax_finds_the_hot_cell_of_each_map() {
+        let device = crate::train::device();
+        // Two 4x4 maps, each large in one cell: map 0 at row 1, column 2; map 1 at row 3,
+        // column 0. The keypoints are those cells' centres.
+        let mut logits = vec![0.0f32; 32];
+        logits[4 + 2] = 50.0;
+        logits[16 + 12] = 50.0;
+        let keypoints = spatial_softmax(Tensor::<4>::from_data(TensorData::new(logits, [1, 2, 4, 4]), &device));
+        let values = keypoints.into_data().try_to_vec::<f32>().expect("f32 values");
+        let expected = [0.25, -0.25, -0.75, 0.75];
+        assert!(max_difference(&values, &expected) < 1e-4, "{values:?}");
+        // A flat map gives the centre.
+        let flat = spatial_softmax(Tensor::<4>::zeros([1, 1, 3, 5], &device)).into_data().try_to_vec::<f32>().expect("f32 values");
+        assert!(max_difference(&flat, &[0.0, 0.0]) < 1e-5, "{flat:?}");
     }
 }

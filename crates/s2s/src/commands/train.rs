@@ -77,6 +77,13 @@ pub struct CollectorArgs {
     /// Continue from this checkpoint (same preset) instead of from scratch.
     #[arg(long)]
     warm_start: Option<PathBuf>,
+    /// Change one size of the preset's model or one optimisation setting, as TOML:
+    /// `model.KEY=VALUE` (`model.blocks=[1,1,1]`, `model.dropout=0.0`; keys as in
+    /// `s2s model info --json`) or `train.KEY=VALUE` (`train.shift-pixels=8`,
+    /// `train.weight-decay`, `train.warmup-steps`, `train.grad-clip-norm`). Repeatable; the
+    /// checkpoint records the result.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    sets: Vec<String>,
     #[arg(long)]
     quiet: bool,
 }
@@ -102,21 +109,25 @@ pub fn text_encoder(t5: Option<&std::path::Path>, quiet: bool) -> anyhow::Result
 fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let paths: Vec<&std::path::Path> = args.data.iter().map(PathBuf::as_path).collect();
     // Everything the flags say is checked before the data is loaded and the training starts.
-    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
-    config.validate()?;
-    if SuperTinyConfig::preset(&args.preset, 1, 1, 1).is_none() {
+    let mut config =
+        TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
+    let Some(mut model) = SuperTinyConfig::preset(&args.preset, 1, 1, 1) else {
         return Err(s2s_policy::PolicyError::UnknownPreset(args.preset.clone()).into());
-    }
+    };
+    let sets = Sets::parse(&args.sets)?;
+    sets.apply(&mut model, &mut config)?;
+    config.validate()?;
+    model.validate().map_err(|error| super::bad_input(format!("the model with --set: {error}")))?;
     let mut inputs = paths.clone();
     if let Some(warm) = &args.warm_start {
         inputs.push(warm);
     }
     let set = guard_and_load(&args.out, &paths, &inputs, args.force, args.quiet)?;
     let features = &set.features;
-    let mut model = SuperTinyConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-        .ok_or_else(|| s2s_policy::PolicyError::UnknownPreset(args.preset.clone()))?;
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
+    (model.cameras, model.state_dim, model.action_dim) = (features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.text_dim = encoder.dim();
+    model.validate().map_err(|error| super::bad_input(format!("the model with --set: {error}")))?;
     let warm_start = match &args.warm_start {
         Some(dir) => Some(Checkpoint::load(dir, &s2s_policy::train::device(), Some(&args.preset))?),
         None => None,
@@ -135,6 +146,76 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let checkpoint = train(&set, &model, &encoder, &config, warm_start, |progress| watch.step(progress))?;
     checkpoint.save(&args.out)?;
     watch.finish(&args.out, &checkpoint.meta.training, &format!("{} preset", args.preset))
+}
+
+/// `--set SECTION.KEY=VALUE` settings, parsed (each value as TOML) and checked by name.
+struct Sets {
+    model: toml::Table,
+    train: toml::Table,
+}
+
+impl Sets {
+    /// Keys a `--set` may not change: what the data and the text encoder decide, and what has
+    /// a flag of its own.
+    const FIXED: [(&'static str, &'static str); 9] = [
+        ("model.preset", "--preset"),
+        ("model.cameras", "the data"),
+        ("model.state-dim", "the data"),
+        ("model.action-dim", "the data"),
+        ("model.text-dim", "the text encoder"),
+        ("train.steps", "--steps"),
+        ("train.batch-size", "--batch-size"),
+        ("train.learning-rate", "--lr"),
+        ("train.seed", "--seed"),
+    ];
+
+    fn parse(sets: &[String]) -> anyhow::Result<Sets> {
+        let mut parsed = Sets { model: toml::Table::new(), train: toml::Table::new() };
+        for set in sets {
+            let Some((name, value)) = set.split_once('=') else {
+                return Err(super::bad_input(format!("--set '{set}' is not SECTION.KEY=VALUE")));
+            };
+            let name = name.trim();
+            if let Some((_, decided_by)) = Self::FIXED.iter().find(|(fixed, _)| *fixed == name) {
+                return Err(super::bad_input(format!("--set {name}: {decided_by} decides it")));
+            }
+            let table = match name.split_once('.') {
+                Some(("model", _)) => &mut parsed.model,
+                Some(("train", _)) => &mut parsed.train,
+                _ => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.` or `train.`"))),
+            };
+            let key = &name[name.find('.').expect("checked above") + 1..];
+            // A TOML value, or else the text itself (`model.norm=group`).
+            let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+                Ok(parsed) => parsed["v"].clone(),
+                Err(_) => toml::Value::String(value.to_string()),
+            };
+            table.insert(key.to_string(), value);
+        }
+        Ok(parsed)
+    }
+
+    /// Writes the settings into `model` and `train`; an unknown key or a value of the wrong
+    /// type names the setting.
+    fn apply(&self, model: &mut SuperTinyConfig, train: &mut TrainConfig) -> anyhow::Result<()> {
+        fn merge<T: serde::Serialize + serde::de::DeserializeOwned>(base: &T, sets: &toml::Table, section: &str) -> anyhow::Result<T> {
+            let mut table = toml::Table::try_from(base).context("serialising the settings")?;
+            for (key, value) in sets {
+                if !table.contains_key(key) {
+                    let known: Vec<&str> = table.keys().map(String::as_str).collect();
+                    return Err(super::bad_input(format!("--set {section}.{key}: no such setting (known: {})", known.join(", "))));
+                }
+                table.insert(key.clone(), value.clone());
+            }
+            table.try_into().map_err(|error: toml::de::Error| {
+                let keys: Vec<String> = sets.keys().map(|key| format!("{section}.{key}")).collect();
+                super::bad_input(format!("--set {}: {}", keys.join(", "), error.message()))
+            })
+        }
+        *model = merge(model, &self.model, "model")?;
+        *train = merge(train, &self.train, "train")?;
+        Ok(())
+    }
 }
 
 /// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
