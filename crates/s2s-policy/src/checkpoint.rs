@@ -106,6 +106,9 @@ pub struct TrainingSummary {
     pub final_loss: f32,
     pub seed: u64,
     pub secs: f64,
+    /// Every optimisation setting (absent in checkpoints written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub settings: Option<crate::TrainConfig>,
 }
 
 /// Weights plus everything needed to use them.

@@ -93,11 +93,15 @@ impl SuperTinyConfig {
     }
 
     /// Sized so that a training run on seeds plus a few hundred rollouts takes minutes on 2 CPU
-    /// cores: 96x96 input, a quarter-width one-block-per-stage ResNet, d_model 128.
+    /// cores: 96x96 input with coordinate channels, a quarter-width one-block-per-stage ResNet,
+    /// d_model 128. The coordinate channels were chosen on the development grid: trained on 100
+    /// expert demonstrations, 53/120 against 21/120 without them over three training seeds
+    /// (README, "The collector's ceiling").
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> Self {
         SuperTinyConfig {
             preset: "cpu".into(),
             image_size: 96,
+            coord_channels: true,
             stem_kernel: 5,
             widths: vec![16, 16, 32, 64, 128],
             blocks: vec![1, 1, 1, 1],
@@ -645,7 +649,7 @@ mod tests {
     fn keypoints_coordinates_and_group_norm_build_and_add_their_token() {
         let device = crate::train::device();
         device.seed(5);
-        let plain = small(SuperTinyConfig::cpu(2, 3, 4));
+        let plain = small(SuperTinyConfig { coord_channels: false, ..SuperTinyConfig::cpu(2, 3, 4) });
         let options = SuperTinyConfig { keypoints: 6, coord_channels: true, norm: NormKind::Group, ..plain.clone() };
         options.validate().expect("a valid config");
         for config in [&plain, &options] {
@@ -669,7 +673,8 @@ mod tests {
             json.as_object_mut().expect("an object").remove(key);
         }
         let config: SuperTinyConfig = serde_json::from_value(json).expect("an old config reads");
-        assert_eq!(config, SuperTinyConfig::cpu(2, 8, 8));
+        // The cpu preset has had coordinate channels since; an old checkpoint's model has none.
+        assert_eq!(config, SuperTinyConfig { coord_channels: false, ..SuperTinyConfig::cpu(2, 8, 8) });
         assert_eq!((config.norm, config.keypoints, config.coord_channels), (NormKind::Batch, 0, false));
         let bad = SuperTinyConfig { keypoints: 5000, ..SuperTinyConfig::cpu(2, 8, 8) };
         assert!(bad.validate().unwrap_err().contains("keypoints"));

@@ -345,6 +345,7 @@ pub(crate) fn checkpoint_meta(
             final_loss,
             seed: config.seed,
             secs,
+            settings: Some(config.clone()),
         },
     }
 }

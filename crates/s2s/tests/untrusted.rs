@@ -383,6 +383,43 @@ fn nonsense_flags_are_refused_before_any_work() {
     // The same command with a good size then works (nothing stale blocks it).
     let seeds = run(&["seeds", "--task", "cylinder-to-box", "--out", out_s, "--image-size", "16"]);
     assert!(seeds.status.success(), "{}", stderr(&seeds));
+    // `--set`: a wrong name, a value of the wrong type, a key the data decides, or a model that
+    // cannot be built is refused before any training, and nothing is written.
+    let ckpt = dir.path().join("ckpt-set");
+    let ckpt_s = ckpt.to_str().unwrap();
+    for (set, needle) in [
+        ("model.no-such-key=1", "--set model.no-such-key: no such setting"),
+        ("model.blocks=3", "--set model.blocks: invalid type"),
+        ("model.norm=layer", "unknown variant `layer`"),
+        ("model.state-dim=3", "the data decides it"),
+        ("train.seed=3", "--seed decides it"),
+        ("keypoints=3", "must start with `model.` or `train.`"),
+        ("model.keypoints", "is not SECTION.KEY=VALUE"),
+        ("model.keypoints=100000", "keypoints = 100000 is not within 0-1024"),
+        ("train.shift-pixels=-1", "--set train.shift-pixels"),
+    ] {
+        assert_bad_input(&run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--set", set]), needle);
+        assert!(!ckpt.exists(), "a refused --set {set} left {ckpt_s} behind");
+    }
+    // Accepted ones build that model and are recorded in checkpoint.json, and `s2s eval`
+    // rebuilds the model from it.
+    let sets = ["model.image-size=16", "model.keypoints=2", "model.norm=group", "model.coord-channels=false", "train.shift-pixels=1"];
+    let mut args = vec!["train", "collector", "--data", out_s, "--out", ckpt_s, "--steps", "2", "--batch-size", "2", "--quiet"];
+    for set in &sets {
+        args.extend(["--set", set]);
+    }
+    let trained = run(&args);
+    assert!(trained.status.success(), "{}", stderr(&trained));
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ckpt.join("checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(meta["model"]["keypoints"], 2);
+    assert_eq!(meta["model"]["norm"], "group");
+    assert_eq!(meta["model"]["coord-channels"], false);
+    assert_eq!(meta["model"]["image-size"], 16);
+    assert_eq!(meta["training"]["settings"]["shift-pixels"], 1);
+    let evaluated = run(&["eval", "--policy", ckpt_s, "--task", "cylinder-to-box", "--held-out", "1", "--json", "--quiet"]);
+    assert!(evaluated.status.success(), "{}", stderr(&evaluated));
+    let report: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
+    assert_eq!(report["episodes"], 1);
     // The internal worker on what is not a run directory, or asked for no known training. The
     // seeds directory holds a dataset but no config.toml, and is left as it was.
     assert_bad_input(&run(&["worker", "train-target", out_s, "seeds-only"]), "not a run directory");

@@ -80,8 +80,8 @@ pub struct CollectorArgs {
     /// Change one size of the preset's model or one optimisation setting, as TOML:
     /// `model.KEY=VALUE` (`model.blocks=[1,1,1]`, `model.dropout=0.0`; keys as in
     /// `s2s model info --json`) or `train.KEY=VALUE` (`train.shift-pixels=8`,
-    /// `train.weight-decay`, `train.warmup-steps`, `train.grad-clip-norm`). Repeatable; the
-    /// checkpoint records the result.
+    /// `train.weight-decay`, `train.warmup-steps`, `train.grad-clip-norm`). Repeatable;
+    /// checkpoint.json records the resulting model and settings.
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     sets: Vec<String>,
     #[arg(long)]
