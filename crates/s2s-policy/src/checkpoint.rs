@@ -106,9 +106,11 @@ pub struct TrainingSummary {
     pub final_loss: f32,
     pub seed: u64,
     pub secs: f64,
-    /// Every optimisation setting (absent in checkpoints written before it was recorded).
+    /// Every optimisation setting, as [`crate::TrainConfig`] wrote them (absent in checkpoints
+    /// written before they were recorded). Kept as plain JSON: informational, so a later change of
+    /// the settings never makes a checkpoint unreadable.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub settings: Option<crate::TrainConfig>,
+    pub settings: Option<serde_json::Value>,
 }
 
 /// Weights plus everything needed to use them.

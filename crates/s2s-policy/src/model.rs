@@ -32,8 +32,8 @@ pub struct SuperTinyConfig {
     /// Basic blocks per stage (ResNet-18: 2, 2, 2, 2).
     pub blocks: Vec<usize>,
     /// The trunk's normalisation: `batch` (ResNet's own; a checkpoint written before the key
-    /// existed has it) or `group` (a group per 8 channels, as diffusion-policy trunks use: no
-    /// running statistics, so training and inference normalise alike).
+    /// existed has it) or `group` (about one group per 8 channels: no running statistics, so
+    /// training and inference normalise alike).
     #[serde(default)]
     pub norm: NormKind,
     /// Spatial-softmax keypoints per camera (0: none, the default and what checkpoints written
@@ -258,8 +258,14 @@ pub enum NormKind {
 fn norm_layer(kind: NormKind, channels: usize, device: &Device) -> (Option<BatchNorm>, Option<GroupNorm>) {
     match kind {
         NormKind::Batch => (Some(BatchNormConfig::new(channels).init(device)), None),
-        NormKind::Group => (None, Some(GroupNormConfig::new((channels / 8).max(1), channels).init(device))),
+        NormKind::Group => (None, Some(GroupNormConfig::new(norm_groups(channels), channels).init(device))),
     }
+}
+
+/// Groups of a group norm over `channels`: about one per 8 channels, and always a divisor of
+/// `channels` (burn refuses any other).
+fn norm_groups(channels: usize) -> usize {
+    (1..=(channels / 8).max(1)).rev().find(|groups| channels.is_multiple_of(*groups)).unwrap_or(1)
 }
 
 fn normalise(layer: (&Option<BatchNorm>, &Option<GroupNorm>), x: Tensor<4>) -> Tensor<4> {
@@ -421,7 +427,8 @@ const FLEX_SMALL_CHANNEL_OUT: usize = 16;
 /// channel is appended to the weight and sliced off the result: the same convolution, through
 /// the gemm path (forward 29 -> 8 ms, forward + backward 81 -> 35 ms, for the cpu preset's stem
 /// at batch 16). The parameters, and so checkpoints, are unchanged; the appended channel is a
-/// constant, so gradients are those of the plain convolution.
+/// constant, so gradients are those of the plain convolution. A stem with coordinate channels
+/// (5 input channels, the cpu preset since they were added) takes the gemm path as it is.
 fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let weight = stem.weight.val();
     let [out_channels, in_channels, kh, kw] = weight.dims();
@@ -660,6 +667,12 @@ mod tests {
             assert_eq!(model.forward(input(config, 3, &device)).dims(), [3, config.chunk_len, config.action_dim]);
         }
         assert_eq!(options.memory_tokens(), plain.memory_tokens() + 2, "one keypoint token per camera");
+        // Widths that 8 does not divide evenly still get a group count that divides them.
+        for (channels, groups) in [(16, 2), (25, 1), (50, 5), (128, 16), (3, 1)] {
+            assert_eq!(norm_groups(channels), groups, "{channels} channels");
+        }
+        let odd = SuperTinyConfig { widths: vec![10, 25, 50, 30, 12], ..options.clone() };
+        assert_eq!(odd.init(&device).forward(input(&odd, 2, &device)).dims(), [2, odd.chunk_len, odd.action_dim]);
         // The options change the parameters: a coordinate-channel stem takes 5 channels.
         let stem_weights = |config: &SuperTinyConfig| config.init(&device).backbones[0].stem.weight.val().dims();
         assert_eq!(stem_weights(&plain)[1], 3);

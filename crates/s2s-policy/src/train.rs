@@ -345,9 +345,31 @@ pub(crate) fn checkpoint_meta(
             final_loss,
             seed: config.seed,
             secs,
-            settings: Some(config.clone()),
+            settings: serde_json::to_value(config).ok(),
         },
     }
+}
+
+/// Why a warm start from a checkpoint of model `old` cannot train model `new`: the keys that
+/// differ, with both values.
+pub fn warm_start_mismatch(old: &SuperTinyConfig, new: &SuperTinyConfig) -> String {
+    let as_map = |config: &SuperTinyConfig| match serde_json::to_value(config) {
+        Ok(serde_json::Value::Object(map)) => map,
+        _ => serde_json::Map::new(),
+    };
+    let (old_map, new_map) = (as_map(old), as_map(new));
+    let differences: Vec<String> = new_map
+        .iter()
+        .filter(|(key, value)| old_map.get(*key) != Some(value))
+        .map(|(key, value)| format!("{key} {} in the checkpoint, {value} here", old_map.get(key).map_or("absent".to_string(), ToString::to_string)))
+        .collect();
+    format!(
+        "cannot warm-start from a '{}' checkpoint of another model ({}): a checkpoint made before the preset changed \
+         continues only with its own model (`s2s train collector --set`), and a run started before it cannot be resumed \
+         (start a new run directory)",
+        old.preset,
+        differences.join("; ")
+    )
 }
 
 /// Trains a collector on `set` (from scratch, or continuing `warm_start`).
@@ -366,10 +388,7 @@ pub fn train(
     let model = match warm_start {
         Some(checkpoint) => {
             if &checkpoint.meta.model != model_config {
-                return Err(PolicyError::Checkpoint {
-                    path: Default::default(),
-                    message: format!("warm start from a '{}' checkpoint with another config", checkpoint.meta.model.preset),
-                });
+                return Err(PolicyError::Checkpoint { path: Default::default(), message: warm_start_mismatch(&checkpoint.meta.model, model_config) });
             }
             checkpoint.model.to_device(&device).train()
         }

@@ -397,13 +397,20 @@ fn nonsense_flags_are_refused_before_any_work() {
         ("model.keypoints", "is not SECTION.KEY=VALUE"),
         ("model.keypoints=100000", "keypoints = 100000 is not within 0-1024"),
         ("train.shift-pixels=-1", "--set train.shift-pixels"),
+        ("model.blocks=[1 1]", "--set model.blocks: '[1 1]' is not a TOML value"),
     ] {
         assert_bad_input(&run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--set", set]), needle);
         assert!(!ckpt.exists(), "a refused --set {set} left {ckpt_s} behind");
     }
-    // Accepted ones build that model and are recorded in checkpoint.json, and `s2s eval`
-    // rebuilds the model from it.
-    let sets = ["model.image-size=16", "model.keypoints=2", "model.norm=group", "model.coord-channels=false", "train.shift-pixels=1"];
+    let twice = run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--set", "model.dropout=0", "--set", "model.dropout=0.2"]);
+    assert_bad_input(&twice, "--set model.dropout is given twice");
+    // One wrong value among several: the error names that one.
+    let named = run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--set", "model.keypoints=2", "--set", "model.dropout=yes"]);
+    assert_bad_input(&named, "--set model.dropout: invalid type");
+    assert!(!ckpt.exists());
+    // Accepted ones (spaces around the value are fine) build that model and are recorded in
+    // checkpoint.json, and `s2s eval` rebuilds the model from it.
+    let sets = ["model.image-size=16", "model.keypoints=2", "model.norm = group", "model.coord-channels=false", "train.shift-pixels=1"];
     let mut args = vec!["train", "collector", "--data", out_s, "--out", ckpt_s, "--steps", "2", "--batch-size", "2", "--quiet"];
     for set in &sets {
         args.extend(["--set", set]);
@@ -420,6 +427,13 @@ fn nonsense_flags_are_refused_before_any_work() {
     assert!(evaluated.status.success(), "{}", stderr(&evaluated));
     let report: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
     assert_eq!(report["episodes"], 1);
+    // A warm start from it without the same --set is another model: refused before anything is
+    // created, naming what differs.
+    let warm = dir.path().join("ckpt-warm");
+    let refused =
+        run(&["train", "collector", "--data", out_s, "--out", warm.to_str().unwrap(), "--warm-start", ckpt_s, "--set", "model.image-size=16"]);
+    assert_bad_input(&refused, "coord-channels false in the checkpoint, true here");
+    assert!(!warm.exists(), "a refused warm start created its --out");
     // The internal worker on what is not a run directory, or asked for no known training. The
     // seeds directory holds a dataset but no config.toml, and is left as it was.
     assert_bad_input(&run(&["worker", "train-target", out_s, "seeds-only"]), "not a run directory");

@@ -117,7 +117,31 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let sets = Sets::parse(&args.sets)?;
     sets.apply(&mut model, &mut config)?;
     config.validate()?;
-    model.validate().map_err(|error| super::bad_input(format!("the model with --set: {error}")))?;
+    let invalid_model = |error: String| {
+        let with = if args.sets.is_empty() { "" } else { " with --set" };
+        super::bad_input(format!("the model{with}: {error}"))
+    };
+    model.validate().map_err(invalid_model)?;
+    // A warm start must be of the same model (but for what the data decides): checked before
+    // anything is loaded or created.
+    let warm_start = match &args.warm_start {
+        Some(dir) => {
+            let checkpoint = Checkpoint::load(dir, &s2s_policy::train::device(), Some(&args.preset))?;
+            let old = &checkpoint.meta.model;
+            let expected = SuperTinyConfig {
+                cameras: old.cameras,
+                state_dim: old.state_dim,
+                action_dim: old.action_dim,
+                text_dim: old.text_dim,
+                ..model.clone()
+            };
+            if *old != expected {
+                return Err(super::bad_input(format!("--warm-start {}: {}", dir.display(), s2s_policy::train::warm_start_mismatch(old, &expected))));
+            }
+            Some(checkpoint)
+        }
+        None => None,
+    };
     let mut inputs = paths.clone();
     if let Some(warm) = &args.warm_start {
         inputs.push(warm);
@@ -127,11 +151,7 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     (model.cameras, model.state_dim, model.action_dim) = (features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.text_dim = encoder.dim();
-    model.validate().map_err(|error| super::bad_input(format!("the model with --set: {error}")))?;
-    let warm_start = match &args.warm_start {
-        Some(dir) => Some(Checkpoint::load(dir, &s2s_policy::train::device(), Some(&args.preset))?),
-        None => None,
-    };
+    model.validate().map_err(invalid_model)?;
     if !args.quiet {
         eprintln!(
             "training {} collector on {} episodes ({} frames) for {} steps of batch {}",
@@ -175,7 +195,7 @@ impl Sets {
             let Some((name, value)) = set.split_once('=') else {
                 return Err(super::bad_input(format!("--set '{set}' is not SECTION.KEY=VALUE")));
             };
-            let name = name.trim();
+            let (name, value) = (name.trim(), value.trim());
             if let Some((_, decided_by)) = Self::FIXED.iter().find(|(fixed, _)| *fixed == name) {
                 return Err(super::bad_input(format!("--set {name}: {decided_by} decides it")));
             }
@@ -185,12 +205,16 @@ impl Sets {
                 _ => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.` or `train.`"))),
             };
             let key = &name[name.find('.').expect("checked above") + 1..];
-            // A TOML value, or else the text itself (`model.norm=group`).
+            // A TOML value, or else a bare word as text (`model.norm=group`).
+            let bare_word = !value.is_empty() && value.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
             let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
                 Ok(parsed) => parsed["v"].clone(),
-                Err(_) => toml::Value::String(value.to_string()),
+                Err(_) if bare_word => toml::Value::String(value.to_string()),
+                Err(error) => return Err(super::bad_input(format!("--set {name}: '{value}' is not a TOML value ({})", error.message().trim()))),
             };
-            table.insert(key.to_string(), value);
+            if table.insert(key.to_string(), value).is_some() {
+                return Err(super::bad_input(format!("--set {name} is given twice")));
+            }
         }
         Ok(parsed)
     }
@@ -199,21 +223,29 @@ impl Sets {
     /// type names the setting.
     fn apply(&self, model: &mut SuperTinyConfig, train: &mut TrainConfig) -> anyhow::Result<()> {
         fn merge<T: serde::Serialize + serde::de::DeserializeOwned>(base: &T, sets: &toml::Table, section: &str) -> anyhow::Result<T> {
-            let mut table = toml::Table::try_from(base).context("serialising the settings")?;
+            let base_table = toml::Table::try_from(base).context("serialising the settings")?;
+            // Each setting on its own first, so that an error names the one at fault.
             for (key, value) in sets {
-                if !table.contains_key(key) {
-                    let known: Vec<&str> = table.keys().map(String::as_str).collect();
+                if !base_table.contains_key(key) {
+                    let known: Vec<&str> = base_table.keys().map(String::as_str).collect();
                     return Err(super::bad_input(format!("--set {section}.{key}: no such setting (known: {})", known.join(", "))));
                 }
-                table.insert(key.clone(), value.clone());
+                let mut one = base_table.clone();
+                one.insert(key.clone(), value.clone());
+                one.try_into::<T>().map_err(|error| super::bad_input(format!("--set {section}.{key}: {}", error.message())))?;
             }
-            table.try_into().map_err(|error: toml::de::Error| {
-                let keys: Vec<String> = sets.keys().map(|key| format!("{section}.{key}")).collect();
-                super::bad_input(format!("--set {}: {}", keys.join(", "), error.message()))
-            })
+            let mut table = base_table;
+            table.extend(sets.iter().map(|(key, value)| (key.clone(), value.clone())));
+            table.try_into().map_err(|error: toml::de::Error| super::bad_input(format!("--set {section}: {}", error.message())))
         }
-        *model = merge(model, &self.model, "model")?;
-        *train = merge(train, &self.train, "train")?;
+        // Untouched sections are not round-tripped (TOML has no integers above i64::MAX, and
+        // --seed may be one).
+        if !self.model.is_empty() {
+            *model = merge(model, &self.model, "model")?;
+        }
+        if !self.train.is_empty() {
+            *train = merge(train, &self.train, "train")?;
+        }
         Ok(())
     }
 }
