@@ -212,6 +212,11 @@ impl Checkpoint {
         Ok(Checkpoint { meta, model })
     }
 
+    /// The checked checkpoint.json of a SuperTiny checkpoint, without its weights.
+    pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, PolicyError> {
+        load_meta(dir, PolicyFamily::SuperTiny, None)
+    }
+
     pub fn format() -> &'static str {
         FORMAT
     }

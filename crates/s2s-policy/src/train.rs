@@ -350,9 +350,8 @@ pub(crate) fn checkpoint_meta(
     }
 }
 
-/// Why a warm start from a checkpoint of model `old` cannot train model `new`: the keys that
-/// differ, with both values.
-pub fn warm_start_mismatch(old: &SuperTinyConfig, new: &SuperTinyConfig) -> String {
+/// The keys in which model `old` (a checkpoint's) and `new` differ, with both values.
+pub fn model_differences(old: &SuperTinyConfig, new: &SuperTinyConfig) -> String {
     let as_map = |config: &SuperTinyConfig| match serde_json::to_value(config) {
         Ok(serde_json::Value::Object(map)) => map,
         _ => serde_json::Map::new(),
@@ -363,12 +362,17 @@ pub fn warm_start_mismatch(old: &SuperTinyConfig, new: &SuperTinyConfig) -> Stri
         .filter(|(key, value)| old_map.get(*key) != Some(value))
         .map(|(key, value)| format!("{key} {} in the checkpoint, {value} here", old_map.get(key).map_or("absent".to_string(), ToString::to_string)))
         .collect();
+    differences.join("; ")
+}
+
+/// Why a warm start from a checkpoint of model `old` cannot train model `new`.
+pub fn warm_start_mismatch(old: &SuperTinyConfig, new: &SuperTinyConfig) -> String {
     format!(
         "cannot warm-start from a '{}' checkpoint of another model ({}): a checkpoint made before the preset changed \
          continues only with its own model (`s2s train collector --set`), and a run started before it cannot be resumed \
          (start a new run directory)",
         old.preset,
-        differences.join("; ")
+        model_differences(old, new)
     )
 }
 

@@ -23,12 +23,28 @@ pub(super) fn train_stage(
     let checkpoint_dir = dir.checkpoint(iteration);
     let started = Instant::now();
     let dataset_root = dir.dataset();
+    let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
+    model.text_dim = text_encoder.dim();
+    // Every iteration of a run trains the same model, warm-started or not: a run begun with an
+    // earlier preset is refused rather than continued with another trunk.
+    let previous = dir.checkpoint(iteration.saturating_sub(1));
+    if iteration > 0 && previous.join("checkpoint.json").is_file() {
+        let meta = Checkpoint::read_meta(&previous)?;
+        if meta.model != model {
+            return Err(EngineError::BadInput(format!(
+                "{}: iteration {}'s collector is another model than this build's '{}' preset ({}); this run was started by an \
+                 earlier build and cannot be resumed by this one (start a new run directory)",
+                previous.display(),
+                iteration - 1,
+                config.preset.as_str(),
+                s2s_policy::train::model_differences(&meta.model, &model)
+            )));
+        }
+    }
     // Episodes decoded for an earlier iteration come from memory; only the new ones are decoded.
     let decoded_before = cache.decoded();
     let mut set = TrainingSet::load_cached(&[dataset_root.as_path()], |_| true, cache, |_, _| {})?;
     let decoded = cache.decoded() - decoded_before;
-    let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
-    model.text_dim = text_encoder.dim();
     let warm = if config.warm_start && iteration > 0 {
         Some(Checkpoint::load(&dir.checkpoint(iteration - 1), &s2s_policy::train::device(), Some(config.preset.as_str()))?)
     } else {
