@@ -341,14 +341,20 @@ fn cell_coordinates(side: usize) -> impl Iterator<Item = f32> {
     (0..side).map(move |i| (2.0 * i as f32 + 1.0) / side as f32 - 1.0)
 }
 
+/// The x and the y of every cell of a `height` x `width` grid, row by row.
+fn grid_coordinates(height: usize, width: usize) -> (Vec<f32>, Vec<f32>) {
+    let xs = (0..height).flat_map(|_| cell_coordinates(width)).collect();
+    let ys = cell_coordinates(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
+    (xs, ys)
+}
+
 /// Per heat map of `logits` `[B, N, H, W]`, the softmax-weighted mean (x, y) of its cell
 /// centres (in [-1, 1]): `[B, 2N]`, x and y of each map in turn.
 fn spatial_softmax(logits: Tensor<4>) -> Tensor<2> {
     let [batch, maps, height, width] = logits.dims();
     let weights = burn::tensor::activation::softmax(logits.reshape([batch, maps, height * width]), 2);
     let device = weights.device();
-    let xs: Vec<f32> = (0..height).flat_map(|_| cell_coordinates(width)).collect();
-    let ys: Vec<f32> = cell_coordinates(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
+    let (xs, ys) = grid_coordinates(height, width);
     let axis = |values: Vec<f32>| Tensor::<1>::from_data(TensorData::new(values, [height * width]), &device).reshape([1, 1, height * width]);
     let x = (weights.clone() * axis(xs)).sum_dim(2);
     let y = (weights * axis(ys)).sum_dim(2);
@@ -358,8 +364,7 @@ fn spatial_softmax(logits: Tensor<4>) -> Tensor<2> {
 /// `[B, C, H, W]` with two channels appended: x (across the width) and y, in [-1, 1].
 fn with_coordinates(x: Tensor<4>) -> Tensor<4> {
     let [batch, _, height, width] = x.dims();
-    let xs: Vec<f32> = (0..height).flat_map(|_| cell_coordinates(width)).collect();
-    let ys: Vec<f32> = cell_coordinates(height).flat_map(|y| std::iter::repeat_n(y, width)).collect();
+    let (xs, ys) = grid_coordinates(height, width);
     let coordinates = Tensor::<1>::from_data(TensorData::new([xs, ys].concat(), [2 * height * width]), &x.device())
         .reshape([1, 2, height, width])
         .repeat_dim(0, batch);
