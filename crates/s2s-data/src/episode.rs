@@ -166,4 +166,32 @@ impl Episode {
     pub fn success(&self) -> Option<bool> {
         self.outcome.as_ref().map(|outcome| outcome.success)
     }
+
+    /// How far (m) the object slid across the table before it was first lifted: the horizontal
+    /// distance from its position at the first frame to its position at the first frame where
+    /// it stands [`LIFTED_M`] above its start (the last frame where it never does). A clean
+    /// grasp closes around the object and lifts it where it stood; a grasp off its centre shoves
+    /// it first. `None` without the object's position in `environment_state`
+    /// ([`OBJECT_POSITION`]) or without frames.
+    pub fn slide_before_lift_m(&self) -> Option<f64> {
+        let position = |frame: &Frame| frame.environment_state.get(OBJECT_POSITION).map(|p| p.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
+        let start = position(self.frames.first()?)?;
+        let mut at_lift = start.clone();
+        for frame in &self.frames {
+            at_lift = position(frame)?;
+            if at_lift[2] > start[2] + LIFTED_M {
+                break;
+            }
+        }
+        let slide = ((at_lift[0] - start[0]).powi(2) + (at_lift[1] - start[1]).powi(2)).sqrt();
+        slide.is_finite().then_some(slide)
+    }
 }
+
+/// Where the object's position (x, y, z in m, world frame) sits in a frame's
+/// `environment_state`: its first three values, as the simulator writes them (s2s-sim's
+/// `ENVIRONMENT_STATE_NAMES` begin `object_x_m`, `object_y_m`, `object_z_m`).
+pub const OBJECT_POSITION: std::ops::Range<usize> = 0..3;
+
+/// The height (m) above its start at which the object counts as lifted.
+pub const LIFTED_M: f64 = 0.01;

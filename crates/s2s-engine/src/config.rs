@@ -120,6 +120,9 @@ pub struct RunConfig {
     /// The `noisy-oracle` verifier's error rates and seed (used when verifier = "noisy-oracle").
     #[serde(default)]
     pub noisy_oracle: s2s_verify::NoisyOracleConfig,
+    /// The oracle's grading (used by `oracle` and `noisy-oracle`): the slide-before-lift term.
+    #[serde(default)]
+    pub oracle: s2s_verify::OracleConfig,
     /// The target model trained after the last iteration, on the seeds alone and on the curated
     /// dataset (the paper's Table I).
     #[serde(default)]
@@ -254,13 +257,18 @@ impl RunConfig {
     }
 
     /// A run directory's saved config.toml. One written before a setting existed gets the value
-    /// that reproduces what that run did: `rollout-starts = "uniform"` and a target
-    /// `noise-scale` of 1 (SmolVLA's sampling), whatever today's defaults are.
+    /// that reproduces what that run did: `rollout-starts = "uniform"`, a target `noise-scale`
+    /// of 1 (SmolVLA's sampling) and an oracle without the slide term, whatever today's
+    /// defaults are.
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
         table.entry("seed-starts").or_insert_with(|| toml::Value::String("corners".into()));
         table.entry("fade-in").or_insert(toml::Value::Boolean(false));
+        if !table.contains_key("oracle") {
+            let before = s2s_verify::OracleConfig::without_slide();
+            table.insert("oracle".into(), toml::Value::try_from(before).expect("the oracle's settings serialise"));
+        }
         if let Some(toml::Value::Table(target)) = table.get_mut("target") {
             target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
         } else if !table.contains_key("target") {
@@ -339,6 +347,7 @@ impl RunConfig {
             self.vlm.validate().map_err(EngineError::Config)?;
         }
         self.noisy_oracle.validate().map_err(EngineError::Config)?;
+        self.oracle.validate().map_err(EngineError::Config)?;
         let model = self.preset.config(1, 1, 1);
         let target = &self.target;
         if s2s_policy::flow::FlowConfig::preset(&target.preset, 1, 1, 1).is_none() {
@@ -409,12 +418,14 @@ mod tests {
         legacy.remove("rollout-starts");
         legacy.remove("seed-starts");
         legacy.remove("fade-in");
+        legacy.remove("oracle");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
         assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
         assert!(!saved.fade_in);
         assert_eq!(saved.target.noise_scale, 1.0);
+        assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
         // A config that names them keeps its values.
         let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();
         assert_eq!(current, RunConfig::default());

@@ -545,3 +545,13 @@ pub fn check_action(action: &[f32]) -> Result<(), SimError> {
 fn norm3(v: &[f64]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_object_position_is_where_the_data_crate_reads_it() {
+        assert_eq!(ENVIRONMENT_STATE_NAMES[s2s_data::OBJECT_POSITION], ["object_x_m", "object_y_m", "object_z_m"]);
+    }
+}

@@ -105,11 +105,10 @@ impl Cameras {
         let mut context = unsafe { MjrContext::new(&sim.model) };
         context.offscreen();
         let scene = MjvScene::new(&sim.model, sim.model.ffi().ngeom as usize + 16);
-        drop(guard);
         let cameras: Vec<MjvCamera> = sim.camera_ids.iter().map(|&id| MjvCamera::new_fixed(id)).collect();
         // Sites are the task code's markers (the target, the tool centre point), not scenery.
         let option = MjvOption { sitegroup: [0; 6], ..MjvOption::default() };
-        Ok(Cameras {
+        let mut cameras = Cameras {
             gl: ManuallyDrop::new(Gl { scene, context, renderer }),
             model: Arc::clone(&sim.model),
             option,
@@ -119,7 +118,18 @@ impl Cameras {
             height,
             pixels: vec![0; width as usize * height as usize * 3],
             profile: None,
-        })
+        };
+        // One frame of the model's initial state, still under the lock: llvmpipe compiles its
+        // shaders at a context's first draw, and two threads compiling at once is the likeliest
+        // cause of the rare segfault in `swrast_dri.so` (and once in libLLVM) seen at the start
+        // of a pool's first episodes, after the set-up itself was already serialised.
+        let mut data = MjData::new(Arc::clone(&sim.model));
+        data.forward();
+        let warm_up = cameras.render(&mut data);
+        // Unlocked before `cameras` can drop (its `Drop` takes the lock).
+        drop(guard);
+        warm_up?;
+        Ok(cameras)
     }
 
     pub fn size(&self) -> (u32, u32) {

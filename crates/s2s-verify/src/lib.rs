@@ -124,17 +124,26 @@ impl VerifierKind {
     }
 
     /// Builds the verifier; `vlm` uses `vlm` (or the defaults) and keeps its answers in
-    /// `cache_dir` when given; `noisy-oracle` uses `noisy` (or the defaults).
-    pub fn build(self, vlm: Option<&VlmConfig>, noisy: Option<&NoisyOracleConfig>, cache_dir: Option<&Path>) -> Result<Box<dyn Verifier>, String> {
+    /// `cache_dir` when given; `noisy-oracle` uses `noisy` (or the defaults); the oracle and
+    /// the noisy oracle grade with `oracle` (or the defaults).
+    pub fn build(
+        self,
+        vlm: Option<&VlmConfig>,
+        noisy: Option<&NoisyOracleConfig>,
+        oracle: Option<&OracleConfig>,
+        cache_dir: Option<&Path>,
+    ) -> Result<Box<dyn Verifier>, String> {
+        let oracle = OracleVerifier { config: oracle.cloned().unwrap_or_default() };
+        oracle.config.validate()?;
         Ok(match self {
-            VerifierKind::Oracle => Box::new(OracleVerifier),
+            VerifierKind::Oracle => Box::new(oracle),
             VerifierKind::SuccessOnly => Box::new(SuccessOnlyVerifier),
             VerifierKind::None => Box::new(AdmitAllVerifier),
             VerifierKind::Vlm => Box::new(VlmVerifier::new(vlm.cloned().unwrap_or_default(), cache_dir)?),
             VerifierKind::NoisyOracle => {
                 let config = noisy.cloned().unwrap_or_default();
                 config.validate()?;
-                Box::new(NoisyOracleVerifier { config })
+                Box::new(NoisyOracleVerifier { config, oracle })
             }
         })
     }
@@ -160,13 +169,66 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
 /// - time: 2 per unit of (steps to success / the reference's steps to success - 1), at most 2
 ///   (the reference's length when it has no recorded success step);
 /// - table contacts by the arm: 0.2 per control step, at most 2;
-/// - a drop on the way: 1.
+/// - a drop on the way: 1;
+/// - the object slid on the table before it was lifted ([`Episode::slide_before_lift_m`]):
+///   [`OracleConfig::slide_penalty_per_mm`] (0.5) per mm beyond the reference's slide plus
+///   [`OracleConfig::slide_tolerance_mm`] (2 mm), at most 6. A grasp
+///   that closes off the object's centre shoves it before it lifts it; such a success is luck
+///   the collector would learn to count on (README, "A grasp that shoves the object"). A camera
+///   sees the object move before it leaves the table, so a VLM can be asked the same.
 ///
 /// and never goes below 1, so every success outranks every failure.
-pub struct OracleVerifier;
+#[derive(Debug, Clone, Default)]
+pub struct OracleVerifier {
+    pub config: OracleConfig,
+}
+
+/// `[oracle]`: the oracle's grading settings that are not fixed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct OracleConfig {
+    /// Score lost per mm the object slides before the lift beyond the reference's slide plus
+    /// `slide-tolerance-mm` (at most 6 in all). Default 0.5; 0 grades as before 2026-12-16.
+    #[serde(default = "default_slide_penalty_per_mm")]
+    pub slide_penalty_per_mm: f64,
+    /// How much further (mm) than the reference the object may slide at no cost. Default 2.
+    #[serde(default = "default_slide_tolerance_mm")]
+    pub slide_tolerance_mm: f64,
+}
+
+fn default_slide_penalty_per_mm() -> f64 {
+    0.5
+}
+
+fn default_slide_tolerance_mm() -> f64 {
+    2.0
+}
+
+impl Default for OracleConfig {
+    fn default() -> Self {
+        OracleConfig { slide_penalty_per_mm: default_slide_penalty_per_mm(), slide_tolerance_mm: default_slide_tolerance_mm() }
+    }
+}
+
+impl OracleConfig {
+    /// Grading as before the slide term existed (what a run saved before it resumes with).
+    pub fn without_slide() -> Self {
+        OracleConfig { slide_penalty_per_mm: 0.0, ..OracleConfig::default() }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.slide_penalty_per_mm.is_finite() && (0.0..=10.0).contains(&self.slide_penalty_per_mm)) {
+            return Err(format!("oracle.slide-penalty-per-mm must be within 0-10, got {}", self.slide_penalty_per_mm));
+        }
+        if !(self.slide_tolerance_mm.is_finite() && (0.0..=1000.0).contains(&self.slide_tolerance_mm)) {
+            return Err(format!("oracle.slide-tolerance-mm must be within 0-1000, got {}", self.slide_tolerance_mm));
+        }
+        Ok(())
+    }
+}
 
 impl OracleVerifier {
-    fn score(rollout: &Episode, reference: &Episode) -> Result<(f32, bool, String, String), String> {
+    fn score(&self, rollout: &Episode, reference: &Episode) -> Result<(f32, bool, String, String), String> {
         let outcome = rollout.outcome.as_ref().ok_or("the rollout has no recorded outcome (not from the simulator)")?;
         if !outcome.success {
             let rationale =
@@ -182,12 +244,17 @@ impl OracleVerifier {
         let steps_to_success = f64::from(outcome.success_step.unwrap_or(rollout.len() as u32));
         let reference_steps = reference.outcome.as_ref().and_then(|o| o.success_step).map_or(reference.len(), |s| s as usize);
         let time_ratio = steps_to_success / reference_steps.max(1) as f64;
+        let slide_mm = rollout.slide_before_lift_m().map(|m| m * 1000.0);
+        let reference_slide_mm = reference.slide_before_lift_m().map_or(0.0, |m| m * 1000.0);
+        let OracleConfig { slide_penalty_per_mm, slide_tolerance_mm } = self.config;
+        let slide_penalty = slide_mm.map_or(0.0, |mm| (slide_penalty_per_mm * (mm - reference_slide_mm - slide_tolerance_mm)).clamp(0.0, 6.0));
         let penalties = [
             ("jerk", (2.0 * (jerk_ratio - 1.0)).clamp(0.0, 3.0)),
             ("high-frequency power", (hf_ratio - 1.0).clamp(0.0, 2.0)),
             ("time", (2.0 * (time_ratio - 1.0)).clamp(0.0, 2.0)),
             ("table contacts", (0.2 * f64::from(outcome.table_contact_steps)).min(2.0)),
             ("drop", if outcome.dropped { 1.0 } else { 0.0 }),
+            ("slide before the lift", slide_penalty),
         ];
         let score = (10.0 - penalties.iter().map(|(_, p)| p).sum::<f64>()).max(1.0);
         let notes: Vec<String> = penalties.iter().filter(|(_, p)| *p > 0.0).map(|(name, p)| format!("{name} -{p:.1}")).collect();
@@ -195,7 +262,7 @@ impl OracleVerifier {
             if notes.is_empty() { "success, as smooth and fast as the reference".to_string() } else { format!("success; {}", notes.join(", ")) };
         let raw = serde_json::json!({
             "success": true, "jerk_ratio": jerk_ratio, "hf_ratio": hf_ratio, "time_ratio": time_ratio,
-            "table_contact_steps": outcome.table_contact_steps, "dropped": outcome.dropped,
+            "table_contact_steps": outcome.table_contact_steps, "dropped": outcome.dropped, "slide_before_lift_mm": slide_mm,
         })
         .to_string();
         Ok((score as f32, true, rationale, raw))
@@ -212,7 +279,7 @@ impl Verifier for OracleVerifier {
             return unscored;
         }
         let started = Instant::now();
-        match Self::score(rollout, reference) {
+        match self.score(rollout, reference) {
             Ok((score, success, rationale, raw_response)) => {
                 Judgement::Scored(Verdict { score, success, rationale, raw_response, latency_secs: started.elapsed().as_secs_f64() })
             }
@@ -266,6 +333,8 @@ impl NoisyOracleConfig {
 /// the run's precision and recall read the simulator's outcome.
 pub struct NoisyOracleVerifier {
     pub config: NoisyOracleConfig,
+    /// The oracle whose verdicts are flipped.
+    pub oracle: OracleVerifier,
 }
 
 impl NoisyOracleVerifier {
@@ -284,7 +353,7 @@ impl Verifier for NoisyOracleVerifier {
     }
 
     fn verify(&self, rollout: &Episode, reference: &Episode) -> Judgement {
-        let judgement = OracleVerifier.verify(rollout, reference);
+        let judgement = self.oracle.verify(rollout, reference);
         let Judgement::Scored(verdict) = &judgement else { return judgement };
         let u = self.draw(rollout);
         let flipped = |score: f32, success: bool, what: &str| {
@@ -384,7 +453,7 @@ mod tests {
     #[test]
     fn oracle_matches_the_predicate_and_grades_successes() {
         let reference = episode("place", Some(true), 0.0, 100);
-        let oracle = OracleVerifier;
+        let oracle = OracleVerifier::default();
         let smooth = oracle.verify(&episode("place", Some(true), 0.0, 100), &reference);
         let jittery = oracle.verify(&episode("place", Some(true), 0.01, 100), &reference);
         let slow = oracle.verify(&episode("place", Some(true), 0.0, 200), &reference);
@@ -399,10 +468,40 @@ mod tests {
         assert!(smooth.admitted(8.0) && !failed.admitted(0.5));
     }
 
+    /// `episode` whose object (first three values of each frame's environment state) slides
+    /// `slide_mm` along x during the first half, then rises 5 cm.
+    fn sliding(slide_mm: f32) -> Episode {
+        let mut e = episode("place", Some(true), 0.0, 100);
+        for (t, frame) in e.frames.iter_mut().enumerate() {
+            let s = (t as f32 / 50.0).min(1.0);
+            let z = if t > 50 { 0.02 + 0.05 * (t - 50) as f32 / 50.0 } else { 0.02 };
+            frame.environment_state = vec![0.3 + s * slide_mm / 1000.0, 0.1, z];
+        }
+        e
+    }
+
+    #[test]
+    fn a_success_that_shoves_the_object_before_lifting_it_is_graded_down() {
+        let reference = sliding(1.0);
+        assert!((reference.slide_before_lift_m().unwrap() - 0.001).abs() < 1e-6);
+        let clean = OracleVerifier::default().verify(&sliding(2.5), &reference);
+        let shoved = OracleVerifier::default().verify(&sliding(10.0), &reference);
+        let pushed_far = OracleVerifier::default().verify(&sliding(20.0), &reference);
+        // Within the tolerance: nothing lost; beyond it, 0.5 per mm.
+        assert!(clean.score().unwrap() > 9.5, "{clean:?}");
+        assert!((clean.score().unwrap() - shoved.score().unwrap() - 3.5).abs() < 0.05, "{clean:?} {shoved:?}");
+        assert!(!pushed_far.admitted(6.0) && pushed_far.success() == Some(true), "{pushed_far:?}");
+        let Judgement::Scored(verdict) = &shoved else { panic!("{shoved:?}") };
+        assert!(verdict.rationale.contains("slide before the lift"), "{}", verdict.rationale);
+        // Without the object's position (a dataset without environment state): no such term.
+        let unseen = OracleVerifier::default().verify(&episode("place", Some(true), 0.0, 100), &reference);
+        assert_eq!(unseen.score(), clean.score());
+    }
+
     #[test]
     fn unscored_is_never_admitted() {
         let reference = episode("place", Some(true), 0.0, 50);
-        let other_task = OracleVerifier.verify(&episode("stack", Some(true), 0.0, 50), &reference);
+        let other_task = OracleVerifier::default().verify(&episode("stack", Some(true), 0.0, 50), &reference);
         assert!(matches!(other_task, Judgement::Unscored { .. }));
         assert!(!other_task.admitted(0.0));
         let no_outcome = SuccessOnlyVerifier.verify(&episode("place", None, 0.0, 50), &reference);
@@ -415,7 +514,7 @@ mod tests {
     fn the_noisy_oracle_flips_the_asked_fractions_the_same_way_every_time() {
         let reference = episode("place", Some(true), 0.0, 60);
         let config = NoisyOracleConfig { false_positive_rate: 0.3, false_negative_rate: 0.1, seed: 4 };
-        let verifier = VerifierKind::NoisyOracle.build(None, Some(&config), None).unwrap();
+        let verifier = VerifierKind::NoisyOracle.build(None, Some(&config), None, None).unwrap();
         let n = 2000u64;
         let (mut passed_failures, mut rejected_successes) = (0, 0);
         for index in 0..n {
@@ -445,12 +544,12 @@ mod tests {
         assert!((fp - 0.3).abs() < 0.035 && (fnr - 0.1).abs() < 0.025, "false positives {fp}, false negatives {fnr}");
         // At rates 0 it is the oracle; rates outside 0-1 are refused, naming the key.
         let exact = VerifierKind::NoisyOracle
-            .build(None, Some(&NoisyOracleConfig { false_positive_rate: 0.0, false_negative_rate: 0.0, seed: 4 }), None)
+            .build(None, Some(&NoisyOracleConfig { false_positive_rate: 0.0, false_negative_rate: 0.0, seed: 4 }), None, None)
             .unwrap();
         let rollout = episode("place", Some(false), 0.0, 60);
-        let (noisy, plain) = (exact.verify(&rollout, &reference), OracleVerifier.verify(&rollout, &reference));
+        let (noisy, plain) = (exact.verify(&rollout, &reference), OracleVerifier::default().verify(&rollout, &reference));
         assert_eq!((noisy.score(), noisy.success()), (plain.score(), plain.success()));
-        let error = VerifierKind::NoisyOracle.build(None, Some(&NoisyOracleConfig { false_positive_rate: 1.5, ..config }), None).err().unwrap();
+        let error = VerifierKind::NoisyOracle.build(None, Some(&NoisyOracleConfig { false_positive_rate: 1.5, ..config }), None, None).err().unwrap();
         assert!(error.contains("noisy-oracle.false-positive-rate"), "{error}");
     }
 }

@@ -98,11 +98,12 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // a mistake leaves nothing behind that would block the corrected rerun.
     config.validate()?;
     let kind = config.verifier;
-    kind.build(Some(&config.vlm), Some(&config.noisy_oracle), None).map_err(EngineError::Config)?;
+    kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), None).map_err(EngineError::Config)?;
     let text_encoder = text_encoder(config)?;
     let (sims, features) = task_models(config)?;
     let dir = prepare(root, config)?;
-    let verifier = kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
+    let verifier =
+        kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
     // D(0): the 4 seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;

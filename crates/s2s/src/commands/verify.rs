@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use s2s_data::{Episode, LeRobotDataset};
-use s2s_verify::{Judgement, NoisyOracleConfig, Verifier, VerifierKind, VlmConfig};
+use s2s_verify::{Judgement, NoisyOracleConfig, OracleConfig, Verifier, VerifierKind, VlmConfig};
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -81,6 +81,14 @@ pub struct VlmArgs {
     /// `noisy-oracle`: the seed of which episodes are flipped (default 0).
     #[arg(long)]
     noise_seed: Option<u64>,
+    /// `oracle`, `noisy-oracle`: score lost per mm the object slides before the lift beyond the
+    /// reference's and the tolerance (default 0.5; 0 grades as before the term existed).
+    #[arg(long)]
+    slide_penalty_per_mm: Option<f64>,
+    /// `oracle`, `noisy-oracle`: the slide (mm) beyond the reference's that costs nothing
+    /// (default 2).
+    #[arg(long)]
+    slide_tolerance_mm: Option<f64>,
 }
 
 impl VlmArgs {
@@ -124,7 +132,15 @@ impl VlmArgs {
             false_negative_rate: self.false_negative_rate.unwrap_or(defaults.false_negative_rate),
             seed: self.noise_seed.unwrap_or(defaults.seed),
         };
-        kind.build(Some(&config), Some(&noisy), self.cache.as_deref()).map_err(bad)
+        kind.build(Some(&config), Some(&noisy), Some(&self.oracle()), self.cache.as_deref()).map_err(bad)
+    }
+
+    fn oracle(&self) -> OracleConfig {
+        let defaults = OracleConfig::default();
+        OracleConfig {
+            slide_penalty_per_mm: self.slide_penalty_per_mm.unwrap_or(defaults.slide_penalty_per_mm),
+            slide_tolerance_mm: self.slide_tolerance_mm.unwrap_or(defaults.slide_tolerance_mm),
+        }
     }
 }
 
@@ -207,7 +223,7 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
 
 fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     let verifier = args.vlm.build(&args.verifier)?;
-    let oracle = VerifierKind::Oracle.build(None, None, None).map_err(bad)?;
+    let oracle = VerifierKind::Oracle.build(None, None, Some(&args.vlm.oracle()), None).map_err(bad)?;
     let (judged, references) = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut pairs = Vec::new();
     for (_, episode, judgement) in &judged {
