@@ -391,6 +391,9 @@ mod tests {
             ("train-epochs = nan", "train-epochs"),
             ("[target]\nnoise-scale = -1.0", "noise-scale"),
             ("verifier = \"noisy-oracle\"\n[noisy-oracle]\nfalse-negative-rate = 2.0", "noisy-oracle.false-negative-rate"),
+            ("[oracle]\nslide-penalty-per-mm = -0.5", "oracle.slide-penalty-per-mm"),
+            ("[oracle]\nslide-tolerance-mm = inf", "oracle.slide-tolerance-mm"),
+            ("[oracle]\nslide-penalty = 0.5", "unknown field `slide-penalty`"),
         ] {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");

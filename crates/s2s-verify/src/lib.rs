@@ -171,11 +171,11 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
 /// - table contacts by the arm: 0.2 per control step, at most 2;
 /// - a drop on the way: 1;
 /// - the object slid on the table before it was lifted ([`Episode::slide_before_lift_m`]):
-///   [`OracleConfig::slide_penalty_per_mm`] (0.5) per mm beyond the reference's slide plus
-///   [`OracleConfig::slide_tolerance_mm`] (2 mm), at most 6. A grasp
+///   [`OracleConfig::slide_penalty_per_mm`] (default 0: off; 0.5 measured) per mm beyond the
+///   reference's slide plus [`OracleConfig::slide_tolerance_mm`] (2 mm), at most 6. A grasp
 ///   that closes off the object's centre shoves it before it lifts it; such a success is luck
-///   the collector would learn to count on (README, "A grasp that shoves the object"). A camera
-///   sees the object move before it leaves the table, so a VLM can be asked the same.
+///   the collector might learn to count on (README, "A grasp that shoves the object"). A camera
+///   sees the object move before it leaves the table, so a VLM could be asked the same.
 ///
 /// and never goes below 1, so every success outranks every failure.
 #[derive(Debug, Clone, Default)]
@@ -188,7 +188,9 @@ pub struct OracleVerifier {
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct OracleConfig {
     /// Score lost per mm the object slides before the lift beyond the reference's slide plus
-    /// `slide-tolerance-mm` (at most 6 in all). Default 0.5; 0 grades as before 2026-12-16.
+    /// `slide-tolerance-mm` (at most 6 in all). Default 0 (off): at 0.5 it admitted half as
+    /// many successes and changed nothing measurable on the development grid (README, "A grasp
+    /// that shoves the object").
     #[serde(default = "default_slide_penalty_per_mm")]
     pub slide_penalty_per_mm: f64,
     /// How much further (mm) than the reference the object may slide at no cost. Default 2.
@@ -197,7 +199,7 @@ pub struct OracleConfig {
 }
 
 fn default_slide_penalty_per_mm() -> f64 {
-    0.5
+    0.0
 }
 
 fn default_slide_tolerance_mm() -> f64 {
@@ -211,7 +213,8 @@ impl Default for OracleConfig {
 }
 
 impl OracleConfig {
-    /// Grading as before the slide term existed (what a run saved before it resumes with).
+    /// Grading as before the slide term existed (what a run saved before it resumes with,
+    /// whatever the default).
     pub fn without_slide() -> Self {
         OracleConfig { slide_penalty_per_mm: 0.0, ..OracleConfig::default() }
     }
@@ -484,9 +487,10 @@ mod tests {
     fn a_success_that_shoves_the_object_before_lifting_it_is_graded_down() {
         let reference = sliding(1.0);
         assert!((reference.slide_before_lift_m().unwrap() - 0.001).abs() < 1e-6);
-        let clean = OracleVerifier::default().verify(&sliding(2.5), &reference);
-        let shoved = OracleVerifier::default().verify(&sliding(10.0), &reference);
-        let pushed_far = OracleVerifier::default().verify(&sliding(20.0), &reference);
+        let oracle = OracleVerifier { config: OracleConfig { slide_penalty_per_mm: 0.5, ..OracleConfig::default() } };
+        let clean = oracle.verify(&sliding(2.5), &reference);
+        let shoved = oracle.verify(&sliding(10.0), &reference);
+        let pushed_far = oracle.verify(&sliding(20.0), &reference);
         // Within the tolerance: nothing lost; beyond it, 0.5 per mm.
         assert!(clean.score().unwrap() > 9.5, "{clean:?}");
         assert!((clean.score().unwrap() - shoved.score().unwrap() - 3.5).abs() < 0.05, "{clean:?} {shoved:?}");
@@ -494,8 +498,11 @@ mod tests {
         let Judgement::Scored(verdict) = &shoved else { panic!("{shoved:?}") };
         assert!(verdict.rationale.contains("slide before the lift"), "{}", verdict.rationale);
         // Without the object's position (a dataset without environment state): no such term.
-        let unseen = OracleVerifier::default().verify(&episode("place", Some(true), 0.0, 100), &reference);
+        let unseen = oracle.verify(&episode("place", Some(true), 0.0, 100), &reference);
         assert_eq!(unseen.score(), clean.score());
+        // The default grades as before the term existed.
+        assert_eq!(OracleConfig::default(), OracleConfig::without_slide());
+        assert_eq!(OracleVerifier::default().verify(&sliding(20.0), &reference).score(), clean.score());
     }
 
     #[test]

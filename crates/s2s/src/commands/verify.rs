@@ -82,7 +82,7 @@ pub struct VlmArgs {
     #[arg(long)]
     noise_seed: Option<u64>,
     /// `oracle`, `noisy-oracle`: score lost per mm the object slides before the lift beyond the
-    /// reference's and the tolerance (default 0.5; 0 grades as before the term existed).
+    /// reference's and the tolerance (default 0: off; 0.5 was measured).
     #[arg(long)]
     slide_penalty_per_mm: Option<f64>,
     /// `oracle`, `noisy-oracle`: the slide (mm) beyond the reference's that costs nothing
