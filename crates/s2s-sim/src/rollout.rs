@@ -33,17 +33,23 @@ pub trait BatchController {
 pub struct ExpertController {
     sim: Arc<SimModel>,
     experts: BTreeMap<usize, Expert>,
+    grasp_offset_m: f64,
 }
 
 impl ExpertController {
     pub fn new(sim: Arc<SimModel>) -> Self {
-        ExpertController { sim, experts: BTreeMap::new() }
+        ExpertController { sim, experts: BTreeMap::new(), grasp_offset_m: 0.0 }
+    }
+
+    /// Experts that grasp `grasp_offset_m` beside the object (`Expert::with_grasp_offset`).
+    pub fn with_grasp_offset(sim: Arc<SimModel>, grasp_offset_m: f64) -> Self {
+        ExpertController { sim, experts: BTreeMap::new(), grasp_offset_m }
     }
 }
 
 impl BatchController for ExpertController {
     fn begin(&mut self, env: usize, first: &Observation, seed: u64) {
-        self.experts.insert(env, Expert::new(self.sim.clone(), first, seed));
+        self.experts.insert(env, Expert::with_grasp_offset(self.sim.clone(), first, seed, self.grasp_offset_m));
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {

@@ -133,6 +133,47 @@ fn success_needs_the_object_at_rest_for_stable_secs_after_release() {
     assert!(*successes_after_open.last().expect("steps after the release"), "the expert's episode ends in success");
 }
 
+/// `Expert::with_grasp_offset` closes the gripper that far beside the object's axis; at 0 it is
+/// the plain expert, step for step.
+#[test]
+fn an_offset_expert_closes_beside_the_object() {
+    let sim = sim("cylinder-to-box");
+    let start = sim.task.spec.start_area.lerp(0.4, 0.5);
+    // The horizontal distance, tool centre to object centre, at the first step the gripper
+    // command falls below 4 cm (how grasp offsets are read from recorded episodes).
+    let offset_at_close = |offset_m: f64| {
+        let mut env = Env::new(sim.clone());
+        env.reset(start);
+        let mut observation = env.observe(None).expect("no cameras");
+        let mut expert = Expert::with_grasp_offset(sim.clone(), &observation, 3, offset_m);
+        let mut actions = Vec::new();
+        while let Some(action) = expert.act(&observation) {
+            if action[ACTION_DIM - 1] < 0.04 {
+                let p = observation.privileged;
+                return ((p.tcp_pos_m[0] - p.object_pos_m[0]).hypot(p.tcp_pos_m[1] - p.object_pos_m[1]), actions);
+            }
+            env.step(&action).expect("a valid action");
+            actions.push(action);
+            observation = env.observe(None).expect("no cameras");
+        }
+        panic!("the expert never closed the gripper");
+    };
+    let (centred, centred_actions) = offset_at_close(0.0);
+    let (beside, _) = offset_at_close(0.01);
+    assert!(centred < 0.002, "the plain expert closes on the axis: {centred} m");
+    assert!((beside - 0.01).abs() < 0.003, "closes 10 mm beside the axis: {beside} m");
+    // Offset 0 is `Expert::new` exactly.
+    let mut env = Env::new(sim.clone());
+    env.reset(start);
+    let mut observation = env.observe(None).expect("no cameras");
+    let mut plain = Expert::new(sim.clone(), &observation, 3);
+    for action in &centred_actions {
+        assert_eq!(&plain.act(&observation).expect("same length"), action);
+        env.step(action).expect("a valid action");
+        observation = env.observe(None).expect("no cameras");
+    }
+}
+
 #[test]
 fn every_frame_records_the_world_state() {
     let sim = sim("cylinder-to-box");

@@ -41,6 +41,13 @@ pub struct Args {
     /// With --starts-of, only the episodes of this origin (seed, expert, collector, baseline).
     #[arg(long, requires = "starts_of")]
     origin: Option<String>,
+    /// Grasp this many mm beside the object's axis, in a seeded random direction: an imprecise
+    /// expert, for measuring what off-centre grasps teach a policy (0: on the axis).
+    #[arg(long, default_value_t = 0.0)]
+    grasp_offset_mm: f64,
+    /// With --record, keep only the successful episodes (as a verifier that admits successes).
+    #[arg(long, requires = "record")]
+    successes_only: bool,
 }
 
 /// The recorded starts of `dir`'s episodes of the task `sim` (and of `origin`, if given), each
@@ -97,6 +104,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.record.is_some() && !(1..=100_000).contains(&args.episodes) {
         return Err(super::bad_input(format!("--episodes must be 1-100000, got {}", args.episodes)));
     }
+    if !(0.0..=100.0).contains(&args.grasp_offset_mm) {
+        return Err(super::bad_input(format!("--grasp-offset-mm must be 0-100, got {}", args.grasp_offset_mm)));
+    }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
     let starts: Vec<[f64; 2]> = match (&args.record, &args.starts_of) {
@@ -126,16 +136,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect();
     let seeds: Vec<u64> = requests.iter().map(|request| request.seed).collect();
     let bar = super::progress_bar(requests.len() as u64, "expert", args.quiet || args.json);
-    let mut controller = ExpertController::new(sim.clone());
+    let mut controller = ExpertController::with_grasp_offset(sim.clone(), args.grasp_offset_mm / 1000.0);
     let episodes = run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| bar.inc(1)).context("running the expert")?;
     bar.finish_and_clear();
     let successes = episodes.iter().filter(|episode| episode.success() == Some(true)).count();
     let rate = successes as f64 / episodes.len() as f64;
     if let Some(dir) = &args.record {
+        let kept: Vec<_> = episodes.iter().filter(|episode| !args.successes_only || episode.success() == Some(true)).cloned().collect();
+        if kept.is_empty() {
+            return Err(super::bad_input(format!("no episode succeeded, so --successes-only has nothing to record in {}", dir.display())));
+        }
         let mut dataset = s2s_data::LeRobotDataset::create(dir, sim.dataset_features(args.image_size, args.image_size))?;
-        dataset.append(&episodes)?;
+        dataset.append(&kept)?;
         if !args.json {
-            println!("{}: recorded {} expert episodes ({} frames) to {}", sim.task.name(), episodes.len(), dataset.total_frames(), dir.display());
+            println!("{}: recorded {} expert episodes ({} frames) to {}", sim.task.name(), kept.len(), dataset.total_frames(), dir.display());
         }
     }
     if args.json {
@@ -164,7 +178,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         );
     } else {
-        println!("{}: expert succeeded on {successes}/{} grid points ({:.1}%)", sim.task.name(), episodes.len(), rate * 100.0);
+        let what = if args.record.is_some() { "episodes" } else { "grid points" };
+        println!("{}: expert succeeded on {successes}/{} {what} ({:.1}%)", sim.task.name(), episodes.len(), rate * 100.0);
     }
     Ok(())
 }
