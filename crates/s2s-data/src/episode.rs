@@ -167,6 +167,26 @@ impl Episode {
         self.outcome.as_ref().map(|outcome| outcome.success)
     }
 
+    /// How far (m, horizontally) the tool centre point is from the object's centre when the
+    /// gripper starts to close on it: at the first frame whose gripper command falls below
+    /// [`GRASP_CLOSING_M`]. The scripted expert closes on the object's axis (under 0.5 mm); a
+    /// grasp 1 cm off it shoves or pinches the object (README, "A grasp that shoves the object").
+    /// `None` when the gripper never closes, or without the positions in `environment_state`
+    /// ([`OBJECT_POSITION`], [`TCP_POSITION`]).
+    pub fn grasp_offset_m(&self) -> Option<f64> {
+        self.grasp_offset_xy_m().map(|[x, y]| x.hypot(y))
+    }
+
+    /// The tool centre point's position minus the object's (m, world x and y) at the frame
+    /// [`Episode::grasp_offset_m`] reads: where the grasp closed, relative to the object.
+    pub fn grasp_offset_xy_m(&self) -> Option<[f64; 2]> {
+        let frame = self.frames.iter().find(|frame| frame.action.last().is_some_and(|&g| g < GRASP_CLOSING_M))?;
+        let object = frame.environment_state.get(OBJECT_POSITION)?;
+        let tcp = frame.environment_state.get(TCP_POSITION)?;
+        let offset = [f64::from(tcp[0] - object[0]), f64::from(tcp[1] - object[1])];
+        offset.iter().all(|v| v.is_finite()).then_some(offset)
+    }
+
     /// How far (m) the object slid across the table before it was first lifted: the horizontal
     /// distance from its position at the first frame to its position at the first frame where
     /// it stands [`LIFTED_M`] above its start (the last frame where it never does). A clean
@@ -195,3 +215,11 @@ pub const OBJECT_POSITION: std::ops::Range<usize> = 0..3;
 
 /// The height (m) above its start at which the object counts as lifted.
 pub const LIFTED_M: f64 = 0.01;
+
+/// Where the tool centre point's position (x, y, z in m, world frame) sits in a frame's
+/// `environment_state` (s2s-sim's `ENVIRONMENT_STATE_NAMES`: `tcp_x_m`, `tcp_y_m`, `tcp_z_m`).
+pub const TCP_POSITION: std::ops::Range<usize> = 7..10;
+
+/// The grasp begins at the first frame whose gripper command (an action's last value, the
+/// fingers' commanded opening in m) falls below this: half the built-in gripper's 8 cm.
+pub const GRASP_CLOSING_M: f32 = 0.04;

@@ -17,7 +17,7 @@ pub mod stats;
 mod table;
 pub mod video;
 
-pub use episode::{Episode, Frame, Image, InitialState, LIFTED_M, OBJECT_POSITION, Origin, Outcome, Provenance};
+pub use episode::{Episode, Frame, GRASP_CLOSING_M, Image, InitialState, LIFTED_M, OBJECT_POSITION, Origin, Outcome, Provenance, TCP_POSITION};
 pub use error::DataError;
 pub use lerobot::{DatasetFeatures, EpisodeMeta, LeRobotDataset};
 pub use metrics::{DatasetMetrics, TrajectoryMetrics};

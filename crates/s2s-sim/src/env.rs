@@ -553,5 +553,7 @@ mod tests {
     #[test]
     fn the_object_position_is_where_the_data_crate_reads_it() {
         assert_eq!(ENVIRONMENT_STATE_NAMES[s2s_data::OBJECT_POSITION], ["object_x_m", "object_y_m", "object_z_m"]);
+        assert_eq!(ENVIRONMENT_STATE_NAMES[s2s_data::TCP_POSITION], ["tcp_x_m", "tcp_y_m", "tcp_z_m"]);
+        assert!((f64::from(s2s_data::GRASP_CLOSING_M) - GRIPPER_MAX_OPENING_M / 2.0).abs() < 1e-6);
     }
 }

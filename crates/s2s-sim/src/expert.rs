@@ -12,8 +12,35 @@ use s2s_data::Rng;
 const TREMOR_CORRELATION_SECS: f64 = 0.25;
 /// Height of the approach point above the grasp point.
 const APPROACH_CLEARANCE_M: f64 = 0.1;
-/// Stream of the grasp offset's direction (`Expert::with_grasp_offset`).
+/// Stream of a grasp offset's random direction ([`GraspOffset::Random`]).
 const GRASP_OFFSET_STREAM: u64 = 0x6A5B;
+
+/// Where an [`crate::ExpertController`]'s experts close the gripper.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub enum GraspOffset {
+    /// On the object's axis (the plain expert).
+    #[default]
+    Centred,
+    /// This far (m) beside the axis, in a direction drawn from the episode's seed.
+    Random(f64),
+    /// At the offset (m, world x and y) given for the episode's seed; centred for other seeds.
+    /// Replays the grasp points of recorded episodes (a collector's) with the expert's motion.
+    PerSeed(std::collections::BTreeMap<u64, [f64; 2]>),
+}
+
+impl GraspOffset {
+    /// The offset of the episode with this seed.
+    pub fn for_seed(&self, seed: u64) -> [f64; 2] {
+        match self {
+            GraspOffset::Centred => [0.0, 0.0],
+            GraspOffset::Random(distance_m) => {
+                let angle = std::f64::consts::TAU * Rng::new(Rng::derive(&[seed, GRASP_OFFSET_STREAM])).uniform();
+                [distance_m * angle.cos(), distance_m * angle.sin()]
+            }
+            GraspOffset::PerSeed(offsets) => offsets.get(&seed).copied().unwrap_or([0.0, 0.0]),
+        }
+    }
+}
 
 /// One leg of the script: move the TCP to `tcp_end_m` and the gripper to `gripper_end_m`.
 #[derive(Debug, Clone, Copy)]
@@ -50,14 +77,14 @@ pub fn minimum_jerk(s: f64) -> f64 {
 impl Expert {
     /// Plans an episode from the first observation; `seed` drives timing jitter and tremor.
     pub fn new(sim: Arc<SimModel>, first: &Observation, seed: u64) -> Expert {
-        Expert::with_grasp_offset(sim, first, seed, 0.0)
+        Expert::with_grasp_offset(sim, first, seed, [0.0, 0.0])
     }
 
-    /// An imprecise expert: it descends and closes `grasp_offset_m` beside the object's axis, in
-    /// a direction drawn from `seed` (its own stream, so timing and tremor are those of `new`),
-    /// and lifts from there. It stands for demonstrations whose grasps are off centre, such as
-    /// a collector's lucky successes. 0 is `new`.
-    pub fn with_grasp_offset(sim: Arc<SimModel>, first: &Observation, seed: u64, grasp_offset_m: f64) -> Expert {
+    /// An imprecise expert: it descends and closes at the object's centre plus `offset_xy_m`
+    /// (world frame), and lifts from there; timing and tremor are those of `new` with the same
+    /// seed. It stands for demonstrations whose grasps are off centre, such as a collector's
+    /// lucky successes. `[0, 0]` is `new`.
+    pub fn with_grasp_offset(sim: Arc<SimModel>, first: &Observation, seed: u64, offset_xy_m: [f64; 2]) -> Expert {
         let mut rng = Rng::new(seed);
         let spec = sim.task.spec.expert.clone();
         let hz = f64::from(sim.control_hz());
@@ -68,12 +95,7 @@ impl Expert {
         let closed = 0.0;
         // A human takes a varying time for each leg; durations jitter by -10%..+15%.
         let steps = |secs: f64, rng: &mut Rng| ((secs * rng.range(0.9, 1.15)) * hz).round().max(1.0) as u32;
-        let (grasp_x, grasp_y) = if grasp_offset_m > 0.0 {
-            let angle = std::f64::consts::TAU * Rng::new(Rng::derive(&[seed, GRASP_OFFSET_STREAM])).uniform();
-            (object[0] + grasp_offset_m * angle.cos(), object[1] + grasp_offset_m * angle.sin())
-        } else {
-            (object[0], object[1])
-        };
+        let (grasp_x, grasp_y) = (object[0] + offset_xy_m[0], object[1] + offset_xy_m[1]);
         let grasp = [grasp_x, grasp_y, spec.grasp_height_m];
         let above_object = [grasp_x, grasp_y, spec.grasp_height_m + APPROACH_CLEARANCE_M];
         let lifted = [grasp_x, grasp_y, spec.lift_height_m];

@@ -16,6 +16,7 @@ pub mod task;
 
 pub use env::{ACTION_DIM, CAMERAS, Cameras, ENVIRONMENT_STATE_NAMES, Env, InitialState, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
+pub use expert::GraspOffset;
 pub use pool::{EnvPool, PoolConfig};
 pub use render::RenderTimes;
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, for_each_episode, run_episodes};

@@ -8,7 +8,7 @@ use s2s_data::{Episode, Frame, Provenance};
 
 use crate::SimError;
 use crate::env::{CAMERAS, Observation, SimModel};
-use crate::expert::Expert;
+use crate::expert::{Expert, GraspOffset};
 use crate::pool::EnvPool;
 
 /// One episode to run: where the object starts and the seed of everything random in it. When
@@ -33,23 +33,23 @@ pub trait BatchController {
 pub struct ExpertController {
     sim: Arc<SimModel>,
     experts: BTreeMap<usize, Expert>,
-    grasp_offset_m: f64,
+    grasp_offset: GraspOffset,
 }
 
 impl ExpertController {
     pub fn new(sim: Arc<SimModel>) -> Self {
-        ExpertController { sim, experts: BTreeMap::new(), grasp_offset_m: 0.0 }
+        ExpertController::with_grasp_offset(sim, GraspOffset::Centred)
     }
 
-    /// Experts that grasp `grasp_offset_m` beside the object (`Expert::with_grasp_offset`).
-    pub fn with_grasp_offset(sim: Arc<SimModel>, grasp_offset_m: f64) -> Self {
-        ExpertController { sim, experts: BTreeMap::new(), grasp_offset_m }
+    /// Experts that close beside the object (`Expert::with_grasp_offset`).
+    pub fn with_grasp_offset(sim: Arc<SimModel>, grasp_offset: GraspOffset) -> Self {
+        ExpertController { sim, experts: BTreeMap::new(), grasp_offset }
     }
 }
 
 impl BatchController for ExpertController {
     fn begin(&mut self, env: usize, first: &Observation, seed: u64) {
-        self.experts.insert(env, Expert::with_grasp_offset(self.sim.clone(), first, seed, self.grasp_offset_m));
+        self.experts.insert(env, Expert::with_grasp_offset(self.sim.clone(), first, seed, self.grasp_offset.for_seed(seed)));
     }
 
     fn act(&mut self, batch: &[(usize, &Observation)]) -> Result<Vec<Option<Vec<f32>>>, SimError> {

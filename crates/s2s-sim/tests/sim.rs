@@ -134,18 +134,18 @@ fn success_needs_the_object_at_rest_for_stable_secs_after_release() {
 }
 
 /// `Expert::with_grasp_offset` closes the gripper that far beside the object's axis; at 0 it is
-/// the plain expert, step for step.
+/// the plain expert, step for step. `GraspOffset` gives each seed its offset.
 #[test]
 fn an_offset_expert_closes_beside_the_object() {
     let sim = sim("cylinder-to-box");
     let start = sim.task.spec.start_area.lerp(0.4, 0.5);
     // The horizontal distance, tool centre to object centre, at the first step the gripper
     // command falls below 4 cm (how grasp offsets are read from recorded episodes).
-    let offset_at_close = |offset_m: f64| {
+    let offset_at_close = |offset_xy_m: [f64; 2]| {
         let mut env = Env::new(sim.clone());
         env.reset(start);
         let mut observation = env.observe(None).expect("no cameras");
-        let mut expert = Expert::with_grasp_offset(sim.clone(), &observation, 3, offset_m);
+        let mut expert = Expert::with_grasp_offset(sim.clone(), &observation, 3, offset_xy_m);
         let mut actions = Vec::new();
         while let Some(action) = expert.act(&observation) {
             if action[ACTION_DIM - 1] < 0.04 {
@@ -158,10 +158,15 @@ fn an_offset_expert_closes_beside_the_object() {
         }
         panic!("the expert never closed the gripper");
     };
-    let (centred, centred_actions) = offset_at_close(0.0);
-    let (beside, _) = offset_at_close(0.01);
+    let (centred, centred_actions) = offset_at_close([0.0, 0.0]);
+    let (beside, _) = offset_at_close([0.006, -0.008]);
     assert!(centred < 0.002, "the plain expert closes on the axis: {centred} m");
     assert!((beside - 0.01).abs() < 0.003, "closes 10 mm beside the axis: {beside} m");
+    let random = s2s_sim::GraspOffset::Random(0.01);
+    let [x, y] = random.for_seed(5);
+    assert!((x.hypot(y) - 0.01).abs() < 1e-12 && random.for_seed(5) == [x, y] && random.for_seed(6) != [x, y]);
+    let per_seed = s2s_sim::GraspOffset::PerSeed([(5, [0.002, 0.003])].into());
+    assert_eq!((per_seed.for_seed(5), per_seed.for_seed(6)), ([0.002, 0.003], [0.0, 0.0]));
     // Offset 0 is `Expert::new` exactly.
     let mut env = Env::new(sim.clone());
     env.reset(start);

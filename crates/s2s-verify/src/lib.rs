@@ -175,7 +175,12 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
 ///   reference's slide plus [`OracleConfig::slide_tolerance_mm`] (2 mm), at most 6. A grasp
 ///   that closes off the object's centre shoves it before it lifts it; such a success is luck
 ///   the collector might learn to count on (README, "A grasp that shoves the object"). A camera
-///   sees the object move before it leaves the table, so a VLM could be asked the same.
+///   sees the object move before it leaves the table, so a VLM could be asked the same;
+/// - the gripper closed off the object's axis ([`Episode::grasp_offset_m`]):
+///   [`OracleConfig::grasp_offset_penalty_per_mm`] (default 0: off) per mm beyond the
+///   reference's offset plus [`OracleConfig::grasp_offset_tolerance_mm`] (3 mm), at most 6.
+///   The oracle reads both positions from the simulator; a VLM would have to judge a few mm
+///   from the wrist camera.
 ///
 /// and never goes below 1, so every success outranks every failure.
 #[derive(Debug, Clone, Default)]
@@ -196,6 +201,19 @@ pub struct OracleConfig {
     /// How much further (mm) than the reference the object may slide at no cost. Default 2.
     #[serde(default = "default_slide_tolerance_mm")]
     pub slide_tolerance_mm: f64,
+    /// Score lost per mm the tool centre is off the object's axis when the gripper closes,
+    /// beyond the reference's offset plus `grasp-offset-tolerance-mm` (at most 6 in all).
+    /// Default 0 (off).
+    #[serde(default)]
+    pub grasp_offset_penalty_per_mm: f64,
+    /// How much further (mm) off the axis than the reference a grasp may close at no cost.
+    /// Default 3.
+    #[serde(default = "default_grasp_offset_tolerance_mm")]
+    pub grasp_offset_tolerance_mm: f64,
+}
+
+fn default_grasp_offset_tolerance_mm() -> f64 {
+    3.0
 }
 
 fn default_slide_penalty_per_mm() -> f64 {
@@ -208,7 +226,12 @@ fn default_slide_tolerance_mm() -> f64 {
 
 impl Default for OracleConfig {
     fn default() -> Self {
-        OracleConfig { slide_penalty_per_mm: default_slide_penalty_per_mm(), slide_tolerance_mm: default_slide_tolerance_mm() }
+        OracleConfig {
+            slide_penalty_per_mm: default_slide_penalty_per_mm(),
+            slide_tolerance_mm: default_slide_tolerance_mm(),
+            grasp_offset_penalty_per_mm: 0.0,
+            grasp_offset_tolerance_mm: default_grasp_offset_tolerance_mm(),
+        }
     }
 }
 
@@ -216,7 +239,7 @@ impl OracleConfig {
     /// Grading as before the slide term existed (what a run saved before it resumes with,
     /// whatever the default).
     pub fn without_slide() -> Self {
-        OracleConfig { slide_penalty_per_mm: 0.0, ..OracleConfig::default() }
+        OracleConfig { slide_penalty_per_mm: 0.0, grasp_offset_penalty_per_mm: 0.0, ..OracleConfig::default() }
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -225,6 +248,12 @@ impl OracleConfig {
         }
         if !(self.slide_tolerance_mm.is_finite() && (0.0..=1000.0).contains(&self.slide_tolerance_mm)) {
             return Err(format!("oracle.slide-tolerance-mm must be within 0-1000, got {}", self.slide_tolerance_mm));
+        }
+        if !(self.grasp_offset_penalty_per_mm.is_finite() && (0.0..=10.0).contains(&self.grasp_offset_penalty_per_mm)) {
+            return Err(format!("oracle.grasp-offset-penalty-per-mm must be within 0-10, got {}", self.grasp_offset_penalty_per_mm));
+        }
+        if !(self.grasp_offset_tolerance_mm.is_finite() && (0.0..=1000.0).contains(&self.grasp_offset_tolerance_mm)) {
+            return Err(format!("oracle.grasp-offset-tolerance-mm must be within 0-1000, got {}", self.grasp_offset_tolerance_mm));
         }
         Ok(())
     }
@@ -249,8 +278,14 @@ impl OracleVerifier {
         let time_ratio = steps_to_success / reference_steps.max(1) as f64;
         let slide_mm = rollout.slide_before_lift_m().map(|m| m * 1000.0);
         let reference_slide_mm = reference.slide_before_lift_m().map_or(0.0, |m| m * 1000.0);
-        let OracleConfig { slide_penalty_per_mm, slide_tolerance_mm } = self.config;
-        let slide_penalty = slide_mm.map_or(0.0, |mm| (slide_penalty_per_mm * (mm - reference_slide_mm - slide_tolerance_mm)).clamp(0.0, 6.0));
+        let OracleConfig { slide_penalty_per_mm, slide_tolerance_mm, grasp_offset_penalty_per_mm, grasp_offset_tolerance_mm } = self.config;
+        let beyond = |per_mm: f64, mm: Option<f64>, reference_mm: f64, tolerance_mm: f64| {
+            mm.map_or(0.0, |mm| (per_mm * (mm - reference_mm - tolerance_mm)).clamp(0.0, 6.0))
+        };
+        let slide_penalty = beyond(slide_penalty_per_mm, slide_mm, reference_slide_mm, slide_tolerance_mm);
+        let offset_mm = rollout.grasp_offset_m().map(|m| m * 1000.0);
+        let reference_offset_mm = reference.grasp_offset_m().map_or(0.0, |m| m * 1000.0);
+        let offset_penalty = beyond(grasp_offset_penalty_per_mm, offset_mm, reference_offset_mm, grasp_offset_tolerance_mm);
         let penalties = [
             ("jerk", (2.0 * (jerk_ratio - 1.0)).clamp(0.0, 3.0)),
             ("high-frequency power", (hf_ratio - 1.0).clamp(0.0, 2.0)),
@@ -258,6 +293,7 @@ impl OracleVerifier {
             ("table contacts", (0.2 * f64::from(outcome.table_contact_steps)).min(2.0)),
             ("drop", if outcome.dropped { 1.0 } else { 0.0 }),
             ("slide before the lift", slide_penalty),
+            ("grasp off the axis", offset_penalty),
         ];
         let score = (10.0 - penalties.iter().map(|(_, p)| p).sum::<f64>()).max(1.0);
         let notes: Vec<String> = penalties.iter().filter(|(_, p)| *p > 0.0).map(|(name, p)| format!("{name} -{p:.1}")).collect();
@@ -266,6 +302,7 @@ impl OracleVerifier {
         let raw = serde_json::json!({
             "success": true, "jerk_ratio": jerk_ratio, "hf_ratio": hf_ratio, "time_ratio": time_ratio,
             "table_contact_steps": outcome.table_contact_steps, "dropped": outcome.dropped, "slide_before_lift_mm": slide_mm,
+            "grasp_offset_mm": offset_mm,
         })
         .to_string();
         Ok((score as f32, true, rationale, raw))
@@ -503,6 +540,39 @@ mod tests {
         // The default grades as before the term existed.
         assert_eq!(OracleConfig::default(), OracleConfig::without_slide());
         assert_eq!(OracleVerifier::default().verify(&sliding(20.0), &reference).score(), clean.score());
+    }
+
+    /// `episode` whose gripper command (the action's last value) closes at step 40, the tool
+    /// centre (environment state 7..10) then `offset_mm` beside the object along y.
+    fn grasping(offset_mm: f32) -> Episode {
+        let mut e = episode("place", Some(true), 0.0, 100);
+        for (t, frame) in e.frames.iter_mut().enumerate() {
+            *frame.action.last_mut().unwrap() = if t < 40 { 0.08 } else { 0.0 };
+            let mut state = vec![0.0; 17];
+            state[..3].copy_from_slice(&[0.3, 0.1, 0.02]);
+            state[7..10].copy_from_slice(&[0.3, 0.1 + if t == 40 { offset_mm / 1000.0 } else { 0.05 }, 0.02]);
+            frame.environment_state = state;
+        }
+        e
+    }
+
+    #[test]
+    fn a_success_that_closes_off_the_object_axis_is_graded_down_when_asked() {
+        let reference = grasping(0.5);
+        assert!((reference.grasp_offset_m().unwrap() - 0.0005).abs() < 1e-6);
+        assert_eq!(episode("place", Some(true), 0.0, 100).grasp_offset_m(), None);
+        let oracle = OracleVerifier { config: OracleConfig { grasp_offset_penalty_per_mm: 1.0, ..OracleConfig::default() } };
+        let centred = oracle.verify(&grasping(3.0), &reference);
+        let off = oracle.verify(&grasping(8.5), &reference);
+        // Within reference + 3 mm: nothing lost; beyond it 1 per mm (8.5 - 0.5 - 3 = 5).
+        assert!((centred.score().unwrap() - off.score().unwrap() - 5.0).abs() < 0.05, "{centred:?} {off:?}");
+        let Judgement::Scored(verdict) = &off else { panic!("{off:?}") };
+        assert!(verdict.rationale.contains("grasp off the axis"), "{}", verdict.rationale);
+        assert!(verdict.raw_response.contains("grasp_offset_mm"), "{}", verdict.raw_response);
+        // Off by default.
+        assert_eq!(OracleVerifier::default().verify(&grasping(20.0), &reference).score(), centred.score());
+        let bad = OracleConfig { grasp_offset_penalty_per_mm: f64::NAN, ..OracleConfig::default() };
+        assert!(bad.validate().unwrap_err().contains("oracle.grasp-offset-penalty-per-mm"));
     }
 
     #[test]

@@ -106,6 +106,29 @@ fn the_expert_records_from_the_starts_of_a_dataset() {
     assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
     assert!(stderr(&refused).contains("holds no episode of cylinder-to-box"), "{}", stderr(&refused));
     assert!(!none.exists());
+
+    // An imprecise expert (8 mm beside the axis, seeded directions), then the plain expert's
+    // motion at exactly its grasp points (`--grasp-as-recorded`).
+    let offset = dir.path().join("offset");
+    let replayed = dir.path().join("replayed");
+    let record = |out: &std::path::Path, from: &str, extra: &[&str]| {
+        let mut args = vec!["expert", "--task", "cylinder-to-box", "--record", out.to_str().unwrap(), "--starts-of", from, "--image-size", "16"];
+        args.extend_from_slice(extra);
+        let output = run(&args);
+        assert!(output.status.success(), "{}", stderr(&output));
+        s2s_data::LeRobotDataset::open(out).unwrap()
+    };
+    let offset_data = record(&offset, seeds_s, &["--origin", "seed", "--grasp-offset-mm", "8"]);
+    let replayed_data = record(&replayed, offset.to_str().unwrap(), &["--grasp-as-recorded", "--seed", "3"]);
+    let grasps = |data: &s2s_data::LeRobotDataset| -> Vec<[f64; 2]> {
+        (0..4).map(|i| data.read_episode(i, false).unwrap().grasp_offset_xy_m().expect("the gripper closes")).collect()
+    };
+    let (source, copy) = (grasps(&offset_data), grasps(&replayed_data));
+    for (a, b) in source.iter().zip(&copy) {
+        assert!((a[0].hypot(a[1]) - 0.008).abs() < 0.002, "8 mm beside the axis: {a:?}");
+        assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.002, "the recorded grasp point is replayed: {a:?} {b:?}");
+    }
+    assert!(source.windows(2).any(|w| (w[0][0] - w[1][0]).abs() > 1e-3), "seeded directions differ: {source:?}");
 }
 
 #[test]

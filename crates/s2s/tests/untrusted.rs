@@ -378,6 +378,7 @@ fn nonsense_flags_are_refused_before_any_work() {
     assert!(!lr.contains("training data"), "{lr}");
     assert!(!out.exists(), "a refused training leaves nothing behind");
     assert_bad_input(&run(&["expert", "--task", "cylinder-to-box", "--record", out_s, "--episodes", "0"]), "--episodes");
+    assert_bad_input(&run(&["expert", "--task", "cylinder-to-box", "--record", out_s, "--grasp-offset-mm", "500"]), "--grasp-offset-mm");
     assert_bad_input(&run(&["seeds", "--task", "cylinder-to-box", "--out", out_s, "--image-size", "1"]), "image size 1x1");
     assert!(!out.exists(), "a refused seeds command leaves nothing behind");
     // The same command with a good size then works (nothing stale blocks it).

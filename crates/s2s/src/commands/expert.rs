@@ -1,6 +1,6 @@
 use anyhow::Context;
 use s2s_data::{Origin, Provenance};
-use s2s_sim::{EnvPool, EpisodeRequest, ExpertController, PoolConfig, Rng, SimModel, Task, run_episodes};
+use s2s_sim::{EnvPool, EpisodeRequest, ExpertController, GraspOffset, PoolConfig, Rng, SimModel, Task, run_episodes};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -43,16 +43,21 @@ pub struct Args {
     origin: Option<String>,
     /// Grasp this many mm beside the object's axis, in a seeded random direction: an imprecise
     /// expert, for measuring what off-centre grasps teach a policy (0: on the axis).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, conflicts_with = "grasp_as_recorded")]
     grasp_offset_mm: f64,
+    /// With --starts-of, each demonstration closes the gripper where that episode's did,
+    /// relative to the object (read from its `observation.environment_state`), with the expert's
+    /// own motion: a collector's grasp points without the rest of its trajectory.
+    #[arg(long, requires = "starts_of")]
+    grasp_as_recorded: bool,
     /// With --record, keep only the successful episodes (as a verifier that admits successes).
     #[arg(long, requires = "record")]
     successes_only: bool,
 }
 
 /// The recorded starts of `dir`'s episodes of the task `sim` (and of `origin`, if given), each
-/// checked to lie in the task's start area.
-fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> anyhow::Result<Vec<[f64; 2]>> {
+/// checked to lie in the task's start area, with the episodes' indices.
+fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> anyhow::Result<Vec<(u64, [f64; 2])>> {
     let origin = match origin {
         Some(name) => {
             Some(Origin::parse(name).ok_or_else(|| super::bad_input(format!("--origin '{name}' is not one of seed, expert, collector, baseline")))?)
@@ -81,7 +86,7 @@ fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> any
                 sim.task.name()
             )));
         }
-        starts.push(provenance.start_xy_m);
+        starts.push((meta.episode_index, provenance.start_xy_m));
     }
     if starts.is_empty() {
         return Err(super::bad_input(format!("{} holds no episode of {} to take starts from", dir.display(), sim.task.name())));
@@ -97,6 +102,29 @@ fn starts_of(dir: &std::path::Path, sim: &SimModel, origin: Option<&str>) -> any
     Ok(starts)
 }
 
+/// Where each of `dir`'s episodes (by index) closed its gripper relative to the object; `None`
+/// for one that never closed it (its demonstration then grasps on the axis). Bounded: an offset
+/// of more than 10 cm is no grasp of the object and is refused.
+fn recorded_grasp_offsets(dir: &std::path::Path, starts: &[(u64, [f64; 2])]) -> anyhow::Result<Vec<Option<[f64; 2]>>> {
+    let dataset = s2s_data::LeRobotDataset::open(dir)?;
+    let mut offsets = Vec::with_capacity(starts.len());
+    for &(index, _) in starts {
+        let episode = dataset.read_episode(index, false)?;
+        let offset = episode.grasp_offset_xy_m();
+        if let Some([x, y]) = offset
+            && x.hypot(y) > 0.1
+        {
+            return Err(super::bad_input(format!(
+                "{}: episode {index} closes its gripper {:.0} mm from the object; --grasp-as-recorded takes grasps within 100 mm",
+                dir.display(),
+                x.hypot(y) * 1000.0
+            )));
+        }
+        offsets.push(offset);
+    }
+    Ok(offsets)
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.threads == Some(0) || args.envs == Some(0) {
         return Err(super::bad_input("--threads and --envs must be at least 1"));
@@ -109,9 +137,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;
+    let mut recorded_grasps = Vec::new();
     let starts: Vec<[f64; 2]> = match (&args.record, &args.starts_of) {
         (None, _) => sim.task.evaluation_grid(),
-        (Some(_), Some(dir)) => starts_of(dir, &sim, args.origin.as_deref())?,
+        (Some(_), Some(dir)) => {
+            let starts = starts_of(dir, &sim, args.origin.as_deref())?;
+            if args.grasp_as_recorded {
+                recorded_grasps = recorded_grasp_offsets(dir, &starts)?;
+            }
+            starts.into_iter().map(|(_, start)| start).collect()
+        }
         (Some(_), None) => {
             let mut rng = Rng::new(Rng::derive(&[args.seed, 0x57A27]));
             let area = &sim.task.spec.start_area;
@@ -136,7 +171,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect();
     let seeds: Vec<u64> = requests.iter().map(|request| request.seed).collect();
     let bar = super::progress_bar(requests.len() as u64, "expert", args.quiet || args.json);
-    let mut controller = ExpertController::with_grasp_offset(sim.clone(), args.grasp_offset_mm / 1000.0);
+    let grasp_offset = if args.grasp_as_recorded {
+        GraspOffset::PerSeed(seeds.iter().zip(&recorded_grasps).filter_map(|(&seed, offset)| offset.map(|o| (seed, o))).collect())
+    } else if args.grasp_offset_mm > 0.0 {
+        GraspOffset::Random(args.grasp_offset_mm / 1000.0)
+    } else {
+        GraspOffset::Centred
+    };
+    let mut controller = ExpertController::with_grasp_offset(sim.clone(), grasp_offset);
     let episodes = run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| bar.inc(1)).context("running the expert")?;
     bar.finish_and_clear();
     let successes = episodes.iter().filter(|episode| episode.success() == Some(true)).count();

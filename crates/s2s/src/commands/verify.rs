@@ -89,6 +89,14 @@ pub struct VlmArgs {
     /// (default 2).
     #[arg(long)]
     slide_tolerance_mm: Option<f64>,
+    /// `oracle`, `noisy-oracle`: score lost per mm the grasp closes off the object's axis beyond
+    /// the reference's and the tolerance (default 0: off).
+    #[arg(long)]
+    grasp_offset_penalty_per_mm: Option<f64>,
+    /// `oracle`, `noisy-oracle`: the grasp offset (mm) beyond the reference's that costs nothing
+    /// (default 3).
+    #[arg(long)]
+    grasp_offset_tolerance_mm: Option<f64>,
 }
 
 impl VlmArgs {
@@ -140,6 +148,8 @@ impl VlmArgs {
         OracleConfig {
             slide_penalty_per_mm: self.slide_penalty_per_mm.unwrap_or(defaults.slide_penalty_per_mm),
             slide_tolerance_mm: self.slide_tolerance_mm.unwrap_or(defaults.slide_tolerance_mm),
+            grasp_offset_penalty_per_mm: self.grasp_offset_penalty_per_mm.unwrap_or(defaults.grasp_offset_penalty_per_mm),
+            grasp_offset_tolerance_mm: self.grasp_offset_tolerance_mm.unwrap_or(defaults.grasp_offset_tolerance_mm),
         }
     }
 }
