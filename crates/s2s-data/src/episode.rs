@@ -168,44 +168,64 @@ impl Episode {
     }
 
     /// How far (m, horizontally) the tool centre point is from the object's centre when the
-    /// gripper starts to close on it: at the first frame whose gripper command falls below
-    /// [`GRASP_CLOSING_M`]. The scripted expert closes on the object's axis (under 0.5 mm); a
-    /// grasp 1 cm off it shoves or pinches the object (README, "A grasp that shoves the object").
-    /// `None` when the gripper never closes, or without the positions in `environment_state`
-    /// ([`OBJECT_POSITION`], [`TCP_POSITION`]).
+    /// gripper starts to close on it ([`grasp_offset_xy_m`]).
     pub fn grasp_offset_m(&self) -> Option<f64> {
         self.grasp_offset_xy_m().map(|[x, y]| x.hypot(y))
     }
 
-    /// The tool centre point's position minus the object's (m, world x and y) at the frame
-    /// [`Episode::grasp_offset_m`] reads: where the grasp closed, relative to the object.
+    /// [`grasp_offset_xy_m`] of this episode's frames.
     pub fn grasp_offset_xy_m(&self) -> Option<[f64; 2]> {
-        let frame = self.frames.iter().find(|frame| frame.action.last().is_some_and(|&g| g < GRASP_CLOSING_M))?;
-        let object = frame.environment_state.get(OBJECT_POSITION)?;
-        let tcp = frame.environment_state.get(TCP_POSITION)?;
-        let offset = [f64::from(tcp[0] - object[0]), f64::from(tcp[1] - object[1])];
-        offset.iter().all(|v| v.is_finite()).then_some(offset)
+        let frame = self.frames.iter().find(|frame| closing(&frame.action))?;
+        offset_in(&frame.environment_state)
     }
 
-    /// How far (m) the object slid across the table before it was first lifted: the horizontal
-    /// distance from its position at the first frame to its position at the first frame where
-    /// it stands [`LIFTED_M`] above its start (the last frame where it never does). A clean
-    /// grasp closes around the object and lifts it where it stood; a grasp off its centre shoves
-    /// it first. `None` without the object's position in `environment_state`
-    /// ([`OBJECT_POSITION`]) or without frames.
+    /// [`slide_before_lift_m`] of this episode's frames.
     pub fn slide_before_lift_m(&self) -> Option<f64> {
-        let position = |frame: &Frame| frame.environment_state.get(OBJECT_POSITION).map(|p| p.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
-        let start = position(self.frames.first()?)?;
-        let mut at_lift = start.clone();
-        for frame in &self.frames {
-            at_lift = position(frame)?;
-            if at_lift[2] > start[2] + LIFTED_M {
-                break;
-            }
-        }
-        let slide = ((at_lift[0] - start[0]).powi(2) + (at_lift[1] - start[1]).powi(2)).sqrt();
-        slide.is_finite().then_some(slide)
+        slide_before_lift_m(self.frames.iter().map(|frame| frame.environment_state.as_slice()))
     }
+}
+
+fn closing(action: &[f32]) -> bool {
+    action.last().is_some_and(|&g| g < GRASP_CLOSING_M)
+}
+
+fn offset_in(environment_state: &[f32]) -> Option<[f64; 2]> {
+    let object = environment_state.get(OBJECT_POSITION)?;
+    let tcp = environment_state.get(TCP_POSITION)?;
+    let offset = [f64::from(tcp[0] - object[0]), f64::from(tcp[1] - object[1])];
+    offset.iter().all(|v| v.is_finite()).then_some(offset)
+}
+
+/// The tool centre point's position minus the object's (m, world x and y) when the gripper
+/// starts to close: at the first frame whose gripper command (an action's last value) falls
+/// below [`GRASP_CLOSING_M`]. The scripted expert closes on the object's axis (under 0.5 mm);
+/// a grasp 1 cm off it shoves or pinches the object (README, "A grasp that shoves the object").
+/// `None` when the gripper never closes, or without the positions in `environment_state`
+/// ([`OBJECT_POSITION`], [`TCP_POSITION`]). `actions` and `environment_states` are an
+/// episode's rows, frame by frame.
+pub fn grasp_offset_xy_m(actions: &[Vec<f32>], environment_states: &[Vec<f32>]) -> Option<[f64; 2]> {
+    let frame = actions.iter().position(|action| closing(action))?;
+    offset_in(environment_states.get(frame)?)
+}
+
+/// How far (m) the object slid across the table before it was first lifted: the horizontal
+/// distance from its position at the first frame to its position at the first frame where it
+/// stands [`LIFTED_M`] above its start (the last frame where it never does). A clean grasp
+/// closes around the object and lifts it where it stood; a grasp off its centre shoves it
+/// first. `None` without the object's position in `environment_state` ([`OBJECT_POSITION`])
+/// or without frames.
+pub fn slide_before_lift_m<'a>(mut environment_states: impl Iterator<Item = &'a [f32]>) -> Option<f64> {
+    let position = |state: &[f32]| state.get(OBJECT_POSITION).map(|p| p.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
+    let start = position(environment_states.next()?)?;
+    let mut at_lift = start.clone();
+    for state in environment_states {
+        at_lift = position(state)?;
+        if at_lift[2] > start[2] + LIFTED_M {
+            break;
+        }
+    }
+    let slide = ((at_lift[0] - start[0]).powi(2) + (at_lift[1] - start[1]).powi(2)).sqrt();
+    slide.is_finite().then_some(slide)
 }
 
 /// Where the object's position (x, y, z in m, world frame) sits in a frame's

@@ -133,6 +133,89 @@ impl DatasetMetrics {
     }
 }
 
+/// How precisely a dataset's episodes grasp, read from `observation.environment_state` (the
+/// simulator's ground truth, not what a camera shows): per episode the grasp offset
+/// ([`crate::episode::grasp_offset_xy_m`]) and the slide before the lift, and over the episodes
+/// how the grasp point follows the object's start (a least-squares line per axis of grasp point
+/// against start: gain 1 and no scatter is a policy that goes where the object is; gain 0 one
+/// that goes to the same place whatever it sees).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GraspMetrics {
+    /// Episodes read.
+    pub episodes: usize,
+    /// Of them, those whose gripper closed (and whose environment state names the positions).
+    pub grasped: usize,
+    pub offset_mm_median: Option<f64>,
+    pub offset_mm_p90: Option<f64>,
+    pub slide_mm_median: Option<f64>,
+    /// Per axis (x, y): the slope of grasp point on the object's start and the residuals'
+    /// standard deviation (mm). `None` below 3 grasps or without spread in the starts.
+    pub tracking: Option<[Tracking; 2]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Tracking {
+    pub gain: f64,
+    pub scatter_mm: f64,
+}
+
+impl GraspMetrics {
+    /// The grasp metrics of episodes given as (actions, environment states) rows.
+    pub fn of<'a>(episodes: impl IntoIterator<Item = (&'a [Vec<f32>], &'a [Vec<f32>])>) -> GraspMetrics {
+        let (mut count, mut offsets, mut slides, mut pairs) = (0, Vec::new(), Vec::new(), Vec::new());
+        for (actions, states) in episodes {
+            count += 1;
+            if let Some(slide) = crate::episode::slide_before_lift_m(states.iter().map(Vec::as_slice)) {
+                slides.push(slide * 1000.0);
+            }
+            let Some([dx, dy]) = crate::episode::grasp_offset_xy_m(actions, states) else { continue };
+            offsets.push(dx.hypot(dy) * 1000.0);
+            // The grasp point (the tool centre at the close) against the object's start.
+            let close = actions.iter().position(|a| a.last().is_some_and(|&g| g < crate::GRASP_CLOSING_M));
+            let tcp = close.and_then(|frame| states[frame].get(crate::TCP_POSITION));
+            if let (Some(start), Some(tcp)) = (states.first().and_then(|s| s.get(crate::OBJECT_POSITION)), tcp) {
+                pairs.push(([f64::from(start[0]), f64::from(start[1])], [f64::from(tcp[0]), f64::from(tcp[1])]));
+            }
+        }
+        let tracking = (pairs.len() >= 3).then(|| [0, 1].map(|axis| fit(pairs.iter().map(|(s, g)| (s[axis], g[axis]))))).and_then(|t| match t {
+            [Some(x), Some(y)] => Some([x, y]),
+            _ => None,
+        });
+        GraspMetrics {
+            episodes: count,
+            grasped: offsets.len(),
+            offset_mm_median: quantile(&mut offsets, 0.5),
+            offset_mm_p90: quantile(&mut offsets, 0.9),
+            slide_mm_median: quantile(&mut slides, 0.5),
+            tracking,
+        }
+    }
+}
+
+/// Least squares y = a + g x over the points; `None` without spread in x.
+fn fit(points: impl Iterator<Item = (f64, f64)>) -> Option<Tracking> {
+    let points: Vec<(f64, f64)> = points.collect();
+    let n = points.len() as f64;
+    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx < 1e-12 {
+        return None;
+    }
+    let gain = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / sxx;
+    let residual: f64 = points.iter().map(|p| (p.1 - my - gain * (p.0 - mx)).powi(2)).sum::<f64>() / n;
+    Some(Tracking { gain, scatter_mm: residual.sqrt() * 1000.0 })
+}
+
+/// The q-quantile (nearest rank on the sorted values); `None` for none.
+fn quantile(values: &mut [f64], q: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let rank = ((q * values.len() as f64).ceil() as usize).clamp(1, values.len());
+    Some(values[rank - 1])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,5 +257,42 @@ mod tests {
         // Equal-amplitude tones at bins 4 and 20: half the power is high.
         let mixed: Vec<Vec<f64>> = tone(4.0).iter().zip(tone(20.0)).map(|(a, b)| vec![a[0] + b[0]]).collect();
         assert!((hf_power_ratio(&mixed) - 0.5).abs() < 1e-9);
+    }
+
+    /// An episode that starts with the object at `start` and closes `offset` from it at step 5.
+    fn grasp(start: [f32; 2], offset: [f32; 2]) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+        let actions = (0..10).map(|t| vec![0.0, if t < 5 { 0.08 } else { 0.0 }]).collect();
+        let states = (0..10)
+            .map(|t| {
+                let mut state = vec![0.0; 17];
+                state[..3].copy_from_slice(&[start[0], start[1], if t > 7 { 0.05 } else { 0.02 }]);
+                state[7..9].copy_from_slice(&[start[0] + offset[0], start[1] + offset[1]]);
+                state
+            })
+            .collect();
+        (actions, states)
+    }
+
+    #[test]
+    fn grasp_metrics_read_offsets_and_how_the_grasp_follows_the_object() {
+        // Goes exactly where the object is, 3 mm off in x: gain 1, no scatter, offset 3 mm.
+        let precise: Vec<_> = [[0.4, -0.1], [0.5, -0.2], [0.6, -0.15]].iter().map(|&s| grasp(s, [0.003, 0.0])).collect();
+        let m = GraspMetrics::of(precise.iter().map(|(a, e)| (a.as_slice(), e.as_slice())));
+        assert_eq!((m.episodes, m.grasped), (3, 3));
+        assert!((m.offset_mm_median.unwrap() - 3.0).abs() < 1e-3, "{m:?}");
+        assert!(m.slide_mm_median.unwrap().abs() < 1e-6, "{m:?}");
+        let [x, y] = m.tracking.unwrap();
+        assert!((x.gain - 1.0).abs() < 1e-4 && (y.gain - 1.0).abs() < 1e-4 && x.scatter_mm < 1e-3, "{m:?}");
+        // Goes to the same place (0.5, -0.15) whatever the start: gain 0.
+        let blind: Vec<_> = [[0.4f32, -0.1f32], [0.5, -0.2], [0.6, -0.15]].iter().map(|&s| grasp(s, [0.5 - s[0], -0.15 - s[1]])).collect();
+        let m = GraspMetrics::of(blind.iter().map(|(a, e)| (a.as_slice(), e.as_slice())));
+        let [x, y] = m.tracking.unwrap();
+        assert!(x.gain.abs() < 1e-4 && y.gain.abs() < 1e-4, "{m:?}");
+        // A gripper that never closes counts as read, not grasped; two grasps give no line.
+        let (mut actions, states) = grasp([0.5, -0.1], [0.0, 0.0]);
+        actions.iter_mut().for_each(|a| a[1] = 0.08);
+        let rows = [(actions, states), precise[0].clone(), precise[1].clone()];
+        let m = GraspMetrics::of(rows.iter().map(|(a, e)| (a.as_slice(), e.as_slice())));
+        assert_eq!((m.episodes, m.grasped, m.tracking), (3, 2, None));
     }
 }

@@ -205,6 +205,13 @@ fn metrics_of_the_seeds_are_smooth_like_human_demonstrations() {
     assert!((0.3..3.0).contains(&tv), "TV {tv}");
     assert!(jerk > 0.0 && jerk < 0.02, "jerk {jerk}");
     assert!(hf > 0.0 && hf < 0.02, "HF ratio {hf}");
+    // The scripted seeds close on the object's axis and go where it is.
+    let grasp = &json["grasp"]["seed"];
+    assert_eq!((grasp["episodes"].as_u64(), grasp["grasped"].as_u64()), (Some(4), Some(4)), "{grasp}");
+    assert!(grasp["offset_mm_median"].as_f64().unwrap() < 1.0, "{grasp}");
+    for axis in 0..2 {
+        assert!((grasp["tracking"][axis]["gain"].as_f64().unwrap() - 1.0).abs() < 0.02, "{grasp}");
+    }
 }
 
 /// Starts `seeds --append` paused at `stage` of the append, SIGKILLs it there, and checks the

@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use s2s_data::{DatasetMetrics, LeRobotDataset};
+use s2s_data::{DatasetMetrics, GraspMetrics, LeRobotDataset};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -20,6 +20,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("{} has no episodes", args.dir.display());
     };
     let (mean, median) = (&metrics.mean, &metrics.median);
+    let grasp = grasp_by_origin(&dataset)?;
     if args.json {
         let episodes: Vec<_> = metrics
             .per_episode
@@ -35,6 +36,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "hf_power_ratio": mean.hf_power_ratio,
                 "median": median,
                 "episodes": episodes,
+                "grasp": grasp.iter().map(|(origin, m)| (origin.clone(), serde_json::to_value(m).expect("metrics serialise"))).collect::<serde_json::Map<_, _>>(),
             })
         );
         return Ok(());
@@ -44,6 +46,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<22} {:>12.4} {:>12.4}", "total variation", mean.total_variation, median.total_variation);
     println!("{:<22} {:>12.6} {:>12.6}", "mean abs jerk", mean.mean_abs_jerk, median.mean_abs_jerk);
     println!("{:<22} {:>11.3}% {:>11.3}%", "HF power ratio", mean.hf_power_ratio * 100.0, median.hf_power_ratio * 100.0);
+    if !grasp.is_empty() {
+        let mm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+        println!("\ngrasps (observation.environment_state: the simulator's ground truth), by origin");
+        println!(
+            "{:<10} {:>8} {:>8} {:>11} {:>9} {:>10} {:>17} {:>17}",
+            "origin", "episodes", "grasped", "offset mm", "p90 mm", "slide mm", "x: gain, scatter", "y: gain, scatter"
+        );
+        for (origin, m) in &grasp {
+            let axis = |i: usize| m.tracking.map_or("-".to_string(), |t| format!("{:.2}, {:.0} mm", t[i].gain, t[i].scatter_mm));
+            println!(
+                "{origin:<10} {:>8} {:>8} {:>11} {:>9} {:>10} {:>17} {:>17}",
+                m.episodes,
+                m.grasped,
+                mm(m.offset_mm_median),
+                mm(m.offset_mm_p90),
+                mm(m.slide_mm_median),
+                axis(0),
+                axis(1)
+            );
+        }
+    }
     if args.per_episode {
         println!("\n{:>8} {:>12} {:>12} {:>10}", "episode", "TV", "jerk", "HF %");
         for (index, m) in &metrics.per_episode {
@@ -51,4 +74,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// [`GraspMetrics`] of the dataset's episodes by origin (seed, expert, collector, ...), when its
+/// frames record the object's and the tool centre's positions; empty when they do not.
+fn grasp_by_origin(dataset: &LeRobotDataset) -> anyhow::Result<Vec<(String, GraspMetrics)>> {
+    // Only a dataset whose environment state names the positions where they are read (this
+    // simulator's layout); another's values would be misread.
+    let names = &dataset.features().environment_state_names;
+    let named = |range: std::ops::Range<usize>, expected: [&str; 3]| names.get(range).is_some_and(|n| n.iter().zip(expected).all(|(a, b)| a == b));
+    if !(named(s2s_data::OBJECT_POSITION, ["object_x_m", "object_y_m", "object_z_m"])
+        && named(s2s_data::TCP_POSITION, ["tcp_x_m", "tcp_y_m", "tcp_z_m"]))
+    {
+        return Ok(Vec::new());
+    }
+    let origin_of: std::collections::BTreeMap<u64, String> =
+        dataset.episodes().iter().map(|e| (e.episode_index, e.provenance.as_ref().map_or("unknown", |p| p.origin.as_str()).to_string())).collect();
+    let files: std::collections::BTreeSet<(u64, u64)> = dataset.episodes().iter().map(|e| (e.data_chunk_index, e.data_file_index)).collect();
+    let mut rows: std::collections::BTreeMap<String, Vec<(Vec<Vec<f32>>, Vec<Vec<f32>>)>> = Default::default();
+    for (chunk, file) in files {
+        for (index, frames) in dataset.read_data_file(chunk, file)? {
+            let origin = origin_of.get(&index).cloned().unwrap_or_else(|| "unknown".into());
+            rows.entry(origin).or_default().push((frames.action, frames.environment_state));
+        }
+    }
+    Ok(rows.into_iter().map(|(origin, episodes)| (origin, GraspMetrics::of(episodes.iter().map(|(a, e)| (a.as_slice(), e.as_slice()))))).collect())
 }
