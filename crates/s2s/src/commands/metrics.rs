@@ -91,7 +91,9 @@ fn grasp_by_origin(dataset: &LeRobotDataset) -> anyhow::Result<Vec<(String, Gras
     let origin_of: std::collections::BTreeMap<u64, String> =
         dataset.episodes().iter().map(|e| (e.episode_index, e.provenance.as_ref().map_or("unknown", |p| p.origin.as_str()).to_string())).collect();
     let files: std::collections::BTreeSet<(u64, u64)> = dataset.episodes().iter().map(|e| (e.data_chunk_index, e.data_file_index)).collect();
-    let mut rows: std::collections::BTreeMap<String, Vec<(Vec<Vec<f32>>, Vec<Vec<f32>>)>> = Default::default();
+    // Per origin, each episode's (actions, environment states) rows.
+    type Rows = Vec<Vec<f32>>;
+    let mut rows: std::collections::BTreeMap<String, Vec<(Rows, Rows)>> = Default::default();
     for (chunk, file) in files {
         for (index, frames) in dataset.read_data_file(chunk, file)? {
             let origin = origin_of.get(&index).cloned().unwrap_or_else(|| "unknown".into());
