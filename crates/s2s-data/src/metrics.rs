@@ -151,6 +151,25 @@ pub struct GraspMetrics {
     /// Per axis (x, y): the slope of grasp point on the object's start and the residuals'
     /// standard deviation (mm). `None` below 3 grasps or without spread in the starts.
     pub tracking: Option<[Tracking; 2]>,
+    /// Given seed starts ([`GraspMetrics::with_seeds`]): how far the grasp point lies from the
+    /// object's start toward the nearest seed's start, as a fraction of the way (0: at the
+    /// object, 1: at that seed), over the episodes that start at least [`PULL_MIN_DISTANCE_M`]
+    /// from every seed. A policy that replays the nearest demonstration instead of going where
+    /// the object is scores near 1.
+    pub toward_nearest_seed: Option<Pull>,
+}
+
+/// How far from every seed an episode must start for [`GraspMetrics::toward_nearest_seed`].
+pub const PULL_MIN_DISTANCE_M: f64 = 0.01;
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pull {
+    /// Episodes measured (far enough from every seed, and grasped).
+    pub episodes: usize,
+    /// The median fraction of the way toward the nearest seed.
+    pub median_fraction: f64,
+    /// The share of them whose grasp point lies on the seed's side of the object (fraction > 0).
+    pub share_toward: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -162,6 +181,12 @@ pub struct Tracking {
 impl GraspMetrics {
     /// The grasp metrics of episodes given as (actions, environment states) rows.
     pub fn of<'a>(episodes: impl IntoIterator<Item = (&'a [Vec<f32>], &'a [Vec<f32>])>) -> GraspMetrics {
+        GraspMetrics::with_seeds(episodes, &[])
+    }
+
+    /// [`GraspMetrics::of`], and with `seed_starts` (the object's start xy of each seed, m) the
+    /// pull toward the nearest seed.
+    pub fn with_seeds<'a>(episodes: impl IntoIterator<Item = (&'a [Vec<f32>], &'a [Vec<f32>])>, seed_starts: &[[f64; 2]]) -> GraspMetrics {
         let (mut count, mut offsets, mut slides, mut pairs) = (0, Vec::new(), Vec::new(), Vec::new());
         for (actions, states) in episodes {
             count += 1;
@@ -181,7 +206,22 @@ impl GraspMetrics {
             [Some(x), Some(y)] => Some([x, y]),
             _ => None,
         });
+        let mut fractions: Vec<f64> = pairs
+            .iter()
+            .filter_map(|(start, grasp)| {
+                let nearest = seed_starts.iter().min_by(|a, b| distance(a, start).total_cmp(&distance(b, start)))?;
+                let way = [nearest[0] - start[0], nearest[1] - start[1]];
+                let length_sq = way[0] * way[0] + way[1] * way[1];
+                (length_sq.sqrt() >= PULL_MIN_DISTANCE_M).then(|| ((grasp[0] - start[0]) * way[0] + (grasp[1] - start[1]) * way[1]) / length_sq)
+            })
+            .collect();
+        let toward_nearest_seed = quantile(&mut fractions, 0.5).map(|median_fraction| Pull {
+            episodes: fractions.len(),
+            median_fraction,
+            share_toward: fractions.iter().filter(|&&f| f > 0.0).count() as f64 / fractions.len() as f64,
+        });
         GraspMetrics {
+            toward_nearest_seed,
             episodes: count,
             grasped: offsets.len(),
             offset_mm_median: quantile(&mut offsets, 0.5),
@@ -190,6 +230,10 @@ impl GraspMetrics {
             tracking,
         }
     }
+}
+
+fn distance(a: &[f64; 2], b: &[f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 /// Least squares y = a + g x over the points; `None` without spread in x.
@@ -293,6 +337,14 @@ mod tests {
         actions.iter_mut().for_each(|a| a[1] = 0.08);
         let rows = [(actions, states), precise[0].clone(), precise[1].clone()];
         let m = GraspMetrics::of(rows.iter().map(|(a, e)| (a.as_slice(), e.as_slice())));
-        assert_eq!((m.episodes, m.grasped, m.tracking), (3, 2, None));
+        assert_eq!((m.episodes, m.grasped, m.tracking, m.toward_nearest_seed), (3, 2, None, None));
+        // Toward the nearest seed: the blind policy goes to (0.5, -0.15); with a seed there it
+        // goes all the way to it from every start (fraction 1), the precise one not at all.
+        let seeds = [[0.5, -0.15], [0.9, 0.9]];
+        let pull = GraspMetrics::with_seeds(blind.iter().map(|(a, e)| (a.as_slice(), e.as_slice())), &seeds).toward_nearest_seed.unwrap();
+        assert_eq!(pull.episodes, 3);
+        assert!((pull.median_fraction - 1.0).abs() < 1e-4 && pull.share_toward == 1.0, "{pull:?}");
+        let pull = GraspMetrics::with_seeds(precise.iter().map(|(a, e)| (a.as_slice(), e.as_slice())), &seeds).toward_nearest_seed.unwrap();
+        assert!(pull.median_fraction.abs() < 0.1, "{pull:?}");
     }
 }

@@ -129,6 +129,15 @@ fn the_expert_records_from_the_starts_of_a_dataset() {
         assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.002, "the recorded grasp point is replayed: {a:?} {b:?}");
     }
     assert!(source.windows(2).any(|w| (w[0][0] - w[1][0]).abs() > 1e-3), "seeded directions differ: {source:?}");
+    // `s2s metrics` reads the same offsets; every start is a seed's, so none is measured for
+    // the pull toward the nearest seed. A --seeds dataset without seeds is refused.
+    let metrics = stdout_json(&run(&["metrics", offset.to_str().unwrap(), "--seeds", seeds_s, "--json"]));
+    let grasp = &metrics["grasp"]["expert, success"];
+    assert!((grasp["offset_mm_median"].as_f64().unwrap() - 8.0).abs() < 2.0, "{metrics}");
+    assert!(grasp["toward_nearest_seed"].is_null(), "{grasp}");
+    let refused = run(&["metrics", offset.to_str().unwrap(), "--seeds", offset.to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("no episode of origin seed"), "{}", stderr(&refused));
 }
 
 #[test]
@@ -206,7 +215,7 @@ fn metrics_of_the_seeds_are_smooth_like_human_demonstrations() {
     assert!(jerk > 0.0 && jerk < 0.02, "jerk {jerk}");
     assert!(hf > 0.0 && hf < 0.02, "HF ratio {hf}");
     // The scripted seeds close on the object's axis and go where it is.
-    let grasp = &json["grasp"]["seed"];
+    let grasp = &json["grasp"]["seed, success"];
     assert_eq!((grasp["episodes"].as_u64(), grasp["grasped"].as_u64()), (Some(4), Some(4)), "{grasp}");
     assert!(grasp["offset_mm_median"].as_f64().unwrap() < 1.0, "{grasp}");
     for axis in 0..2 {

@@ -12,6 +12,10 @@ pub struct Args {
     /// Print one JSON object: dataset means, medians and the per-episode list.
     #[arg(long)]
     json: bool,
+    /// Where the seed episodes are, for how far each grasp is pulled toward the nearest seed's
+    /// start (default: the seed episodes of DIR itself, if it has any). Read only.
+    #[arg(long)]
+    seeds: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -20,7 +24,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("{} has no episodes", args.dir.display());
     };
     let (mean, median) = (&metrics.mean, &metrics.median);
-    let grasp = grasp_by_origin(&dataset)?;
+    let seed_starts = match &args.seeds {
+        Some(dir) => seed_starts(&LeRobotDataset::open(dir)?),
+        None => seed_starts(&dataset),
+    };
+    if let Some(dir) = &args.seeds
+        && seed_starts.is_empty()
+    {
+        return Err(super::bad_input(format!("--seeds {}: no episode of origin seed with a recorded start", dir.display())));
+    }
+    let grasp = grasp_by_origin(&dataset, &seed_starts)?;
     if args.json {
         let episodes: Vec<_> = metrics
             .per_episode
@@ -50,20 +63,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
         println!("\ngrasps (observation.environment_state: the simulator's ground truth), by origin");
         println!(
-            "{:<10} {:>8} {:>8} {:>11} {:>9} {:>10} {:>17} {:>17}",
-            "origin", "episodes", "grasped", "offset mm", "p90 mm", "slide mm", "x: gain, scatter", "y: gain, scatter"
+            "{:<20} {:>8} {:>8} {:>10} {:>7} {:>9} {:>17} {:>17} {:>18}",
+            "origin", "episodes", "grasped", "offset mm", "p90 mm", "slide mm", "x: gain, scatter", "y: gain, scatter", "toward seed (n)"
         );
         for (origin, m) in &grasp {
             let axis = |i: usize| m.tracking.map_or("-".to_string(), |t| format!("{:.2}, {:.0} mm", t[i].gain, t[i].scatter_mm));
+            let pull = m
+                .toward_nearest_seed
+                .map_or("-".to_string(), |p| format!("{:.2}, {:.0} % ({})", p.median_fraction, p.share_toward * 100.0, p.episodes));
             println!(
-                "{origin:<10} {:>8} {:>8} {:>11} {:>9} {:>10} {:>17} {:>17}",
+                "{origin:<20} {:>8} {:>8} {:>10} {:>7} {:>9} {:>17} {:>17} {:>18}",
                 m.episodes,
                 m.grasped,
                 mm(m.offset_mm_median),
                 mm(m.offset_mm_p90),
                 mm(m.slide_mm_median),
                 axis(0),
-                axis(1)
+                axis(1),
+                pull
+            );
+        }
+        if !seed_starts.is_empty() {
+            println!(
+                "(toward seed: the median fraction of the way from the object's start toward the nearest seed's start at which the gripper closed, \
+                 and the share on that side, over the episodes that start at least 10 mm from every seed)"
             );
         }
     }
@@ -76,9 +99,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// [`GraspMetrics`] of the dataset's episodes by origin (seed, expert, collector, ...), when its
-/// frames record the object's and the tool centre's positions; empty when they do not.
-fn grasp_by_origin(dataset: &LeRobotDataset) -> anyhow::Result<Vec<(String, GraspMetrics)>> {
+/// The recorded starts of `dataset`'s seed episodes.
+fn seed_starts(dataset: &LeRobotDataset) -> Vec<[f64; 2]> {
+    dataset
+        .episodes()
+        .iter()
+        .filter_map(|e| e.provenance.as_ref())
+        .filter(|p| p.origin == s2s_data::Origin::Seed && p.start_xy_m.iter().all(|v| v.is_finite()))
+        .map(|p| p.start_xy_m)
+        .collect()
+}
+
+/// [`GraspMetrics`] of the dataset's episodes by origin (seed, expert, collector, ...) and, where
+/// recorded, outcome, when its frames record the object's and the tool centre's positions; empty
+/// when they do not.
+fn grasp_by_origin(dataset: &LeRobotDataset, seed_starts: &[[f64; 2]]) -> anyhow::Result<Vec<(String, GraspMetrics)>> {
     // Only a dataset whose environment state names the positions where they are read (this
     // simulator's layout); another's values would be misread.
     let names = &dataset.features().environment_state_names;
@@ -88,8 +123,19 @@ fn grasp_by_origin(dataset: &LeRobotDataset) -> anyhow::Result<Vec<(String, Gras
     {
         return Ok(Vec::new());
     }
-    let origin_of: std::collections::BTreeMap<u64, String> =
-        dataset.episodes().iter().map(|e| (e.episode_index, e.provenance.as_ref().map_or("unknown", |p| p.origin.as_str()).to_string())).collect();
+    let origin_of: std::collections::BTreeMap<u64, String> = dataset
+        .episodes()
+        .iter()
+        .map(|e| {
+            let origin = e.provenance.as_ref().map_or("unknown", |p| p.origin.as_str());
+            let outcome = match &e.outcome {
+                Some(o) if o.success => ", success",
+                Some(_) => ", failure",
+                None => "",
+            };
+            (e.episode_index, format!("{origin}{outcome}"))
+        })
+        .collect();
     let files: std::collections::BTreeSet<(u64, u64)> = dataset.episodes().iter().map(|e| (e.data_chunk_index, e.data_file_index)).collect();
     // Per origin, each episode's (actions, environment states) rows.
     type Rows = Vec<Vec<f32>>;
@@ -100,5 +146,8 @@ fn grasp_by_origin(dataset: &LeRobotDataset) -> anyhow::Result<Vec<(String, Gras
             rows.entry(origin).or_default().push((frames.action, frames.environment_state));
         }
     }
-    Ok(rows.into_iter().map(|(origin, episodes)| (origin, GraspMetrics::of(episodes.iter().map(|(a, e)| (a.as_slice(), e.as_slice()))))).collect())
+    Ok(rows
+        .into_iter()
+        .map(|(origin, episodes)| (origin, GraspMetrics::with_seeds(episodes.iter().map(|(a, e)| (a.as_slice(), e.as_slice())), seed_starts)))
+        .collect())
 }
