@@ -189,7 +189,15 @@ fn closing(action: &[f32]) -> bool {
     action.last().is_some_and(|&g| g < GRASP_CLOSING_M)
 }
 
-fn offset_in(environment_state: &[f32]) -> Option<[f64; 2]> {
+/// The frame at which the grasp begins: the first whose gripper command (an action's last value)
+/// falls below [`GRASP_CLOSING_M`]; `None` when the gripper never closes.
+pub fn grasp_frame(actions: &[Vec<f32>]) -> Option<usize> {
+    actions.iter().position(|action| closing(action))
+}
+
+/// The tool centre point's position minus the object's (m, world x and y) in one frame's
+/// environment state; `None` without both positions.
+pub fn offset_in(environment_state: &[f32]) -> Option<[f64; 2]> {
     let object = environment_state.get(OBJECT_POSITION)?;
     let tcp = environment_state.get(TCP_POSITION)?;
     let offset = [f64::from(tcp[0] - object[0]), f64::from(tcp[1] - object[1])];
@@ -204,8 +212,7 @@ fn offset_in(environment_state: &[f32]) -> Option<[f64; 2]> {
 /// ([`OBJECT_POSITION`], [`TCP_POSITION`]). `actions` and `environment_states` are an
 /// episode's rows, frame by frame.
 pub fn grasp_offset_xy_m(actions: &[Vec<f32>], environment_states: &[Vec<f32>]) -> Option<[f64; 2]> {
-    let frame = actions.iter().position(|action| closing(action))?;
-    offset_in(environment_states.get(frame)?)
+    offset_in(environment_states.get(grasp_frame(actions)?)?)
 }
 
 /// How far (m) the object slid across the table before it was first lifted: the horizontal

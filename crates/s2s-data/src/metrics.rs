@@ -84,6 +84,12 @@ impl TrajectoryMetrics {
             hf_power_ratio: hf_power_ratio(trajectory),
         }
     }
+
+    /// [`TrajectoryMetrics::of`] rows of f32, as a dataset stores them.
+    pub fn of_rows(rows: &[Vec<f32>]) -> Self {
+        let trajectory: Vec<Vec<f64>> = rows.iter().map(|row| row.iter().map(|&v| f64::from(v)).collect()).collect();
+        TrajectoryMetrics::of(&trajectory)
+    }
 }
 
 /// The metrics of a dataset's action trajectories: each episode's, and their means and medians.
@@ -106,14 +112,19 @@ impl DatasetMetrics {
         for (chunk, file) in files {
             for (episode_index, frames) in dataset.read_data_file(chunk, file)? {
                 if wanted.contains(&episode_index) {
-                    let actions: Vec<Vec<f64>> = frames.action.iter().map(|row| row.iter().map(|&v| f64::from(v)).collect()).collect();
-                    per_episode.push((episode_index, TrajectoryMetrics::of(&actions)));
+                    per_episode.push((episode_index, TrajectoryMetrics::of_rows(&frames.action)));
                 }
             }
         }
+        Ok(DatasetMetrics::from_episodes(per_episode))
+    }
+
+    /// The means and medians of episodes' metrics, given as (episode index, metrics); `None`
+    /// for none.
+    pub fn from_episodes(mut per_episode: Vec<(u64, TrajectoryMetrics)>) -> Option<DatasetMetrics> {
         per_episode.sort_by_key(|(index, _)| *index);
         if per_episode.is_empty() {
-            return Ok(None);
+            return None;
         }
         let column = |pick: fn(&TrajectoryMetrics) -> f64| -> (f64, f64) {
             let mut values: Vec<f64> = per_episode.iter().map(|(_, m)| pick(m)).collect();
@@ -124,12 +135,12 @@ impl DatasetMetrics {
             (mean, median)
         };
         let (tv, jerk, hf) = (column(|m| m.total_variation), column(|m| m.mean_abs_jerk), column(|m| m.hf_power_ratio));
-        Ok(Some(DatasetMetrics {
+        Some(DatasetMetrics {
             episodes: per_episode.len(),
             mean: TrajectoryMetrics { total_variation: tv.0, mean_abs_jerk: jerk.0, hf_power_ratio: hf.0 },
             median: TrajectoryMetrics { total_variation: tv.1, mean_abs_jerk: jerk.1, hf_power_ratio: hf.1 },
             per_episode,
-        }))
+        })
     }
 }
 
@@ -193,12 +204,13 @@ impl GraspMetrics {
             if let Some(slide) = crate::episode::slide_before_lift_m(states.iter().map(Vec::as_slice)) {
                 slides.push(slide * 1000.0);
             }
-            let Some([dx, dy]) = crate::episode::grasp_offset_xy_m(actions, states) else { continue };
+            let Some(at_close) = crate::episode::grasp_frame(actions).and_then(|frame| states.get(frame)) else { continue };
+            let Some([dx, dy]) = crate::episode::offset_in(at_close) else { continue };
             offsets.push(dx.hypot(dy) * 1000.0);
-            // The grasp point (the tool centre at the close) against the object's start.
-            let close = actions.iter().position(|a| a.last().is_some_and(|&g| g < crate::GRASP_CLOSING_M));
-            let tcp = close.and_then(|frame| states[frame].get(crate::TCP_POSITION));
-            if let (Some(start), Some(tcp)) = (states.first().and_then(|s| s.get(crate::OBJECT_POSITION)), tcp) {
+            // The grasp point (the tool centre at the close; `offset_in` checked it is there)
+            // against the object's start.
+            let tcp = &at_close[crate::TCP_POSITION];
+            if let Some(start) = states.first().and_then(|s| s.get(crate::OBJECT_POSITION)) {
                 pairs.push(([f64::from(start[0]), f64::from(start[1])], [f64::from(tcp[0]), f64::from(tcp[1])]));
             }
         }

@@ -133,7 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--episodes must be 1-100000, got {}", args.episodes)));
     }
     if !(0.0..=100.0).contains(&args.grasp_offset_mm) {
-        return Err(super::bad_input(format!("--grasp-offset-mm must be 0-100, got {}", args.grasp_offset_mm)));
+        return Err(super::bad_input(format!("--grasp-offset-mm must be 0-100, got {:?}", args.grasp_offset_mm)));
     }
     let task = Task::load(&args.task)?;
     let sim = SimModel::load(task)?;

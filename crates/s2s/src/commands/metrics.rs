@@ -20,10 +20,6 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let dataset = LeRobotDataset::open(&args.dir)?;
-    let Some(metrics) = DatasetMetrics::of(&dataset, |_| true)? else {
-        anyhow::bail!("{} has no episodes", args.dir.display());
-    };
-    let (mean, median) = (&metrics.mean, &metrics.median);
     let seed_starts = match &args.seeds {
         Some(dir) => seed_starts(&LeRobotDataset::open(dir)?),
         None => seed_starts(&dataset),
@@ -33,7 +29,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         return Err(super::bad_input(format!("--seeds {}: no episode of origin seed with a recorded start", dir.display())));
     }
-    let grasp = grasp_by_origin(&dataset, &seed_starts)?;
+    // Each data file read once: the actions for the trajectory metrics, with the environment
+    // states for the grasps.
+    let files: std::collections::BTreeSet<(u64, u64)> = dataset.episodes().iter().map(|e| (e.data_chunk_index, e.data_file_index)).collect();
+    let mut frames = std::collections::BTreeMap::new();
+    for (chunk, file) in files {
+        frames.extend(dataset.read_data_file(chunk, file)?);
+    }
+    let per_episode = frames.iter().map(|(&index, f)| (index, s2s_data::TrajectoryMetrics::of_rows(&f.action))).collect();
+    let Some(metrics) = DatasetMetrics::from_episodes(per_episode) else {
+        anyhow::bail!("{} has no episodes", args.dir.display());
+    };
+    let (mean, median) = (&metrics.mean, &metrics.median);
+    let grasp = grasp_by_origin(&dataset, &frames, &seed_starts);
     if args.json {
         let episodes: Vec<_> = metrics
             .per_episode
@@ -113,7 +121,11 @@ fn seed_starts(dataset: &LeRobotDataset) -> Vec<[f64; 2]> {
 /// [`GraspMetrics`] of the dataset's episodes by origin (seed, expert, collector, ...) and, where
 /// recorded, outcome, when its frames record the object's and the tool centre's positions; empty
 /// when they do not.
-fn grasp_by_origin(dataset: &LeRobotDataset, seed_starts: &[[f64; 2]]) -> anyhow::Result<Vec<(String, GraspMetrics)>> {
+fn grasp_by_origin(
+    dataset: &LeRobotDataset,
+    frames: &std::collections::BTreeMap<u64, s2s_data::lerobot::EpisodeFrames>,
+    seed_starts: &[[f64; 2]],
+) -> Vec<(String, GraspMetrics)> {
     // Only a dataset whose environment state names the positions where they are read (this
     // simulator's layout); another's values would be misread.
     let names = &dataset.features().environment_state_names;
@@ -121,7 +133,7 @@ fn grasp_by_origin(dataset: &LeRobotDataset, seed_starts: &[[f64; 2]]) -> anyhow
     if !(named(s2s_data::OBJECT_POSITION, ["object_x_m", "object_y_m", "object_z_m"])
         && named(s2s_data::TCP_POSITION, ["tcp_x_m", "tcp_y_m", "tcp_z_m"]))
     {
-        return Ok(Vec::new());
+        return Vec::new();
     }
     let origin_of: std::collections::BTreeMap<u64, String> = dataset
         .episodes()
@@ -136,18 +148,15 @@ fn grasp_by_origin(dataset: &LeRobotDataset, seed_starts: &[[f64; 2]]) -> anyhow
             (e.episode_index, format!("{origin}{outcome}"))
         })
         .collect();
-    let files: std::collections::BTreeSet<(u64, u64)> = dataset.episodes().iter().map(|e| (e.data_chunk_index, e.data_file_index)).collect();
-    // Per origin, each episode's (actions, environment states) rows.
-    type Rows = Vec<Vec<f32>>;
-    let mut rows: std::collections::BTreeMap<String, Vec<(Rows, Rows)>> = Default::default();
-    for (chunk, file) in files {
-        for (index, frames) in dataset.read_data_file(chunk, file)? {
-            let origin = origin_of.get(&index).cloned().unwrap_or_else(|| "unknown".into());
-            rows.entry(origin).or_default().push((frames.action, frames.environment_state));
-        }
+    let mut by_origin: std::collections::BTreeMap<String, Vec<&s2s_data::lerobot::EpisodeFrames>> = Default::default();
+    for (index, episode) in frames {
+        by_origin.entry(origin_of.get(index).cloned().unwrap_or_else(|| "unknown".into())).or_default().push(episode);
     }
-    Ok(rows
+    by_origin
         .into_iter()
-        .map(|(origin, episodes)| (origin, GraspMetrics::with_seeds(episodes.iter().map(|(a, e)| (a.as_slice(), e.as_slice())), seed_starts)))
-        .collect())
+        .map(|(origin, episodes)| {
+            let rows = episodes.iter().map(|e| (e.action.as_slice(), e.environment_state.as_slice()));
+            (origin, GraspMetrics::with_seeds(rows, seed_starts))
+        })
+        .collect()
 }
