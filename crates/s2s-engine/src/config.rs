@@ -48,6 +48,10 @@ pub struct RunConfig {
     /// Collector preset, `cpu` (default) or `paper`.
     #[serde(default = "default_preset")]
     pub preset: Preset,
+    /// Keys of the preset's collector model changed for this run, kebab-case as
+    /// `s2s model info --json` names them (`state-input = false`, `dropout = 0.0`). Default: none.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub collector_model: toml::Table,
     /// Optimiser steps per training. Default 800.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
@@ -295,6 +299,18 @@ impl RunConfig {
         toml::to_string(self).expect("config serialises")
     }
 
+    /// The collector's model for data of these sizes: the preset with `[collector-model]`
+    /// written over it (the text encoder's width is set by the caller).
+    pub fn collector_model(&self, cameras: usize, state_dim: usize, action_dim: usize) -> Result<s2s_policy::SuperTinyConfig, EngineError> {
+        let preset = self.preset.config(cameras, state_dim, action_dim);
+        if let Some(key) = self.collector_model.keys().find(|key| s2s_policy::settings::FIXED_MODEL_KEYS.contains(&key.as_str())) {
+            return Err(EngineError::Config(format!("collector-model.{key}: the data, the text encoder or `preset` decides it")));
+        }
+        let model = s2s_policy::settings::with_settings(&preset, &self.collector_model, "collector-model").map_err(EngineError::Config)?;
+        model.validate().map_err(|error| EngineError::Config(format!("collector-model: {error}")))?;
+        Ok(model)
+    }
+
     /// Rejects impossible values with the key's name.
     pub fn validate(&self) -> Result<(), EngineError> {
         let bad = |message: String| Err(EngineError::Config(message));
@@ -348,7 +364,7 @@ impl RunConfig {
         }
         self.noisy_oracle.validate().map_err(EngineError::Config)?;
         self.oracle.validate().map_err(EngineError::Config)?;
-        let model = self.preset.config(1, 1, 1);
+        let model = self.collector_model(1, 1, 1)?;
         let target = &self.target;
         if s2s_policy::flow::FlowConfig::preset(&target.preset, 1, 1, 1).is_none() {
             return bad(format!("target.preset '{}' is not one of {}", target.preset, s2s_policy::flow::FlowConfig::PRESETS));
@@ -380,6 +396,12 @@ mod tests {
         let vlm = RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"http://gpu-box:8000/v1\"\nframes = 6", "run.toml").unwrap();
         assert_eq!((vlm.vlm.endpoint.as_str(), vlm.vlm.frames), ("http://gpu-box:8000/v1", 6));
         assert_eq!(RunConfig::from_toml(&vlm.to_toml(), "x").unwrap(), vlm);
+        // A run's own collector model: the preset with its keys written over, saved and read back.
+        let no_state = RunConfig::from_toml("[collector-model]\nstate-input = false", "run.toml").unwrap();
+        assert_eq!(RunConfig::from_toml(&no_state.to_toml(), "x").unwrap(), no_state);
+        let model = no_state.collector_model(2, 8, 8).unwrap();
+        assert_eq!(model, s2s_policy::SuperTinyConfig { state_input: false, ..s2s_policy::SuperTinyConfig::cpu(2, 8, 8) });
+        assert!(!config.to_toml().contains("collector-model"), "a run without the table saves none");
         let typo = RunConfig::from_toml("[vlm]\nendpiont = \"x\"", "run.toml").unwrap_err().to_string();
         assert!(typo.contains("endpiont"), "{typo}");
         assert!(RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"gpu-box\"", "run.toml").is_err());
@@ -394,6 +416,10 @@ mod tests {
             ("[oracle]\nslide-penalty-per-mm = -0.5", "oracle.slide-penalty-per-mm"),
             ("[oracle]\nslide-tolerance-mm = inf", "oracle.slide-tolerance-mm"),
             ("[oracle]\nslide-penalty = 0.5", "unknown field `slide-penalty`"),
+            ("[collector-model]\nstate-inputs = false", "collector-model.state-inputs: no such setting (known: "),
+            ("[collector-model]\nstate-input = \"no\"", "collector-model.state-input: "),
+            ("[collector-model]\ncameras = 3", "collector-model.cameras: the data"),
+            ("[collector-model]\nd-model = 0", "collector-model: d-model"),
         ] {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");

@@ -13,6 +13,7 @@ pub mod model;
 mod parallel;
 pub mod policy;
 pub mod samples;
+pub mod settings;
 pub mod target;
 pub mod text;
 pub mod train;

@@ -46,6 +46,12 @@ pub struct SuperTinyConfig {
     /// stem (CoordConv), so that the trunk's features can say where as well as what.
     #[serde(default)]
     pub coord_channels: bool,
+    /// Whether the decoder sees the robot's state (true: the state MLP's token, as in ACT and
+    /// every checkpoint written before the key existed). False feeds the state MLP zeros, so the
+    /// state token is a constant and the policy acts from the images and the instruction alone
+    /// (the parameters are the same either way).
+    #[serde(default = "yes")]
+    pub state_input: bool,
     pub d_model: usize,
     pub heads: usize,
     pub decoder_layers: usize,
@@ -79,6 +85,7 @@ impl SuperTinyConfig {
             norm: NormKind::Batch,
             keypoints: 0,
             coord_channels: false,
+            state_input: true,
             d_model: 256,
             heads: 8,
             decoder_layers: 2,
@@ -239,6 +246,7 @@ impl SuperTinyConfig {
             chunk_len: self.chunk_len,
             action_dim: self.action_dim,
             cameras: self.cameras,
+            state_input: self.state_input,
         }
     }
 }
@@ -260,6 +268,10 @@ fn norm_layer(kind: NormKind, channels: usize, device: &Device) -> (Option<Batch
         NormKind::Batch => (Some(BatchNormConfig::new(channels).init(device)), None),
         NormKind::Group => (None, Some(GroupNormConfig::new(norm_groups(channels), channels).init(device))),
     }
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Groups of a group norm over `channels`: about one per 8 channels, and always a divisor of
@@ -469,6 +481,7 @@ pub struct SuperTiny {
     chunk_len: usize,
     action_dim: usize,
     cameras: usize,
+    state_input: bool,
 }
 
 /// One batch of inputs, already on the model's device.
@@ -513,8 +526,9 @@ impl SuperTiny {
         }
         let text = self.text_projection.forward(input.text) + self.text_position.val().unsqueeze_dim::<3>(0);
         memory.push(text);
+        let state = if self.state_input { input.state } else { input.state.zeros_like() };
         let state =
-            self.state_out.forward(relu(self.state_in.forward(input.state))).unsqueeze_dim::<3>(1) + self.state_position.val().unsqueeze_dim::<3>(0);
+            self.state_out.forward(relu(self.state_in.forward(state))).unsqueeze_dim::<3>(1) + self.state_position.val().unsqueeze_dim::<3>(0);
         memory.push(state);
         let memory = Tensor::cat(memory, 1);
         let image_tokens = memory.dims()[1] - input.text_pad.dims()[1] - 1;
@@ -609,7 +623,7 @@ mod tests {
     use burn::optim::GradientsParams;
     use burn::tensor::Distribution;
 
-    fn values(tensor: Tensor<4>) -> Vec<f32> {
+    fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
         tensor.into_data().try_to_vec::<f32>().expect("f32 values")
     }
 
@@ -685,15 +699,36 @@ mod tests {
     }
 
     #[test]
+    fn without_state_input_the_prediction_ignores_the_state() {
+        let device = crate::train::device();
+        device.seed(9);
+        let with_state = small(SuperTinyConfig { dropout: 0.0, ..SuperTinyConfig::cpu(1, 3, 4) });
+        let without = SuperTinyConfig { state_input: false, ..with_state.clone() };
+        let predict = |config: &SuperTinyConfig, state: f32| {
+            device.seed(9);
+            let model = config.init(&device);
+            let mut batch = input(config, 1, &device);
+            batch.state = Tensor::full([1, config.state_dim], state, &device);
+            values(model.forward(batch))
+        };
+        let inputs_differ = |config: &SuperTinyConfig| {
+            let (a, b) = (predict(config, -2.0), predict(config, 3.0));
+            max_difference(&a, &b)
+        };
+        assert!(inputs_differ(&with_state) > 1e-4, "the state moves the prediction of a model that reads it");
+        assert!(inputs_differ(&without) < 1e-6, "a model without state input ignores it");
+    }
+
+    #[test]
     fn a_config_written_before_the_options_existed_reads_as_the_old_model() {
         let mut json = serde_json::to_value(SuperTinyConfig::cpu(2, 8, 8)).expect("serialises");
-        for key in ["norm", "keypoints", "coord-channels"] {
+        for key in ["norm", "keypoints", "coord-channels", "state-input"] {
             json.as_object_mut().expect("an object").remove(key);
         }
         let config: SuperTinyConfig = serde_json::from_value(json).expect("an old config reads");
         // The cpu preset has had coordinate channels since; an old checkpoint's model has none.
         assert_eq!(config, SuperTinyConfig { coord_channels: false, ..SuperTinyConfig::cpu(2, 8, 8) });
-        assert_eq!((config.norm, config.keypoints, config.coord_channels), (NormKind::Batch, 0, false));
+        assert_eq!((config.norm, config.keypoints, config.coord_channels, config.state_input), (NormKind::Batch, 0, false, true));
         let bad = SuperTinyConfig { keypoints: 5000, ..SuperTinyConfig::cpu(2, 8, 8) };
         assert!(bad.validate().unwrap_err().contains("keypoints"));
     }

@@ -57,7 +57,7 @@ pub(super) fn baseline_stage(
         let started = Instant::now();
         let seeds_only = |meta: &s2s_data::EpisodeMeta| meta.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed);
         let set = TrainingSet::load_cached(&[dir.dataset().as_path()], seeds_only, cache, |_, _| {})?;
-        let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
+        let mut model = config.collector_model(features.cameras.len(), features.state_names.len(), features.action_names.len())?;
         model.text_dim = text_encoder.dim();
         let train_config = TrainConfig {
             steps,

@@ -23,7 +23,7 @@ pub(super) fn train_stage(
     let checkpoint_dir = dir.checkpoint(iteration);
     let started = Instant::now();
     let dataset_root = dir.dataset();
-    let mut model = config.preset.config(features.cameras.len(), features.state_names.len(), features.action_names.len());
+    let mut model = config.collector_model(features.cameras.len(), features.state_names.len(), features.action_names.len())?;
     model.text_dim = text_encoder.dim();
     // Every iteration of a run trains the same model, warm-started or not: a run begun with an
     // earlier preset is refused rather than continued with another trunk.

@@ -222,21 +222,8 @@ impl Sets {
     /// Writes the settings into `model` and `train`; an unknown key or a value of the wrong
     /// type names the setting.
     fn apply(&self, model: &mut SuperTinyConfig, train: &mut TrainConfig) -> anyhow::Result<()> {
-        fn merge<T: serde::Serialize + serde::de::DeserializeOwned>(base: &T, sets: &toml::Table, section: &str) -> anyhow::Result<T> {
-            let base_table = toml::Table::try_from(base).context("serialising the settings")?;
-            // Each setting on its own first, so that an error names the one at fault.
-            for (key, value) in sets {
-                if !base_table.contains_key(key) {
-                    let known: Vec<&str> = base_table.keys().map(String::as_str).collect();
-                    return Err(super::bad_input(format!("--set {section}.{key}: no such setting (known: {})", known.join(", "))));
-                }
-                let mut one = base_table.clone();
-                one.insert(key.clone(), value.clone());
-                one.try_into::<T>().map_err(|error| super::bad_input(format!("--set {section}.{key}: {}", error.message())))?;
-            }
-            let mut table = base_table;
-            table.extend(sets.iter().map(|(key, value)| (key.clone(), value.clone())));
-            table.try_into().map_err(|error: toml::de::Error| super::bad_input(format!("--set {section}: {}", error.message())))
+        fn merge<T: serde::Serialize + serde::de::DeserializeOwned + Clone>(base: &T, sets: &toml::Table, section: &str) -> anyhow::Result<T> {
+            s2s_policy::settings::with_settings(base, sets, section).map_err(|error| super::bad_input(format!("--set {error}")))
         }
         // Untouched sections are not round-tripped (TOML has no integers above i64::MAX, and
         // --seed may be one).
