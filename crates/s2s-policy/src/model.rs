@@ -701,19 +701,23 @@ mod tests {
     #[test]
     fn without_state_input_the_prediction_ignores_the_state() {
         let device = crate::train::device();
-        device.seed(9);
         let with_state = small(SuperTinyConfig { dropout: 0.0, ..SuperTinyConfig::cpu(1, 3, 4) });
         let without = SuperTinyConfig { state_input: false, ..with_state.clone() };
-        let predict = |config: &SuperTinyConfig, state: f32| {
-            device.seed(9);
-            let model = config.init(&device);
-            let mut batch = input(config, 1, &device);
-            batch.state = Tensor::full([1, config.state_dim], state, &device);
-            values(model.forward(batch))
-        };
+        // One model and one input each; only the state differs between the two forwards (the
+        // generator is shared with tests running in parallel, so nothing is drawn twice).
         let inputs_differ = |config: &SuperTinyConfig| {
-            let (a, b) = (predict(config, -2.0), predict(config, 3.0));
-            max_difference(&a, &b)
+            let model = config.init(&device);
+            let batch = input(config, 1, &device);
+            let predict = |state: f32| {
+                let input = SuperTinyInput {
+                    images: batch.images.clone(),
+                    state: Tensor::full([1, config.state_dim], state, &device),
+                    text: batch.text.clone(),
+                    text_pad: batch.text_pad.clone(),
+                };
+                values(model.forward(input))
+            };
+            max_difference(&predict(-2.0), &predict(3.0))
         };
         assert!(inputs_differ(&with_state) > 1e-4, "the state moves the prediction of a model that reads it");
         assert!(inputs_differ(&without) < 1e-6, "a model without state input ignores it");
