@@ -48,8 +48,16 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
         let text = std::fs::read_to_string(&config_path).map_err(|e| EngineError::io(&config_path, e))?;
         let saved = RunConfig::from_saved_toml(&text, &config_path.display().to_string())?;
         // How to reach the VLM server may change between sessions (a new host, more
-        // concurrency); what it is asked, and everything else, may not.
-        let comparable = RunConfig { vlm: saved.vlm.with_transport_of(&config.vlm), ..saved.clone() };
+        // concurrency), and so may the evaluations added after the loop (the compute-matched
+        // baseline, the held-out figures of every iteration): neither changes what the loop
+        // computes, so a finished run can gain them. What the VLM is asked, and everything
+        // else, may not change.
+        let comparable = RunConfig {
+            vlm: saved.vlm.with_transport_of(&config.vlm),
+            compute_matched_baseline: config.compute_matched_baseline,
+            held_out_every_iteration: config.held_out_every_iteration,
+            ..saved.clone()
+        };
         if &comparable != config {
             return Err(EngineError::Config(format!(
                 "{} was started with other settings; resume it with `s2s run --resume {}` or choose a new --out",
@@ -91,4 +99,24 @@ pub(crate) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), Engi
 
 pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
     std::fs::read(path).ok().and_then(|bytes| serde_json::from_slice(&bytes).ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_may_gain_the_evaluations_after_the_loop_but_no_other_setting() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("run");
+        let config = RunConfig::default();
+        prepare(&root, &config).unwrap();
+        let with_baseline = RunConfig { compute_matched_baseline: true, held_out_every_iteration: true, ..config.clone() };
+        prepare(&root, &with_baseline).unwrap();
+        assert_eq!(saved_config(&root).unwrap(), with_baseline, "config.toml records what the run now computes");
+        let other = RunConfig { gamma: config.gamma + 1.0, ..with_baseline.clone() };
+        let error = prepare(&root, &other).err().expect("another gamma is refused").to_string();
+        assert!(error.contains("other settings"), "{error}");
+        assert_eq!(saved_config(&root).unwrap(), with_baseline, "a refused config changes nothing");
+    }
 }
