@@ -1,12 +1,12 @@
 //! End-to-end validation of a dataset on disk: metadata against data rows, indices, timestamps,
-//! video frame counts and statistics.
+//! video frame counts, each video frame at its timestamp, and statistics.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use crate::DataError;
 use crate::lerobot::{DatasetFeatures, LeRobotDataset, TIMESTAMP_TOLERANCE_SECS};
-use crate::video::probe;
+use crate::video::{FRAME_TIME_TOLERANCE_SECS, first_frame_off_time, probe};
 
 /// What `check` found: counts, and every problem (empty when the dataset is sound).
 #[derive(Debug, Clone, serde::Serialize)]
@@ -123,6 +123,11 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
                 Ok(video) => {
                     if video.frames != expected_frames {
                         problems.push(format!("{}: {} frames, episodes need {expected_frames}", path.display(), video.frames));
+                    }
+                    match first_frame_off_time(&path, dataset.fps(), FRAME_TIME_TOLERANCE_SECS) {
+                        Ok(Some(off)) => problems.push(format!("{}: {off}", path.display())),
+                        Ok(None) => {}
+                        Err(error) => problems.push(error.to_string()),
                     }
                     let features = dataset.features();
                     if (video.width, video.height) != (features.image_width, features.image_height) {

@@ -97,17 +97,22 @@ impl VideoEncoder {
     }
 }
 
-/// Writes the videos `parts` one after the other into `out` without re-encoding (ffmpeg's concat
-/// demuxer with stream copy, as lerobot packs its own files), through the list file `list`.
-/// The parts must come from the same encoder settings ([`VideoEncoder`]'s); `out` is checked to
-/// hold `frames`, the parts' frames together (the caller knows them).
-pub fn concat_copy(parts: &[&Path], frames: u64, out: &Path, list: &Path) -> Result<(), DataError> {
+/// Writes the videos `parts` (each with its frame count) one after the other into `out` without
+/// re-encoding (ffmpeg's concat demuxer with stream copy, as lerobot packs its own files), through
+/// the list file `list`. The parts must come from the same encoder settings ([`VideoEncoder`]'s).
+///
+/// Each part's duration is written into the list as its frames / `fps`: left to itself the
+/// demuxer takes it from the MP4 header, rounded to the millisecond, and every join would move
+/// the frames after it off their timestamps by up to 1 ms (lerobot finds a frame by its timestamp,
+/// to within 0.1 ms). `out` is checked to hold every frame, each at `index / fps`.
+pub fn concat_copy(parts: &[(&Path, u64)], fps: u32, out: &Path, list: &Path) -> Result<(), DataError> {
     let mut text = String::new();
-    for part in parts {
+    for (part, frames) in parts {
         let absolute = std::path::absolute(part).map_err(DataError::io(part))?;
         let name = absolute.to_str().ok_or_else(|| DataError::Video { path: part.to_path_buf(), message: "the path is not UTF-8".into() })?;
         // The concat list quotes with '...'; a quote inside is closed, escaped and reopened.
         text.push_str(&format!("file '{}'\n", name.replace('\'', "'\\''")));
+        text.push_str(&format!("duration {:.6}\n", *frames as f64 / f64::from(fps.max(1))));
     }
     std::fs::write(list, text).map_err(DataError::io(list))?;
     let output = Command::new("ffmpeg")
@@ -120,11 +125,75 @@ pub fn concat_copy(parts: &[&Path], frames: u64, out: &Path, list: &Path) -> Res
     if !output.status.success() {
         return Err(DataError::Video { path: out.to_path_buf(), message: first_line(&output.stderr) });
     }
+    let frames: u64 = parts.iter().map(|(_, frames)| frames).sum();
     let written = probe(out)?.frames;
     if written != frames {
         return Err(DataError::Video { path: out.to_path_buf(), message: format!("concatenated {frames} frames, the file holds {written}") });
     }
+    if let Some(off) = first_frame_off_time(out, fps, FRAME_TIME_TOLERANCE_SECS)? {
+        return Err(DataError::Video { path: out.to_path_buf(), message: format!("after joining, {off}") });
+    }
     Ok(())
+}
+
+/// How far a frame's presentation time may be from `index / fps`: lerobot's default tolerance
+/// when it looks a frame up by its timestamp.
+pub const FRAME_TIME_TOLERANCE_SECS: f64 = 1e-4;
+
+/// The presentation time (s) of every frame of a video's first stream, in display order (read
+/// from the packets by ffprobe: nothing is decoded).
+pub fn frame_times(path: &Path) -> Result<Vec<f64>, DataError> {
+    let output = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "packet=pts_time", "-of", "csv=p=0"])
+        .arg(path)
+        .output()
+        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffprobe: {error}") })?;
+    if !output.status.success() {
+        return Err(DataError::Video { path: path.to_path_buf(), message: format!("not a readable video ({})", first_line(&output.stderr)) });
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    let mut times = Vec::new();
+    for line in text.lines().map(|l| l.trim().trim_end_matches(',')).filter(|l| !l.is_empty()) {
+        let time: f64 = line
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite())
+            .ok_or_else(|| DataError::Video { path: path.to_path_buf(), message: format!("a packet without a presentation time ('{line}')") })?;
+        times.push(time);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times)
+}
+
+/// A frame whose presentation time is not where its index puts it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffTime {
+    pub frame: u64,
+    pub time_secs: f64,
+    pub expected_secs: f64,
+}
+
+impl std::fmt::Display for OffTime {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "frame {} is at {:.6} s, not at {:.6} s (off by {:.2} ms; lerobot looks a frame up by its timestamp, to within {} ms)",
+            self.frame,
+            self.time_secs,
+            self.expected_secs,
+            (self.time_secs - self.expected_secs).abs() * 1e3,
+            FRAME_TIME_TOLERANCE_SECS * 1e3
+        )
+    }
+}
+
+/// The first frame of `path` more than `tolerance` seconds from `index / fps`, if any.
+pub fn first_frame_off_time(path: &Path, fps: u32, tolerance: f64) -> Result<Option<OffTime>, DataError> {
+    let fps = f64::from(fps.max(1));
+    Ok(frame_times(path)?.into_iter().enumerate().find_map(|(index, time)| {
+        let expected = index as f64 / fps;
+        ((time - expected).abs() > tolerance).then_some(OffTime { frame: index as u64, time_secs: time, expected_secs: expected })
+    }))
 }
 
 /// What ffprobe says of a video's first stream.

@@ -280,11 +280,21 @@ fn appends_pack_into_the_last_files_and_every_episode_reads_back_in_place() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("ds");
     let mut dataset = LeRobotDataset::create(&root, features(32)).unwrap();
-    let written: Vec<Episode> = (0..5).map(|seed| episode(seed, 12 + seed as usize * 3, 32, if seed % 2 == 0 { "pick" } else { "place" })).collect();
+    // 13, 16, 19, ... frames at 15 fps: no episode lasts a whole number of milliseconds, so a
+    // join that took each part's duration from its MP4 header would move the frames after it.
+    let written: Vec<Episode> = (0..5).map(|seed| episode(seed, 13 + seed as usize * 3, 32, if seed % 2 == 0 { "pick" } else { "place" })).collect();
     for (index, episode) in written.iter().enumerate() {
         assert_eq!(dataset.append(std::slice::from_ref(episode)).unwrap(), vec![index as u64]);
     }
     assert_sound(&root, 5);
+    // Every frame of the packed videos at index / fps, as lerobot looks frames up.
+    for video in s2s_data::lerobot::list_files(&root.join("videos"), "mp4").unwrap() {
+        let times = s2s_data::video::frame_times(&video).unwrap();
+        assert_eq!(times.len(), written.iter().map(Episode::len).sum::<usize>());
+        for (index, time) in times.iter().enumerate() {
+            assert!((time - index as f64 / 15.0).abs() < 1e-4, "{}: frame {index} at {time}", video.display());
+        }
+    }
     // One file of each kind, as lerobot packs its own (all are far under the size limits).
     let count = |sub: &str, ext: &str| s2s_data::lerobot::list_files(&root.join(sub), ext).unwrap().len();
     assert_eq!((count("data", "parquet"), count("meta/episodes", "parquet"), count("videos", "mp4")), (1, 1, 2));
@@ -337,4 +347,45 @@ fn a_packing_append_cut_after_its_commit_finishes_on_recovery() {
     let count = |sub: &str, ext: &str| s2s_data::lerobot::list_files(&root.join(sub), ext).unwrap().len();
     assert_eq!((count("data", "parquet"), count("meta/episodes", "parquet"), count("videos", "mp4")), (1, 1, 2));
     assert_eq!(reopened.read_episode(0, false).unwrap().frames[3].state, episode(1, 10, 16, "pick").frames[3].state);
+}
+
+#[test]
+fn frames_off_their_timestamps_are_a_problem_and_such_a_file_is_not_packed_into() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("ds");
+    let mut dataset = LeRobotDataset::create(&root, features(16)).unwrap();
+    dataset.append(&[episode(1, 13, 16, "pick"), episode(2, 11, 16, "pick")]).unwrap();
+    // What an older build wrote: two parts joined with the durations of their MP4 headers
+    // (rounded to the millisecond), so the second part's frames sit off their timestamps.
+    let front = s2s_data::lerobot::list_files(&root.join("videos/observation.images.front"), "mp4").unwrap().remove(0);
+    let first = dir.path().join("first.mp4");
+    let second = dir.path().join("second.mp4");
+    for (out, from, frames) in [(&first, 0u32, 13u64), (&second, 13, 11)] {
+        let mut encoder = s2s_data::video::VideoEncoder::create(out, 16, 16, 15).unwrap();
+        let frames: Vec<Image> = s2s_data::video::decode_frames(&front, f64::from(from) / 15.0, frames, 16, 16).unwrap();
+        frames.iter().for_each(|frame| encoder.push(frame).unwrap());
+        encoder.finish().unwrap();
+    }
+    let list = dir.path().join("list.txt");
+    std::fs::write(&list, format!("file '{}'\nfile '{}'\n", first.display(), second.display())).unwrap();
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "concat", "-safe", "0", "-i"])
+        .arg(&list)
+        .args(["-c", "copy", "-f", "mp4"])
+        .arg(&front)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let off = s2s_data::video::first_frame_off_time(&front, 15, 1e-4).unwrap().expect("the header's rounding moved the second part");
+    assert_eq!(off.frame, 13);
+    let report = check(&root).unwrap();
+    assert_eq!(report.problems.len(), 1, "{:?}", report.problems);
+    assert!(report.problems[0].contains("frame 13 is at") && report.problems[0].contains("lerobot"), "{:?}", report.problems);
+    // An append does not join new episodes to that file: it starts new ones, each frame in place.
+    let mut dataset = LeRobotDataset::open_for_append(&root).unwrap();
+    dataset.append(&[episode(3, 7, 16, "place")]).unwrap();
+    let count = |sub: &str| s2s_data::lerobot::list_files(&root.join(sub), "mp4").unwrap().len();
+    assert_eq!(count("videos"), 4);
+    let report = check(&root).unwrap();
+    assert_eq!(report.problems.len(), 1, "only the old file: {:?}", report.problems);
 }

@@ -410,13 +410,29 @@ fn lerobot_loads_our_datasets_and_decodes_every_camera() {
     }
     let python = test_python().parent().unwrap().parent().unwrap().parent().unwrap().join("lerobot-venv/bin/python");
     assert!(python.exists(), "{} is missing: run scripts/setup.sh --lerobot", python.display());
-    let output = Command::new(python).arg(python_script("lerobot_load.py")).arg(&dataset).env("HF_HUB_OFFLINE", "1").output().unwrap();
+    let output = Command::new(&python).arg(python_script("lerobot_load.py")).arg(&dataset).env("HF_HUB_OFFLINE", "1").output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
     let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(report["lerobot_total_episodes"], 8);
     assert_eq!(report["cameras"].as_array().unwrap().len(), 2);
     assert!(report["decoded_frames"].as_u64().unwrap() >= 8 * 2 * 3);
     assert_eq!(report["environment_state_shape"], serde_json::json!([17]));
+
+    // A run's curated dataset: the seeds, then every admitted rollout appended and packed into
+    // the same files, each join checked by lerobot's own frame lookup (by timestamp, 0.1 ms).
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(
+        &config,
+        "iterations = 3\nrollouts-per-iteration = 6\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\nheld-out-episodes = 0\n[target]\nenabled = false\n",
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let output = run(&["run", "--quiet", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let output = Command::new(&python).arg(python_script("lerobot_load.py")).arg(out.join("dataset")).env("HF_HUB_OFFLINE", "1").output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(report["lerobot_total_episodes"], 16, "4 seeds and 2 x 6 rollouts, all admitted");
 }
 
 #[test]

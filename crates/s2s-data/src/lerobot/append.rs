@@ -159,8 +159,10 @@ impl LeRobotDataset {
             if let Some(tail) = &tail {
                 let old = self.video_path(&camera_keys[camera], tail.videos[camera].0, tail.videos[camera].1);
                 // packable_tail checked that the old file holds the tail's frames.
-                let frames = self.episodes[tail.episodes.clone()].iter().chain(&metas).map(|e| e.length).sum();
-                crate::video::concat_copy(&[&old, &target], frames, path, &journal_dir.join(format!("segment-{camera}.txt")))?;
+                let tail_frames = self.episodes[tail.episodes.clone()].iter().map(|e| e.length).sum();
+                let new_frames = metas.iter().map(|e| e.length).sum();
+                let list = journal_dir.join(format!("segment-{camera}.txt"));
+                crate::video::concat_copy(&[(&old, tail_frames), (&target, new_frames)], self.info.fps, path, &list)?;
             }
             sync_file(path)?;
         }
@@ -248,10 +250,13 @@ impl LeRobotDataset {
             return None;
         }
         // The new episodes start where the tail's end, so each video must hold exactly the tail's
-        // frames (a file with more, or an unreadable one, is not packed into).
+        // frames, each at its timestamp (a file with more, an unreadable one, or one whose frames
+        // an older build's joins moved off their timestamps, is not packed into).
         let frames: u64 = tail.iter().map(|e| e.length).sum();
         let holds_tail = |(key, (chunk, file)): (&String, &(u64, u64))| {
-            crate::video::probe(&self.video_path(key, *chunk, *file)).is_ok_and(|p| p.frames == frames)
+            let path = self.video_path(key, *chunk, *file);
+            crate::video::probe(&path).is_ok_and(|p| p.frames == frames)
+                && crate::video::first_frame_off_time(&path, self.info.fps, crate::video::FRAME_TIME_TOLERANCE_SECS).is_ok_and(|off| off.is_none())
         };
         if !self.features.camera_keys().iter().zip(&videos).all(holds_tail) {
             return None;
