@@ -143,15 +143,7 @@ pub const FRAME_TIME_TOLERANCE_SECS: f64 = 1e-4;
 /// The presentation time (s) of every frame of a video's first stream, in display order (read
 /// from the packets by ffprobe: nothing is decoded).
 pub fn frame_times(path: &Path) -> Result<Vec<f64>, DataError> {
-    let output = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "packet=pts_time", "-of", "csv=p=0"])
-        .arg(path)
-        .output()
-        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffprobe: {error}") })?;
-    if !output.status.success() {
-        return Err(DataError::Video { path: path.to_path_buf(), message: format!("not a readable video ({})", first_line(&output.stderr)) });
-    }
-    let text = String::from_utf8_lossy(&output.stdout);
+    let text = ffprobe(path, &["-show_entries", "packet=pts_time", "-of", "csv=p=0"])?;
     let mut times = Vec::new();
     for line in text.lines().map(|l| l.trim().trim_end_matches(',')).filter(|l| !l.is_empty()) {
         let time: f64 = line
@@ -194,6 +186,99 @@ pub fn first_frame_off_time(path: &Path, fps: u32, tolerance: f64) -> Result<Opt
         let expected = index as f64 / fps;
         ((time - expected).abs() > tolerance).then_some(OffTime { frame: index as u64, time_secs: time, expected_secs: expected })
     }))
+}
+
+/// Puts every frame of `path` back at `index / fps` by rewriting its timestamps, for a file whose
+/// joins an older build made moved frames off them ([`concat_copy`]'s docs). Stream copy: the
+/// packets, so the pictures, stay as they are, which is checked (packet for packet, by size)
+/// before the new file replaces the old by an atomic rename. Returns whether it changed the
+/// file. A file whose frames are stored out of display order (B-frames), or whose time base
+/// cannot hold `1 / fps` exactly, is refused untouched.
+pub fn retime(path: &Path, fps: u32) -> Result<bool, DataError> {
+    if first_frame_off_time(path, fps, FRAME_TIME_TOLERANCE_SECS)?.is_none() {
+        return Ok(false);
+    }
+    let refuse = |message: String| DataError::Video { path: path.to_path_buf(), message };
+    let ticks = ticks_per_frame(path, fps)?;
+    let packets = packets_of(path)?;
+    let (Some(first), true) = (packets.first(), packets.windows(2).all(|w| w[0].pts < w[1].pts)) else {
+        return Err(refuse("its frames are not stored in display order (B-frames?); re-encode it instead".into()));
+    };
+    let delay = first.pts - first.dts;
+    let file_name = path.file_name().and_then(|n| n.to_str()).unwrap_or("video");
+    let tmp = path.with_file_name(format!(".{file_name}.retime"));
+    let output = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-i"])
+        .arg(path)
+        .args(["-map", "0:v:0", "-c", "copy", "-bsf:v", &format!("setts=pts=N*{ticks}:dts=N*{ticks}-{delay}")])
+        .args(["-movflags", "+faststart", "-f", "mp4"])
+        .arg(&tmp)
+        .output()
+        .map_err(|error| refuse(format!("cannot run ffmpeg: {error}")))?;
+    let checked = if output.status.success() {
+        let same_packets = packets_of(&tmp).map(|new| new.iter().map(|p| p.size).eq(packets.iter().map(|p| p.size)));
+        match (same_packets, first_frame_off_time(&tmp, fps, FRAME_TIME_TOLERANCE_SECS)) {
+            (Ok(true), Ok(None)) => Ok(()),
+            (Ok(false), _) => Err(refuse("retiming changed its packets; the file is left as it was".into())),
+            (_, Ok(Some(off))) => Err(refuse(format!("after retiming, {off}; the file is left as it was"))),
+            (Err(error), _) | (_, Err(error)) => Err(error),
+        }
+    } else {
+        Err(refuse(first_line(&output.stderr)))
+    };
+    if let Err(error) = checked {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(error);
+    }
+    crate::fsutil::rename_synced(&tmp, path)?;
+    Ok(true)
+}
+
+/// One packet of a video's first stream, in decode order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Packet {
+    pts: i64,
+    dts: i64,
+    size: u64,
+}
+
+fn packets_of(path: &Path) -> Result<Vec<Packet>, DataError> {
+    let text = ffprobe(path, &["-show_entries", "packet=pts,dts,size", "-of", "csv=p=0"])?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|line| {
+            let fields: Vec<i64> = line.trim().trim_end_matches(',').split(',').filter_map(|f| f.parse().ok()).collect();
+            match fields[..] {
+                [pts, dts, size] if size >= 0 => Ok(Packet { pts, dts, size: size as u64 }),
+                _ => Err(DataError::Video { path: path.to_path_buf(), message: format!("a packet without timestamps ('{line}')") }),
+            }
+        })
+        .collect()
+}
+
+/// The stream's ticks per frame at `fps`, when its time base holds them exactly.
+fn ticks_per_frame(path: &Path, fps: u32) -> Result<i64, DataError> {
+    let text = ffprobe(path, &["-show_entries", "stream=time_base", "-of", "default=noprint_wrappers=1:nokey=1"])?;
+    let base = text.trim();
+    let parsed = base.split_once('/').and_then(|(num, den)| Some((num.parse::<i64>().ok()?, den.parse::<i64>().ok()?)));
+    match parsed {
+        Some((num, den)) if num > 0 && fps > 0 && den % (num * i64::from(fps)) == 0 => Ok(den / (num * i64::from(fps))),
+        _ => Err(DataError::Video { path: path.to_path_buf(), message: format!("its time base '{base}' cannot hold 1/{fps} s exactly") }),
+    }
+}
+
+/// ffprobe's output on the first video stream with `args`.
+fn ffprobe(path: &Path, args: &[&str]) -> Result<String, DataError> {
+    let output = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0"])
+        .args(args)
+        .arg(path)
+        .output()
+        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffprobe: {error}") })?;
+    if !output.status.success() {
+        return Err(DataError::Video { path: path.to_path_buf(), message: format!("not a readable video ({})", first_line(&output.stderr)) });
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
 }
 
 /// What ffprobe says of a video's first stream.

@@ -350,7 +350,7 @@ fn a_packing_append_cut_after_its_commit_finishes_on_recovery() {
 }
 
 #[test]
-fn frames_off_their_timestamps_are_a_problem_and_such_a_file_is_not_packed_into() {
+fn frames_off_their_timestamps_are_named_not_packed_into_and_put_back_by_retime() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("ds");
     let mut dataset = LeRobotDataset::create(&root, features(16)).unwrap();
@@ -388,4 +388,11 @@ fn frames_off_their_timestamps_are_a_problem_and_such_a_file_is_not_packed_into(
     assert_eq!(count("videos"), 4);
     let report = check(&root).unwrap();
     assert_eq!(report.problems.len(), 1, "only the old file: {:?}", report.problems);
+    // Retiming puts the old file's frames back at their timestamps, pictures unchanged.
+    let dataset = LeRobotDataset::open(&root).unwrap();
+    let before: Vec<Image> = s2s_data::video::decode_frames(&front, 0.0, 24, 16, 16).unwrap();
+    assert_eq!(dataset.retime_videos().unwrap(), vec![front.clone()]);
+    assert_sound(&root, 3);
+    assert_eq!(s2s_data::video::decode_frames(&front, 0.0, 24, 16, 16).unwrap(), before);
+    assert_eq!(dataset.retime_videos().unwrap(), Vec::<std::path::PathBuf>::new(), "nothing left to do");
 }

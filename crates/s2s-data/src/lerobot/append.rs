@@ -266,6 +266,26 @@ impl LeRobotDataset {
         Some(Tail { episodes: start..self.episodes.len(), data, meta: (last.meta_chunk_index, last.meta_file_index), videos, video_end_secs })
     }
 
+    /// Puts every frame of every video back at its timestamp ([`crate::video::retime`]): for a
+    /// dataset an older build packed, whose joins moved frames off them. Rewrites only the files
+    /// that need it, each replaced atomically once checked; returns them. Open the dataset with
+    /// [`LeRobotDataset::open`] first (which refuses one with an interrupted append).
+    pub fn retime_videos(&self) -> Result<Vec<PathBuf>, DataError> {
+        let mut files = std::collections::BTreeSet::new();
+        for episode in &self.episodes {
+            for (key, video) in self.features.camera_keys().iter().zip(&episode.videos) {
+                files.insert(self.video_path(key, video.chunk_index, video.file_index));
+            }
+        }
+        let mut retimed = Vec::new();
+        for path in files {
+            if crate::video::retime(&path, self.info.fps)? {
+                retimed.push(path);
+            }
+        }
+        Ok(retimed)
+    }
+
     fn frames_batch(&self, episode: &Episode, episode_index: u64, first_index: u64, task_index: i64) -> Result<RecordBatch, DataError> {
         let states: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.state).collect();
         let environment: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.environment_state).collect();

@@ -11,6 +11,10 @@ pub enum Command {
     Info(InfoArgs),
     /// Write the union of datasets A and B (same features) to a new dataset.
     Merge(MergeArgs),
+    /// Put every video frame back at its timestamp (index / fps) by stream copy, for a dataset
+    /// written by a build before 2026-12-17 whose packing moved frames off them (`data check`
+    /// names such files; lerobot refuses to read them). The pictures are not touched.
+    Retime(RetimeArgs),
     /// Finish or roll back an append that was interrupted (a crash, a kill), after checking
     /// that its journal names only files the append itself created.
     Recover(RecoverArgs),
@@ -20,6 +24,14 @@ pub enum Command {
 pub struct RecoverArgs {
     dir: PathBuf,
     /// Print what was done as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct RetimeArgs {
+    dir: PathBuf,
+    /// Print the files rewritten as JSON.
     #[arg(long)]
     json: bool,
 }
@@ -51,6 +63,21 @@ pub struct MergeArgs {
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::Retime(args) => {
+            let dataset = LeRobotDataset::open(&args.dir)?;
+            let retimed = dataset.retime_videos()?;
+            if args.json {
+                println!("{}", serde_json::json!({"retimed": retimed}));
+            } else if retimed.is_empty() {
+                println!("{}: every video frame is at its timestamp; nothing to do", args.dir.display());
+            } else {
+                for path in &retimed {
+                    println!("retimed {}", path.display());
+                }
+                println!("{}: {} video files retimed", args.dir.display(), retimed.len());
+            }
+            Ok(())
+        }
         Command::Recover(args) => {
             let recovery = LeRobotDataset::recover(&args.dir)?;
             // Opening it afterwards checks that what is left is a sound dataset.
