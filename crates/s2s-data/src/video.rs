@@ -195,7 +195,12 @@ pub fn first_frame_off_time(path: &Path, fps: u32, tolerance: f64) -> Result<Opt
 /// file. A file whose frames are stored out of display order (B-frames), or whose time base
 /// cannot hold `1 / fps` exactly, is refused untouched.
 pub fn retime(path: &Path, fps: u32) -> Result<bool, DataError> {
-    if first_frame_off_time(path, fps, FRAME_TIME_TOLERANCE_SECS)?.is_none() {
+    // A video the dataset names that cannot be read is the dataset's fault, not the tool's.
+    let unreadable = |error: DataError| match error {
+        DataError::Video { path, message } => DataError::Corrupt { path, message },
+        other => other,
+    };
+    if first_frame_off_time(path, fps, FRAME_TIME_TOLERANCE_SECS).map_err(unreadable)?.is_none() {
         return Ok(false);
     }
     let refuse = |message: String| DataError::Video { path: path.to_path_buf(), message };
