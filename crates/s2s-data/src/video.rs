@@ -297,22 +297,10 @@ pub struct VideoProbe {
 
 /// Frame count, duration and size of an MP4's first video stream, by ffprobe.
 pub fn probe(path: &Path) -> Result<VideoProbe, DataError> {
-    let output = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-count_packets"])
-        .args(["-show_entries", "stream=width,height,nb_read_packets,duration", "-of", "default=noprint_wrappers=1"])
-        .arg(path)
-        .output()
-        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffprobe: {error}") })?;
-    let text = String::from_utf8_lossy(&output.stdout);
+    let text =
+        ffprobe(path, &["-count_packets", "-show_entries", "stream=width,height,nb_read_packets,duration", "-of", "default=noprint_wrappers=1"])?;
     let field = |key: &str| text.lines().find_map(|line| line.strip_prefix(key).and_then(|rest| rest.strip_prefix('=')).map(str::trim));
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    let bad = || DataError::Video {
-        path: path.to_path_buf(),
-        message: format!("not a readable video ({})", stderr.lines().next().unwrap_or("no video stream").trim()),
-    };
-    if !output.status.success() {
-        return Err(bad());
-    }
+    let bad = || DataError::Video { path: path.to_path_buf(), message: "not a readable video (no video stream)".into() };
     Ok(VideoProbe {
         frames: field("nb_read_packets").and_then(|v| v.parse().ok()).ok_or_else(bad)?,
         duration_secs: field("duration").and_then(|v| v.parse().ok()).unwrap_or(f64::NAN),
