@@ -316,12 +316,37 @@ fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
         read_frames += reopened.read_episode(index, true)?.len();
     }
     let read_secs = start.elapsed().as_secs_f64();
+    // Admitting every episode, cut to its first two thirds (as the run admits a rollout into D):
+    // decoded and encoded again, as before, against its packets copied.
+    let keep = (frames * 2 / 3).max(1);
+    let mut reencoded = LeRobotDataset::create(&dir.path().join("reencoded"), bench_features(size))?;
+    let start = Instant::now();
+    let mut decoded = Vec::with_capacity(episodes);
+    for index in 0..episodes as u64 {
+        let mut episode = reopened.read_episode(index, true)?;
+        episode.frames.truncate(keep);
+        decoded.push(episode);
+    }
+    reencoded.append(&decoded)?;
+    let reencode_secs = start.elapsed().as_secs_f64();
+    let mut copied = LeRobotDataset::create(&dir.path().join("copied"), bench_features(size))?;
+    let start = Instant::now();
+    let mut rows = Vec::with_capacity(episodes);
+    for index in 0..episodes as u64 {
+        let mut episode = reopened.read_episode(index, false)?;
+        episode.frames.truncate(keep);
+        rows.push((index, episode));
+    }
+    copied.append_copied(&reopened, &rows)?;
+    let copy_secs = start.elapsed().as_secs_f64();
     let total = (episodes * frames) as f64;
+    let admitted = (episodes * keep) as f64;
     println!(
         "{}",
         serde_json::json!({
             "bench": "data", "image_size": size, "cameras": 2, "episodes": episodes, "frames": total,
             "write_frames_per_s": total / write_secs, "read_frames_per_s": read_frames as f64 / read_secs,
+            "admit_frames": admitted, "admit_reencoded_frames_per_s": admitted / reencode_secs, "admit_copied_frames_per_s": admitted / copy_secs,
         })
     );
     Ok(())

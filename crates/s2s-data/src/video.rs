@@ -22,26 +22,42 @@ pub struct VideoEncoder {
 
 impl VideoEncoder {
     pub fn create(path: &Path, width: u32, height: u32, fps: u32) -> Result<VideoEncoder, DataError> {
-        Self::spawn(path, width, height, fps, GOP_FRAMES, 20)
+        Self::spawn(path, width, height, fps, GOP_FRAMES, 20, &[])
+    }
+
+    /// [`create`](Self::create) with a keyframe forced at each frame index of `keyframes` (the
+    /// first frame of every episode of a dataset file), so that each episode's frames can later
+    /// be copied out of the file without decoding them ([`copy_frames`]).
+    pub fn create_with_keyframes(path: &Path, width: u32, height: u32, fps: u32, keyframes: &[u64]) -> Result<VideoEncoder, DataError> {
+        Self::spawn(path, width, height, fps, GOP_FRAMES, 20, keyframes)
     }
 
     /// An encoder for a clip to watch, not to train on (a report's video): one keyframe every
     /// 2 s and a lower quality (CRF 28), so that the file is a fraction of a dataset video's size.
     pub fn create_preview(path: &Path, width: u32, height: u32, fps: u32) -> Result<VideoEncoder, DataError> {
-        Self::spawn(path, width, height, fps, fps.saturating_mul(2).max(1), 28)
+        Self::spawn(path, width, height, fps, fps.saturating_mul(2).max(1), 28, &[])
     }
 
-    fn spawn(path: &Path, width: u32, height: u32, fps: u32, gop: u32, crf: u32) -> Result<VideoEncoder, DataError> {
+    fn spawn(path: &Path, width: u32, height: u32, fps: u32, gop: u32, crf: u32, keyframes: &[u64]) -> Result<VideoEncoder, DataError> {
         if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
             return Err(DataError::Video { path: path.to_path_buf(), message: format!("yuv420p needs even sizes, got {width}x{height}") });
         }
         // Open the file ourselves first, so an unwritable path is reported as what it is.
         std::fs::File::create(path).map_err(DataError::io(path))?;
-        let mut child = Command::new("ffmpeg")
+        let mut command = Command::new("ffmpeg");
+        command
             .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
             .args(["-s", &format!("{width}x{height}"), "-r", &fps.to_string(), "-i", "-"])
             .args(["-c:v", "libx264", "-preset", "veryfast", "-crf", &crf.to_string(), "-pix_fmt", "yuv420p"])
-            .args(["-g", &gop.to_string(), "-movflags", "+faststart", "-f", "mp4"])
+            .args(["-g", &gop.to_string()]);
+        if !keyframes.is_empty() {
+            // A quarter frame early, so that rounding never moves a keyframe to the next frame.
+            let times: Vec<String> =
+                keyframes.iter().map(|&frame| format!("{:.6}", (frame as f64 - 0.25).max(0.0) / f64::from(fps.max(1)))).collect();
+            command.args(["-force_key_frames", &times.join(",")]);
+        }
+        let mut child = command
+            .args(["-movflags", "+faststart", "-f", "mp4"])
             .arg(path)
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
@@ -126,11 +142,14 @@ pub fn concat_copy(parts: &[(&Path, u64)], fps: u32, out: &Path, list: &Path) ->
         return Err(DataError::Video { path: out.to_path_buf(), message: first_line(&output.stderr) });
     }
     let frames: u64 = parts.iter().map(|(_, frames)| frames).sum();
-    let written = probe(out)?.frames;
-    if written != frames {
-        return Err(DataError::Video { path: out.to_path_buf(), message: format!("concatenated {frames} frames, the file holds {written}") });
+    let written = Packets::of(out)?;
+    if written.list.len() as u64 != frames {
+        return Err(DataError::Video {
+            path: out.to_path_buf(),
+            message: format!("concatenated {frames} frames, the file holds {}", written.list.len()),
+        });
     }
-    if let Some(off) = first_frame_off_time(out, fps, FRAME_TIME_TOLERANCE_SECS)? {
+    if let Some(off) = written.first_off_time(fps, FRAME_TIME_TOLERANCE_SECS) {
         return Err(DataError::Video { path: out.to_path_buf(), message: format!("after joining, {off}") });
     }
     Ok(())
@@ -143,18 +162,7 @@ pub const FRAME_TIME_TOLERANCE_SECS: f64 = 1e-4;
 /// The presentation time (s) of every frame of a video's first stream, in display order (read
 /// from the packets by ffprobe: nothing is decoded).
 pub fn frame_times(path: &Path) -> Result<Vec<f64>, DataError> {
-    let text = ffprobe(path, &["-show_entries", "packet=pts_time", "-of", "csv=p=0"])?;
-    let mut times = Vec::new();
-    for line in text.lines().map(|l| l.trim().trim_end_matches(',')).filter(|l| !l.is_empty()) {
-        let time: f64 = line
-            .parse()
-            .ok()
-            .filter(|t: &f64| t.is_finite())
-            .ok_or_else(|| DataError::Video { path: path.to_path_buf(), message: format!("a packet without a presentation time ('{line}')") })?;
-        times.push(time);
-    }
-    times.sort_by(f64::total_cmp);
-    Ok(times)
+    Ok(Packets::of(path)?.times_secs())
 }
 
 /// A frame whose presentation time is not where its index puts it.
@@ -181,11 +189,14 @@ impl std::fmt::Display for OffTime {
 
 /// The first frame of `path` more than `tolerance` seconds from `index / fps`, if any.
 pub fn first_frame_off_time(path: &Path, fps: u32, tolerance: f64) -> Result<Option<OffTime>, DataError> {
-    let fps = f64::from(fps.max(1));
-    Ok(frame_times(path)?.into_iter().enumerate().find_map(|(index, time)| {
-        let expected = index as f64 / fps;
-        ((time - expected).abs() > tolerance).then_some(OffTime { frame: index as u64, time_secs: time, expected_secs: expected })
-    }))
+    Ok(Packets::of(path)?.first_off_time(fps, tolerance))
+}
+
+/// Whether `path` holds exactly `frames` frames, each at `index / fps` (what an append that
+/// packs into it needs).
+pub fn holds_frames_in_place(path: &Path, frames: u64, fps: u32) -> Result<bool, DataError> {
+    let packets = Packets::of(path)?;
+    Ok(packets.list.len() as u64 == frames && packets.first_off_time(fps, FRAME_TIME_TOLERANCE_SECS).is_none())
 }
 
 /// Puts every frame of `path` back at `index / fps` by rewriting its timestamps, for a file whose
@@ -200,13 +211,13 @@ pub fn retime(path: &Path, fps: u32) -> Result<bool, DataError> {
         DataError::Video { path, message } => DataError::Corrupt { path, message },
         other => other,
     };
-    if first_frame_off_time(path, fps, FRAME_TIME_TOLERANCE_SECS).map_err(unreadable)?.is_none() {
+    let packets = Packets::of(path).map_err(unreadable)?;
+    if packets.first_off_time(fps, FRAME_TIME_TOLERANCE_SECS).is_none() {
         return Ok(false);
     }
     let refuse = |message: String| DataError::Video { path: path.to_path_buf(), message };
-    let ticks = ticks_per_frame(path, fps)?;
-    let packets = packets_of(path)?;
-    let (Some(first), true) = (packets.first(), packets.windows(2).all(|w| w[0].pts < w[1].pts)) else {
+    let ticks = packets.ticks_per_frame(fps)?;
+    let (Some(first), true) = (packets.list.first(), packets.list.windows(2).all(|w| w[0].pts < w[1].pts)) else {
         return Err(refuse("its frames are not stored in display order (B-frames?); re-encode it instead".into()));
     };
     let delay = first.pts - first.dts;
@@ -221,13 +232,15 @@ pub fn retime(path: &Path, fps: u32) -> Result<bool, DataError> {
         .output()
         .map_err(|error| refuse(format!("cannot run ffmpeg: {error}")))?;
     let checked = if output.status.success() {
-        let same_packets = packets_of(&tmp).map(|new| new.iter().map(|p| p.size).eq(packets.iter().map(|p| p.size)));
-        match (same_packets, first_frame_off_time(&tmp, fps, FRAME_TIME_TOLERANCE_SECS)) {
-            (Ok(true), Ok(None)) => Ok(()),
-            (Ok(false), _) => Err(refuse("retiming changed its packets; the file is left as it was".into())),
-            (_, Ok(Some(off))) => Err(refuse(format!("after retiming, {off}; the file is left as it was"))),
-            (Err(error), _) | (_, Err(error)) => Err(error),
-        }
+        Packets::of(&tmp).and_then(|new| {
+            if !new.list.iter().map(|p| p.size).eq(packets.list.iter().map(|p| p.size)) {
+                Err(refuse("retiming changed its packets; the file is left as it was".into()))
+            } else if let Some(off) = new.first_off_time(fps, FRAME_TIME_TOLERANCE_SECS) {
+                Err(refuse(format!("after retiming, {off}; the file is left as it was")))
+            } else {
+                Ok(())
+            }
+        })
     } else {
         Err(refuse(first_line(&output.stderr)))
     };
@@ -245,31 +258,142 @@ struct Packet {
     pts: i64,
     dts: i64,
     size: u64,
+    /// A keyframe: decoding may start here.
+    key: bool,
 }
 
-fn packets_of(path: &Path) -> Result<Vec<Packet>, DataError> {
-    let text = ffprobe(path, &["-show_entries", "packet=pts,dts,size", "-of", "csv=p=0"])?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|line| {
-            let fields: Vec<i64> = line.trim().trim_end_matches(',').split(',').filter_map(|f| f.parse().ok()).collect();
-            match fields[..] {
-                [pts, dts, size] if size >= 0 => Ok(Packet { pts, dts, size: size as u64 }),
-                _ => Err(DataError::Video { path: path.to_path_buf(), message: format!("a packet without timestamps ('{line}')") }),
+/// A video's first stream as ffprobe lists it (one run, nothing decoded): its time base and its
+/// packets in decode order.
+struct Packets {
+    path: PathBuf,
+    time_base: (i64, i64),
+    list: Vec<Packet>,
+}
+
+impl Packets {
+    fn of(path: &Path) -> Result<Packets, DataError> {
+        let text = ffprobe(path, &["-show_entries", "stream=time_base:packet=pts,dts,size,flags", "-of", "compact=p=1"])?;
+        let bad = |line: &str| DataError::Video { path: path.to_path_buf(), message: format!("ffprobe listed '{line}'") };
+        let mut packets = Packets { path: path.to_path_buf(), time_base: (0, 0), list: Vec::new() };
+        for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+            let mut fields = line.split('|');
+            let section = fields.next().unwrap_or_default();
+            let values: std::collections::BTreeMap<&str, &str> = fields.filter_map(|field| field.split_once('=')).collect();
+            match section {
+                "stream" => {
+                    let base = values.get("time_base").and_then(|b| b.split_once('/'));
+                    let parsed = base.and_then(|(num, den)| Some((num.parse::<i64>().ok()?, den.parse::<i64>().ok()?)));
+                    packets.time_base = parsed.filter(|&(num, den)| num > 0 && den > 0).ok_or_else(|| bad(line))?;
+                }
+                "packet" => {
+                    let number = |key: &str| values.get(key).and_then(|v| v.parse::<i64>().ok());
+                    let (Some(pts), Some(dts), Some(size), Some(flags)) = (number("pts"), number("dts"), number("size"), values.get("flags")) else {
+                        return Err(DataError::Video { path: path.to_path_buf(), message: format!("a packet without timestamps ('{line}')") });
+                    };
+                    packets.list.push(Packet { pts, dts, size: size.max(0) as u64, key: flags.starts_with('K') });
+                }
+                _ => return Err(bad(line)),
             }
+        }
+        if packets.time_base == (0, 0) {
+            return Err(DataError::Video { path: path.to_path_buf(), message: "not a readable video (no video stream)".into() });
+        }
+        Ok(packets)
+    }
+
+    /// Every frame's presentation time (s), in display order.
+    fn times_secs(&self) -> Vec<f64> {
+        let (num, den) = self.time_base;
+        let mut times: Vec<f64> = self.list.iter().map(|p| p.pts as f64 * num as f64 / den as f64).collect();
+        times.sort_by(f64::total_cmp);
+        times
+    }
+
+    fn first_off_time(&self, fps: u32, tolerance: f64) -> Option<OffTime> {
+        let fps = f64::from(fps.max(1));
+        self.times_secs().into_iter().enumerate().find_map(|(index, time)| {
+            let expected = index as f64 / fps;
+            ((time - expected).abs() > tolerance).then_some(OffTime { frame: index as u64, time_secs: time, expected_secs: expected })
         })
-        .collect()
+    }
+
+    /// The stream's ticks per frame at `fps`, when its time base holds them exactly.
+    fn ticks_per_frame(&self, fps: u32) -> Result<i64, DataError> {
+        let (num, den) = self.time_base;
+        if fps > 0 && den % (num * i64::from(fps)) == 0 {
+            Ok(den / (num * i64::from(fps)))
+        } else {
+            Err(DataError::Video { path: self.path.clone(), message: format!("its time base {num}/{den} cannot hold 1/{fps} s exactly") })
+        }
+    }
 }
 
-/// The stream's ticks per frame at `fps`, when its time base holds them exactly.
-fn ticks_per_frame(path: &Path, fps: u32) -> Result<i64, DataError> {
-    let text = ffprobe(path, &["-show_entries", "stream=time_base", "-of", "default=noprint_wrappers=1:nokey=1"])?;
-    let base = text.trim();
-    let parsed = base.split_once('/').and_then(|(num, den)| Some((num.parse::<i64>().ok()?, den.parse::<i64>().ok()?)));
-    match parsed {
-        Some((num, den)) if num > 0 && fps > 0 && den % (num * i64::from(fps)) == 0 => Ok(den / (num * i64::from(fps))),
-        _ => Err(DataError::Video { path: path.to_path_buf(), message: format!("its time base '{base}' cannot hold 1/{fps} s exactly") }),
+/// The packets of a video's first stream, read once to copy ranges of frames out of it
+/// ([`copy_frames`]).
+pub struct PacketIndex {
+    packets: Packets,
+    ticks_per_frame: i64,
+}
+
+impl PacketIndex {
+    pub fn of(path: &Path, fps: u32) -> Result<PacketIndex, DataError> {
+        let packets = Packets::of(path)?;
+        Ok(PacketIndex { ticks_per_frame: packets.ticks_per_frame(fps)?, packets })
     }
+
+    /// Whether frames `from .. from + frames` can be copied out without decoding: decoding
+    /// starts at a keyframe there, and every frame is stored in display order.
+    pub fn can_copy(&self, from: u64, frames: u64) -> bool {
+        let list = &self.packets.list;
+        let range = from as usize..(from + frames) as usize;
+        frames > 0
+            && range.end <= list.len()
+            && list[range.start].key
+            && list[range.clone()].windows(2).all(|w| w[0].pts < w[1].pts && w[0].dts < w[1].dts)
+    }
+}
+
+/// Copies the frames of each range `(from, frames)` of `index`'s video, in order, into `out`
+/// as one video of their own, without decoding them (stream copy: the packets as they are, new
+/// timestamps from 0 at `1 / fps`). The ranges must be in increasing order, apart, and each
+/// [`PacketIndex::can_copy`]; `out` is checked to hold exactly their packets, each frame at its
+/// timestamp.
+pub fn copy_frames(index: &PacketIndex, ranges: &[(u64, u64)], fps: u32, out: &Path) -> Result<(), DataError> {
+    let source = &index.packets.path;
+    let ordered = ranges.windows(2).all(|w| w[0].0 + w[0].1 <= w[1].0);
+    if let Some((from, frames)) = ranges.iter().find(|(from, frames)| !index.can_copy(*from, *frames)).or(ranges.first().filter(|_| !ordered)) {
+        return Err(DataError::Video {
+            path: source.clone(),
+            message: format!("frames {from}..{} cannot be copied out (no keyframe where they start, past the end, or out of order)", from + frames),
+        });
+    }
+    let Some((first, _)) = ranges.first() else {
+        return Err(DataError::Video { path: out.to_path_buf(), message: "no frames to copy".into() });
+    };
+    let first = &index.packets.list[*first as usize];
+    let (ticks, delay) = (index.ticks_per_frame, first.pts - first.dts);
+    // Keep packet n where some range holds it; ',' separates filters, so it is escaped.
+    let kept: Vec<String> = ranges.iter().map(|(from, frames)| format!("between(n\\,{from}\\,{})", from + frames - 1)).collect();
+    let filters = format!("noise=drop=not({}),setts=pts=N*{ticks}:dts=N*{ticks}-{delay}", kept.join("+"));
+    let output = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-i"])
+        .arg(source)
+        .args(["-map", "0:v:0", "-c", "copy", "-bsf:v", &filters, "-movflags", "+faststart", "-f", "mp4"])
+        .arg(out)
+        .output()
+        .map_err(|error| DataError::Video { path: out.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
+    if !output.status.success() {
+        return Err(DataError::Video { path: out.to_path_buf(), message: first_line(&output.stderr) });
+    }
+    let wanted = ranges.iter().flat_map(|(from, frames)| &index.packets.list[*from as usize..(from + frames) as usize]);
+    let written = Packets::of(out)?;
+    if !written.list.iter().map(|p| p.size).eq(wanted.map(|p| p.size)) {
+        return Err(DataError::Video { path: out.to_path_buf(), message: "copying frames out changed their packets".into() });
+    }
+    if let Some(off) = written.first_off_time(fps, FRAME_TIME_TOLERANCE_SECS) {
+        return Err(DataError::Video { path: out.to_path_buf(), message: format!("after copying frames out, {off}") });
+    }
+    Ok(())
 }
 
 /// ffprobe's output on the first video stream with `args`.

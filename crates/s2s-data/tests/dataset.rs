@@ -396,3 +396,62 @@ fn frames_off_their_timestamps_are_named_not_packed_into_and_put_back_by_retime(
     assert_eq!(s2s_data::video::decode_frames(&front, 0.0, 24, 16, 16).unwrap(), before);
     assert_eq!(dataset.retime_videos().unwrap(), Vec::<std::path::PathBuf>::new(), "nothing left to do");
 }
+
+#[test]
+fn episodes_copied_from_another_dataset_keep_their_pictures_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let source_root = dir.path().join("rollouts");
+    let mut source = LeRobotDataset::create(&source_root, features(16)).unwrap();
+    // One append of three episodes (the second and third start at odd frames 13 and 24), then one
+    // that packs into their files.
+    let written = [episode(1, 13, 16, "pick"), episode(2, 11, 16, "place"), episode(3, 9, 16, "pick"), episode(4, 7, 16, "pick")];
+    source.append(&written[..3]).unwrap();
+    source.append(&written[3..]).unwrap();
+    let source = LeRobotDataset::open(&source_root).unwrap();
+
+    let root = dir.path().join("dataset");
+    let mut dataset = LeRobotDataset::create(&root, features(16)).unwrap();
+    dataset.append(&[episode(7, 10, 16, "pick")]).unwrap();
+    let rows = |index: u64, frames: usize| {
+        let mut episode = source.read_episode(index, false).unwrap();
+        episode.frames.truncate(frames);
+        (index, episode)
+    };
+    // Cut after 8 frames, whole, whole; then one more append (packing into the new files).
+    assert_eq!(dataset.append_copied(&source, &[rows(1, 8), rows(2, 9), rows(3, 7)]).unwrap(), vec![1, 2, 3]);
+    assert_eq!(dataset.append_copied(&source, &[rows(0, 5)]).unwrap(), vec![4]);
+    assert_sound(&root, 5);
+    let count = |sub: &str| s2s_data::lerobot::list_files(&root.join(sub), "mp4").unwrap().len();
+    assert_eq!(count("videos"), 2, "packed into one file per camera");
+    let dataset = LeRobotDataset::open(&root).unwrap();
+    for (copy, (from, frames)) in [(1u64, (1u64, 8usize)), (2, (2, 9)), (3, (3, 7)), (4, (0, 5))] {
+        let back = dataset.read_episode(copy, true).unwrap();
+        let original = source.read_episode(from, true).unwrap();
+        assert_eq!(back.len(), frames);
+        assert_eq!(back.provenance, original.provenance);
+        assert_eq!(back.outcome, original.outcome);
+        // The same packets, so the same decoded pictures, to the bit.
+        assert_eq!(back.frames, original.frames[..frames], "episode {copy}");
+        let stats = &dataset.episodes()[copy as usize].stats["observation.images.front"];
+        assert_eq!(stats.count, frames as u64);
+        assert_eq!(stats.mean, source.episodes()[from as usize].stats["observation.images.front"].mean);
+    }
+
+    // Not copyable: more frames than the episode has, another image size, or a video that does
+    // not start the episode at a keyframe (as older builds wrote them); nothing is written.
+    assert!(!dataset.can_copy_from(&source, &[(1, 5), (2, 10)]).unwrap());
+    let other = LeRobotDataset::create(&dir.path().join("other"), features(32)).unwrap();
+    assert!(!other.can_copy_from(&source, &[(1, 5)]).unwrap());
+    assert!(dataset.can_copy_from(&source, &[(1, 11), (2, 9)]).unwrap());
+    let front = s2s_data::lerobot::list_files(&source_root.join("videos/observation.images.front"), "mp4").unwrap().remove(0);
+    let pictures: Vec<Image> = s2s_data::video::decode_frames(&front, 0.0, 40, 16, 16).unwrap();
+    let mut encoder = s2s_data::video::VideoEncoder::create(&front, 16, 16, 15).unwrap();
+    pictures.iter().for_each(|frame| encoder.push(frame).unwrap());
+    encoder.finish().unwrap();
+    assert!(!dataset.can_copy_from(&source, &[(1, 5)]).unwrap(), "frame 13 is not a keyframe without forcing one");
+    let before = snapshot(&root);
+    let mut dataset = LeRobotDataset::open_for_append(&root).unwrap();
+    let error = dataset.append_copied(&source, &[rows(1, 5)]).unwrap_err().to_string();
+    assert!(error.contains("cannot be copied") && error.contains("episode 1 (5 frames)"), "{error}");
+    assert_eq!(snapshot(&root), before);
+}

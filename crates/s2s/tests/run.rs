@@ -124,6 +124,7 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     assert!(std::fs::read_to_string(reference.join("plots/success.svg")).unwrap().starts_with("<svg"));
 
     verify_the_curated_dataset(&reference.join("dataset"));
+    admitted_rollouts_keep_their_pictures(&reference);
     the_paper_tables_come_from_the_run_without_changing_it(&reference, &dir.path().join("paper"), &expected);
 
     // The target stage twice: its training in a child process beside the loop (the default),
@@ -258,6 +259,24 @@ fn the_paper_tables_come_from_the_run_without_changing_it(run: &Path, out: &Path
 /// rollouts): the oracle matches the predicate exactly and grades the successes; calibration of
 /// success-only against it prints its table; the vlm verifier reports unscored episodes with
 /// their reasons and fails only when nothing could be scored.
+/// Every admitted rollout in D holds the pictures of its rollout to the bit (copied, not
+/// encoded again), up to where it was cut.
+fn admitted_rollouts_keep_their_pictures(run: &Path) {
+    let dataset = s2s_data::LeRobotDataset::open(&run.join("dataset")).unwrap();
+    let rollouts = s2s_data::LeRobotDataset::open(&run.join("iterations/iter-000/rollouts")).unwrap();
+    let mut compared = 0;
+    for meta in dataset.episodes().iter().filter(|m| m.provenance.as_ref().is_some_and(|p| p.origin == s2s_data::Origin::Collector)) {
+        let id = meta.provenance.as_ref().unwrap().rollout_index;
+        let source = rollouts.episodes().iter().find(|m| m.provenance.as_ref().unwrap().rollout_index == id).unwrap();
+        let (admitted, rollout) =
+            (dataset.read_episode(meta.episode_index, true).unwrap(), rollouts.read_episode(source.episode_index, true).unwrap());
+        assert!(admitted.len() <= rollout.len());
+        assert_eq!(admitted.frames, rollout.frames[..admitted.len()], "rollout {id}");
+        compared += 1;
+    }
+    assert_eq!(compared, 4);
+}
+
 fn verify_the_curated_dataset(dataset: &Path) {
     let data = dataset.to_str().unwrap();
     let oracle = json(&["verify", "--data", data, "--verifier", "oracle", "--json", "--quiet"]);

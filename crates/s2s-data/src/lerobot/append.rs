@@ -22,7 +22,7 @@ use super::{DatasetFeatures, LeRobotDataset};
 use crate::fsutil::{create_parent, rename_synced, sync_dir, sync_file, write_atomic};
 use crate::stats::FeatureStats;
 use crate::table::{self, ELEMENT};
-use crate::video::VideoEncoder;
+use crate::video::{PacketIndex, VideoEncoder};
 use crate::{DataError, Episode};
 
 impl LeRobotDataset {
@@ -36,11 +36,87 @@ impl LeRobotDataset {
     /// files, `"meta"` after tasks and stats, before the commit, `"commit"` after it, before the
     /// replaced files are deleted); tests use it to interrupt.
     pub fn append_with_hook(&mut self, episodes: &[Episode], hook: &mut dyn FnMut(&str)) -> Result<Vec<u64>, DataError> {
-        if episodes.is_empty() {
-            return Ok(Vec::new());
-        }
         for episode in episodes {
             self.features.check_episode(episode)?;
+        }
+        self.append_inner(episodes, None, hook)
+    }
+
+    /// Appends episodes whose pictures another dataset already holds: each `(index, episode)`
+    /// takes its rows from `episode` and its videos from the first `episode.len()` frames of
+    /// `source`'s episode `index`, copied without decoding or encoding them again (as the run
+    /// admits a rollout into D, perhaps cut after its success). `episode` needs no images, and
+    /// its rows must be that episode's (the caller's contract). The image statistics are those of
+    /// the whole source episode, counted over the frames copied: an estimate of the prefix's,
+    /// the way lerobot's own come from a sample of frames.
+    ///
+    /// Refused, with nothing written, where [`can_copy_from`](Self::can_copy_from) says no.
+    pub fn append_copied(&mut self, source: &LeRobotDataset, episodes: &[(u64, Episode)]) -> Result<Vec<u64>, DataError> {
+        self.try_append_copied(source, episodes)?.ok_or_else(|| {
+            let listed: Vec<String> = episodes.iter().map(|(index, episode)| format!("episode {index} ({} frames)", episode.len())).collect();
+            DataError::Mismatch(format!(
+                "the pictures of {} of {} cannot be copied into {} without encoding them again",
+                listed.join(", "),
+                source.root.display(),
+                self.root.display()
+            ))
+        })
+    }
+
+    /// [`append_copied`](Self::append_copied), or `None` (nothing written) where the pictures
+    /// cannot be copied, for a caller that then decodes and encodes them instead.
+    pub fn try_append_copied(&mut self, source: &LeRobotDataset, episodes: &[(u64, Episode)]) -> Result<Option<Vec<u64>>, DataError> {
+        for (_, episode) in episodes {
+            self.features.check_rows(episode)?;
+        }
+        let picks: Vec<(u64, u64)> = episodes.iter().map(|(index, episode)| (*index, episode.len() as u64)).collect();
+        let Some(packets) = self.copy_plan(source, &picks)? else { return Ok(None) };
+        let metas = picks.iter().map(|(index, _)| source.episode(*index).cloned()).collect::<Result<Vec<_>, _>>()?;
+        let rows: Vec<Episode> = episodes.iter().map(|(_, episode)| episode.clone()).collect();
+        self.append_inner(&rows, Some(Copies { source, episodes: metas, packets }), &mut |_| {}).map(Some)
+    }
+
+    /// Whether the first `frames` frames of each `(index, frames)` of `source`'s episodes can go
+    /// into this dataset by stream copy: the same cameras, image size, fps and codec, and videos
+    /// that start each episode at a keyframe (as this library writes them since it forces one
+    /// there).
+    pub fn can_copy_from(&self, source: &LeRobotDataset, picks: &[(u64, u64)]) -> Result<bool, DataError> {
+        Ok(self.copy_plan(source, picks)?.is_some())
+    }
+
+    /// The packets of every source video the picks are in, when they can all be copied.
+    fn copy_plan(&self, source: &LeRobotDataset, picks: &[(u64, u64)]) -> Result<Option<BTreeMap<PathBuf, PacketIndex>>, DataError> {
+        let (ours, theirs) = (&self.features, &source.features);
+        let codec = |dataset: &LeRobotDataset, key: &String| dataset.info.features.get(key).map(|f| f["info"]["video.codec"].clone());
+        let same = ours.cameras == theirs.cameras
+            && (ours.image_width, ours.image_height, ours.fps) == (theirs.image_width, theirs.image_height, theirs.fps)
+            && ours.camera_keys().iter().all(|key| codec(self, key).is_some_and(|c| c == "h264") && codec(source, key) == codec(self, key));
+        if !same {
+            return Ok(None);
+        }
+        let mut packets: BTreeMap<PathBuf, PacketIndex> = BTreeMap::new();
+        for &(index, frames) in picks {
+            let meta = source.episode(index)?;
+            if frames == 0 || frames > meta.length {
+                return Ok(None);
+            }
+            for (key, video) in theirs.camera_keys().iter().zip(&meta.videos) {
+                let path = source.video_path(key, video.chunk_index, video.file_index);
+                if !packets.contains_key(&path) {
+                    let read = PacketIndex::of(&path, source.info.fps)?;
+                    packets.insert(path.clone(), read);
+                }
+                if !packets[&path].can_copy(frame_offset(video.from_timestamp, source.info.fps), frames) {
+                    return Ok(None);
+                }
+            }
+        }
+        Ok(Some(packets))
+    }
+
+    fn append_inner(&mut self, episodes: &[Episode], copies: Option<Copies>, hook: &mut dyn FnMut(&str)) -> Result<Vec<u64>, DataError> {
+        if episodes.is_empty() {
+            return Ok(Vec::new());
         }
         let (data_counter, video_counters, meta_counter) = self.next_counters();
         let (data_chunk, data_file) = self.chunk_file(data_counter);
@@ -135,7 +211,10 @@ impl LeRobotDataset {
                 videos,
                 meta_chunk_index: meta_chunk,
                 meta_file_index: meta_file,
-                stats: episode_stats(episode, &self.features, next_episode, next_index, task_index),
+                stats: match &copies {
+                    None => episode_stats(episode, &self.features, next_episode, next_index, task_index),
+                    Some(copies) => copied_stats(episode, &copies.episodes[offset], &self.features, next_episode, next_index, task_index),
+                },
                 provenance: Some(episode.provenance.clone()),
                 task_name: Some(episode.task.clone()),
                 outcome: episode.outcome.clone(),
@@ -148,21 +227,54 @@ impl LeRobotDataset {
             create_parent(path)?;
             // Packing: the new episodes are encoded on their own, then joined to the tail's
             // video by stream copy (nothing already encoded is encoded again).
-            let target = if tail.is_some() { journal_dir.join(format!("segment-{camera}.mp4")) } else { path.clone() };
-            let mut encoder = VideoEncoder::create(&target, self.features.image_width, self.features.image_height, self.info.fps)?;
-            for episode in episodes {
-                for frame in &episode.frames {
-                    encoder.push(&frame.images[camera])?;
+            // packable_tail checked that the old file holds the tail's frames.
+            let mut parts: Vec<(PathBuf, u64)> = match &tail {
+                Some(tail) => vec![(
+                    self.video_path(&camera_keys[camera], tail.videos[camera].0, tail.videos[camera].1),
+                    self.episodes[tail.episodes.clone()].iter().map(|e| e.length).sum(),
+                )],
+                None => Vec::new(),
+            };
+            match &copies {
+                None => {
+                    let target = if tail.is_some() { journal_dir.join(format!("segment-{camera}.mp4")) } else { path.clone() };
+                    // A keyframe at every episode's start, so that its frames can be copied out.
+                    let starts: Vec<u64> = metas.iter().scan(0, |at, meta| Some(std::mem::replace(at, *at + meta.length))).collect();
+                    let (width, height) = (self.features.image_width, self.features.image_height);
+                    let mut encoder = VideoEncoder::create_with_keyframes(&target, width, height, self.info.fps, &starts)?;
+                    for episode in episodes {
+                        for frame in &episode.frames {
+                            encoder.push(&frame.images[camera])?;
+                        }
+                    }
+                    encoder.finish()?;
+                    parts.push((target, metas.iter().map(|e| e.length).sum()));
+                }
+                Some(copies) => {
+                    // One stream copy per run of episodes that follow each other in one source file.
+                    let key = &camera_keys[camera];
+                    let mut runs: Vec<(PathBuf, Vec<(u64, u64)>)> = Vec::new();
+                    for (from, episode) in copies.episodes.iter().zip(episodes) {
+                        let video = &from.videos[camera];
+                        let source = copies.source.video_path(key, video.chunk_index, video.file_index);
+                        let range = (frame_offset(video.from_timestamp, self.info.fps), episode.len() as u64);
+                        match runs.last_mut() {
+                            Some((file, ranges)) if *file == source && ranges.last().is_some_and(|(a, n)| a + n <= range.0) => ranges.push(range),
+                            _ => runs.push((source, vec![range])),
+                        }
+                    }
+                    let direct = tail.is_none() && runs.len() == 1;
+                    for (i, (source, ranges)) in runs.iter().enumerate() {
+                        let part = if direct { path.clone() } else { journal_dir.join(format!("copy-{camera}-{i}.mp4")) };
+                        crate::video::copy_frames(&copies.packets[source], ranges, self.info.fps, &part)?;
+                        parts.push((part, ranges.iter().map(|(_, n)| n).sum()));
+                    }
                 }
             }
-            encoder.finish()?;
-            if let Some(tail) = &tail {
-                let old = self.video_path(&camera_keys[camera], tail.videos[camera].0, tail.videos[camera].1);
-                // packable_tail checked that the old file holds the tail's frames.
-                let tail_frames = self.episodes[tail.episodes.clone()].iter().map(|e| e.length).sum();
-                let new_frames = metas.iter().map(|e| e.length).sum();
+            if parts.len() > 1 || parts[0].0 != *path {
                 let list = journal_dir.join(format!("segment-{camera}.txt"));
-                crate::video::concat_copy(&[(&old, tail_frames), (&target, new_frames)], self.info.fps, path, &list)?;
+                let parts: Vec<(&std::path::Path, u64)> = parts.iter().map(|(p, n)| (p.as_path(), *n)).collect();
+                crate::video::concat_copy(&parts, self.info.fps, path, &list)?;
             }
             sync_file(path)?;
         }
@@ -255,8 +367,7 @@ impl LeRobotDataset {
         let frames: u64 = tail.iter().map(|e| e.length).sum();
         let holds_tail = |(key, (chunk, file)): (&String, &(u64, u64))| {
             let path = self.video_path(key, *chunk, *file);
-            crate::video::probe(&path).is_ok_and(|p| p.frames == frames)
-                && crate::video::first_frame_off_time(&path, self.info.fps, crate::video::FRAME_TIME_TOLERANCE_SECS).is_ok_and(|off| off.is_none())
+            crate::video::holds_frames_in_place(&path, frames, self.info.fps).unwrap_or(false)
         };
         if !self.features.camera_keys().iter().zip(&videos).all(holds_tail) {
             return None;
@@ -292,6 +403,38 @@ impl LeRobotDataset {
         let actions: Vec<&Vec<f32>> = episode.frames.iter().map(|f| &f.action).collect();
         data_batch(&self.features, &states, &environment, &actions, episode_index, first_index, task_index)
     }
+}
+
+/// The episodes of another dataset whose frames an append copies ([`LeRobotDataset::append_copied`]).
+struct Copies<'a> {
+    source: &'a LeRobotDataset,
+    episodes: Vec<EpisodeMeta>,
+    /// The packets of every source video, read once.
+    packets: BTreeMap<PathBuf, PacketIndex>,
+}
+
+/// The index of the frame at `secs` into a video at `fps`.
+fn frame_offset(secs: f64, fps: u32) -> u64 {
+    (secs * f64::from(fps)).round().max(0.0) as u64
+}
+
+/// [`episode_stats`] for an episode whose pictures are copied: its images' statistics are the
+/// source episode's, counted over the episode's frames.
+fn copied_stats(
+    episode: &Episode,
+    source: &EpisodeMeta,
+    features: &DatasetFeatures,
+    episode_index: u64,
+    first_index: u64,
+    task_index: i64,
+) -> BTreeMap<String, FeatureStats> {
+    let mut stats = rows_stats(episode, features, episode_index, first_index, task_index);
+    for key in features.camera_keys() {
+        if let Some(images) = source.stats.get(&key) {
+            stats.insert(key, FeatureStats { count: episode.len() as u64, ..images.clone() });
+        }
+    }
+    stats
 }
 
 /// The last episodes of a dataset and the files only they use, which an append packs into.
@@ -378,12 +521,24 @@ fn episode_stats(
     first_index: u64,
     task_index: i64,
 ) -> BTreeMap<String, FeatureStats> {
-    let n = episode.len();
-    let rows_of = |values: &mut dyn Iterator<Item = f64>| values.map(|v| vec![v]).collect::<Vec<_>>();
-    let mut stats = BTreeMap::new();
+    let mut stats = rows_stats(episode, features, episode_index, first_index, task_index);
     for (camera, key) in features.camera_keys().iter().enumerate() {
         stats.insert(key.clone(), FeatureStats::of_images(episode.frames.iter().map(|f| f.images[camera].rgb.as_slice())));
     }
+    stats
+}
+
+/// Per-episode stats of every feature but the images.
+fn rows_stats(
+    episode: &Episode,
+    features: &DatasetFeatures,
+    episode_index: u64,
+    first_index: u64,
+    task_index: i64,
+) -> BTreeMap<String, FeatureStats> {
+    let n = episode.len();
+    let rows_of = |values: &mut dyn Iterator<Item = f64>| values.map(|v| vec![v]).collect::<Vec<_>>();
+    let mut stats = BTreeMap::new();
     let to_f64 = |rows: &mut dyn Iterator<Item = &Vec<f32>>| rows.map(|r| r.iter().map(|&v| f64::from(v)).collect()).collect::<Vec<Vec<f64>>>();
     stats.insert("observation.state".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.state))));
     stats.insert("action".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.action))));

@@ -192,7 +192,8 @@ impl DatasetFeatures {
         Arc::new(Schema::new(fields).with_metadata(metadata))
     }
 
-    pub(crate) fn check_episode(&self, episode: &Episode) -> Result<(), DataError> {
+    /// An episode's fps, cameras and rows fit the dataset (its images are not looked at).
+    pub(crate) fn check_rows(&self, episode: &Episode) -> Result<(), DataError> {
         let mismatch = |what: String| DataError::Mismatch(format!("episode of task '{}' {what}", episode.task));
         if !self.image_width.is_multiple_of(2) || !self.image_height.is_multiple_of(2) {
             return Err(mismatch(format!("is to be stored as {}x{} video; H.264 (yuv420p) needs even sides", self.image_width, self.image_height)));
@@ -223,10 +224,25 @@ impl DatasetFeatures {
                     self.environment_state_names.len()
                 )));
             }
+        }
+        Ok(())
+    }
+
+    /// [`check_rows`](Self::check_rows), and one image per camera of the dataset's size in
+    /// every frame.
+    pub(crate) fn check_episode(&self, episode: &Episode) -> Result<(), DataError> {
+        self.check_rows(episode)?;
+        for frame in &episode.frames {
             if frame.images.len() != self.cameras.len()
                 || frame.images.iter().any(|image| image.width != self.image_width || image.height != self.image_height)
             {
-                return Err(mismatch(format!("has images that are not {} x {}x{}", self.cameras.len(), self.image_width, self.image_height)));
+                return Err(DataError::Mismatch(format!(
+                    "episode of task '{}' has images that are not {} x {}x{}",
+                    episode.task,
+                    self.cameras.len(),
+                    self.image_width,
+                    self.image_height
+                )));
             }
         }
         Ok(())

@@ -131,16 +131,15 @@ pub(super) fn roll_out_task(
                 && p.verdict_admitted == Some(true)
                 && !in_dataset.contains(&p.rollout_index)
             {
-                admitted.push(rollouts.read_episode(meta.episode_index, true)?);
+                let mut episode = rollouts.read_episode(meta.episode_index, false)?;
+                if config.trim_after_success {
+                    trim_after_success(&mut episode, &task.reference);
+                }
+                admitted.push((meta.episode_index, episode));
             }
         }
-        admitted.sort_by_key(|e| e.provenance.rollout_index);
-        for episode in &mut admitted {
-            if config.trim_after_success {
-                trim_after_success(episode, &task.reference);
-            }
-        }
-        dataset.append(&admitted)?;
+        admitted.sort_by_key(|(_, e)| e.provenance.rollout_index);
+        admit(rollouts, dataset, admitted)?;
     }
     compact_verdicts(&dir.verdicts(iteration), rollouts, iteration)?;
     // Figures of this task's rollouts in this iteration.
@@ -178,6 +177,23 @@ pub(super) fn roll_out_task(
         stats.admitted_metrics = Some(TrajectoryMetrics { total_variation: sums[0] / n, mean_abs_jerk: sums[1] / n, hf_power_ratio: sums[2] / n });
     }
     Ok(stats)
+}
+
+/// Appends admitted rollouts (each with its index in `rollouts`) to D. Their pictures are copied
+/// out of `rollouts` as they are, so a rollout's video is encoded once; a rollouts dataset whose
+/// videos do not allow that (an older build's) has them decoded and encoded again.
+fn admit(rollouts: &LeRobotDataset, dataset: &mut LeRobotDataset, admitted: Vec<(u64, Episode)>) -> Result<(), EngineError> {
+    if dataset.try_append_copied(rollouts, &admitted)?.is_some() {
+        return Ok(());
+    }
+    let mut decoded = Vec::with_capacity(admitted.len());
+    for (index, episode) in admitted {
+        let mut pictures = rollouts.read_episode(index, true)?;
+        pictures.frames.truncate(episode.len());
+        decoded.push(pictures);
+    }
+    dataset.append(&decoded)?;
+    Ok(())
 }
 
 /// Cuts an admitted success so that it ends as long after its success step as the reference
