@@ -319,24 +319,19 @@ fn bench_data(size: u32, episodes: usize, frames: usize) -> anyhow::Result<()> {
     // Admitting every episode, cut to its first two thirds (as the run admits a rollout into D):
     // decoded and encoded again, as before, against its packets copied.
     let keep = (frames * 2 / 3).max(1);
+    let cut = |index: u64, with_images: bool| -> anyhow::Result<Episode> {
+        let mut episode = reopened.read_episode(index, with_images)?;
+        episode.frames.truncate(keep);
+        Ok(episode)
+    };
     let mut reencoded = LeRobotDataset::create(&dir.path().join("reencoded"), bench_features(size))?;
     let start = Instant::now();
-    let mut decoded = Vec::with_capacity(episodes);
-    for index in 0..episodes as u64 {
-        let mut episode = reopened.read_episode(index, true)?;
-        episode.frames.truncate(keep);
-        decoded.push(episode);
-    }
+    let decoded = (0..episodes as u64).map(|index| cut(index, true)).collect::<anyhow::Result<Vec<_>>>()?;
     reencoded.append(&decoded)?;
     let reencode_secs = start.elapsed().as_secs_f64();
     let mut copied = LeRobotDataset::create(&dir.path().join("copied"), bench_features(size))?;
     let start = Instant::now();
-    let mut rows = Vec::with_capacity(episodes);
-    for index in 0..episodes as u64 {
-        let mut episode = reopened.read_episode(index, false)?;
-        episode.frames.truncate(keep);
-        rows.push((index, episode));
-    }
+    let rows = (0..episodes as u64).map(|index| Ok((index, cut(index, false)?))).collect::<anyhow::Result<Vec<_>>>()?;
     copied.append_copied(&reopened, &rows)?;
     let copy_secs = start.elapsed().as_secs_f64();
     let total = (episodes * frames) as f64;

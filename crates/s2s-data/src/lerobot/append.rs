@@ -211,10 +211,7 @@ impl LeRobotDataset {
                 videos,
                 meta_chunk_index: meta_chunk,
                 meta_file_index: meta_file,
-                stats: match &copies {
-                    None => episode_stats(episode, &self.features, next_episode, next_index, task_index),
-                    Some(copies) => copied_stats(episode, &copies.episodes[offset], &self.features, next_episode, next_index, task_index),
-                },
+                stats: episode_stats(episode, copies.as_ref().map(|c| &c.episodes[offset]), &self.features, (next_episode, next_index, task_index)),
                 provenance: Some(episode.provenance.clone()),
                 task_name: Some(episode.task.clone()),
                 outcome: episode.outcome.clone(),
@@ -418,25 +415,6 @@ fn frame_offset(secs: f64, fps: u32) -> u64 {
     (secs * f64::from(fps)).round().max(0.0) as u64
 }
 
-/// [`episode_stats`] for an episode whose pictures are copied: its images' statistics are the
-/// source episode's, counted over the episode's frames.
-fn copied_stats(
-    episode: &Episode,
-    source: &EpisodeMeta,
-    features: &DatasetFeatures,
-    episode_index: u64,
-    first_index: u64,
-    task_index: i64,
-) -> BTreeMap<String, FeatureStats> {
-    let mut stats = rows_stats(episode, features, episode_index, first_index, task_index);
-    for key in features.camera_keys() {
-        if let Some(images) = source.stats.get(&key) {
-            stats.insert(key, FeatureStats { count: episode.len() as u64, ..images.clone() });
-        }
-    }
-    stats
-}
-
 /// The last episodes of a dataset and the files only they use, which an append packs into.
 struct Tail {
     episodes: std::ops::Range<usize>,
@@ -513,17 +491,25 @@ impl LeRobotDataset {
     }
 }
 
-/// Per-episode stats of every feature.
+/// Per-episode stats of every feature. The images' come from the episode's own frames, or for
+/// an episode whose pictures were copied (`copied_from`), from the source episode's statistics,
+/// counted over the episode's frames.
 fn episode_stats(
     episode: &Episode,
+    copied_from: Option<&EpisodeMeta>,
     features: &DatasetFeatures,
-    episode_index: u64,
-    first_index: u64,
-    task_index: i64,
+    placement: (u64, u64, i64),
 ) -> BTreeMap<String, FeatureStats> {
+    let (episode_index, first_index, task_index) = placement;
     let mut stats = rows_stats(episode, features, episode_index, first_index, task_index);
     for (camera, key) in features.camera_keys().iter().enumerate() {
-        stats.insert(key.clone(), FeatureStats::of_images(episode.frames.iter().map(|f| f.images[camera].rgb.as_slice())));
+        let images = match copied_from {
+            None => Some(FeatureStats::of_images(episode.frames.iter().map(|f| f.images[camera].rgb.as_slice()))),
+            Some(source) => source.stats.get(key).map(|images| FeatureStats { count: episode.len() as u64, ..images.clone() }),
+        };
+        if let Some(images) = images {
+            stats.insert(key.clone(), images);
+        }
     }
     stats
 }
