@@ -19,7 +19,7 @@ use burn::prelude::*;
 use burn::tensor::activation::silu;
 use serde::{Deserialize, Serialize};
 
-use crate::model::{SuperTiny, SuperTinyConfig, SuperTinyInput};
+use crate::model::{NormKind, SuperTiny, SuperTinyConfig, SuperTinyInput};
 use s2s_data::Rng;
 
 /// SmolVLA's time distribution, Beta(alpha, beta).
@@ -62,10 +62,15 @@ pub struct FlowConfig {
 impl FlowConfig {
     /// `cpu`: trains on 2 cores in minutes (96 px, quarter-width ResNet, d_model 128, H = 50).
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> FlowConfig {
-        // The collector's trunk without its coordinate channels: the target model was measured
-        // without them, and Table I compares the data, not trunks.
-        let base =
-            SuperTinyConfig { chunk_len: 50, decoder_layers: 2, coord_channels: false, ..SuperTinyConfig::cpu(cameras, state_dim, action_dim) };
+        // The collector's trunk without its coordinate channels and with batch norm: the target
+        // model was measured so, and Table I compares the data, not trunks.
+        let base = SuperTinyConfig {
+            chunk_len: 50,
+            decoder_layers: 2,
+            coord_channels: false,
+            norm: NormKind::Batch,
+            ..SuperTinyConfig::cpu(cameras, state_dim, action_dim)
+        };
         FlowConfig { base, flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
     }
 

@@ -100,15 +100,17 @@ impl SuperTinyConfig {
     }
 
     /// Sized so that a training run on seeds plus a few hundred rollouts takes minutes on 2 CPU
-    /// cores: 96x96 input with coordinate channels, a quarter-width one-block-per-stage ResNet,
-    /// d_model 128. The coordinate channels were chosen on the development grid: trained on 100
-    /// expert demonstrations, 53/120 against 21/120 without them over three training seeds
-    /// (README, "The collector's ceiling").
+    /// cores: 96x96 input with coordinate channels, a quarter-width one-block-per-stage ResNet
+    /// with group norm, d_model 128. Both were chosen on the development grid, trained on 100
+    /// expert demonstrations over three training seeds (README, "The collector's ceiling"): the
+    /// coordinate channels 53/120 against 21/120 without them, group norm 76/120 against 42/120
+    /// with batch norm; in the loop, group norm holds its level where batch norm falls.
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> Self {
         SuperTinyConfig {
             preset: "cpu".into(),
             image_size: 96,
             coord_channels: true,
+            norm: NormKind::Group,
             stem_kernel: 5,
             widths: vec![16, 16, 32, 64, 128],
             blocks: vec![1, 1, 1, 1],
@@ -730,8 +732,9 @@ mod tests {
             json.as_object_mut().expect("an object").remove(key);
         }
         let config: SuperTinyConfig = serde_json::from_value(json).expect("an old config reads");
-        // The cpu preset has had coordinate channels since; an old checkpoint's model has none.
-        assert_eq!(config, SuperTinyConfig { coord_channels: false, ..SuperTinyConfig::cpu(2, 8, 8) });
+        // The cpu preset has had coordinate channels and group norm since; an old checkpoint's
+        // model has neither.
+        assert_eq!(config, SuperTinyConfig { coord_channels: false, norm: NormKind::Batch, ..SuperTinyConfig::cpu(2, 8, 8) });
         assert_eq!((config.norm, config.keypoints, config.coord_channels, config.state_input), (NormKind::Batch, 0, false, true));
         let bad = SuperTinyConfig { keypoints: 5000, ..SuperTinyConfig::cpu(2, 8, 8) };
         assert!(bad.validate().unwrap_err().contains("keypoints"));

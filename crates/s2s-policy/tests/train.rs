@@ -5,8 +5,8 @@
 use s2s_data::{DatasetFeatures, Image};
 use s2s_policy::flow::{FlowConfig, FlowSettings};
 use s2s_policy::{
-    Checkpoint, CollectorPolicy, FlowCheckpoint, Policy, PolicyFamily, PolicyInput, SuperTinyConfig, TargetPolicy, TextEncoder, TrainConfig,
-    TrainingEpisode, TrainingSet, load_policy, train, train_target,
+    Checkpoint, CollectorPolicy, FlowCheckpoint, NormKind, Policy, PolicyFamily, PolicyInput, SuperTinyConfig, TargetPolicy, TextEncoder,
+    TrainConfig, TrainingEpisode, TrainingSet, load_policy, train, train_target,
 };
 
 const SIZE: u32 = 32;
@@ -43,20 +43,22 @@ fn set() -> TrainingSet {
 }
 
 fn train_once(seed: u64) -> Checkpoint {
-    train_in_parts(seed, 1)
+    train_in_parts(seed, 1, &small_config())
 }
 
-fn train_in_parts(seed: u64, parts: usize) -> Checkpoint {
+fn train_in_parts(seed: u64, parts: usize, model: &SuperTinyConfig) -> Checkpoint {
     let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, parts, ..TrainConfig::default() };
-    train(&set(), &small_config(), &TextEncoder::Hashed { dim: 16 }, &config, None, |_| {}).unwrap()
+    train(&set(), model, &TextEncoder::Hashed { dim: 16 }, &config, None, |_| {}).unwrap()
 }
 
 #[test]
 fn data_parallel_training_in_two_parts_is_deterministic_and_learns() {
-    let a = train_in_parts(3, 2);
-    let b = train_in_parts(3, 2);
-    let whole = train_in_parts(3, 1);
+    // Batch norm: the trunk whose parts see different statistics than the whole batch.
+    let model = SuperTinyConfig { norm: NormKind::Batch, ..small_config() };
+    let a = train_in_parts(3, 2, &model);
+    let b = train_in_parts(3, 2, &model);
+    let whole = train_in_parts(3, 1, &model);
     let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let (pa, pb, pw) = (
         predict(&CollectorPolicy::from_checkpoint(a)),
