@@ -55,6 +55,11 @@ pub struct RunConfig {
     /// Optimiser steps per training. Default 800.
     #[serde(default = "default_train_steps")]
     pub train_steps: u64,
+    /// Optimiser steps of iteration 0's training (from scratch on the seeds) where it should
+    /// differ from `train-steps`, so the first rollouts come from a collector trained as long as
+    /// the seeds alone warrant; later iterations train `train-steps`. Default: `train-steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_train_steps: Option<u64>,
     /// Passes over D(i) each training makes at least: a training runs `train-steps` or
     /// ceil(train-epochs x frames / batch-size) steps, whichever is more. 0 (default): always
     /// `train-steps`.
@@ -283,11 +288,16 @@ impl RunConfig {
         RunConfig::from_toml(&toml::to_string(&table).expect("a parsed table serialises"), origin)
     }
 
-    /// The optimiser steps of a collector training on `frames` frames (see `train-epochs`).
-    pub fn train_steps_for(&self, frames: usize) -> u64 {
+    /// The optimiser steps of iteration `iteration`'s collector training on `frames` frames (see
+    /// `first-train-steps` and `train-epochs`).
+    pub fn train_steps_for(&self, iteration: u32, frames: usize) -> u64 {
         let epochs = (self.train_epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
+        let steps = match (iteration, self.first_train_steps) {
+            (0, Some(first)) => first,
+            _ => self.train_steps,
+        };
         // As `train-steps` itself, at most 1e8 steps.
-        self.train_steps.max(epochs as u64).min(100_000_000)
+        steps.max(epochs as u64).min(100_000_000)
     }
 
     /// How the collector's chunks become actions in this run.
@@ -343,6 +353,11 @@ impl RunConfig {
         }
         if !(self.learning_rate > 0.0 && self.learning_rate <= 1.0) {
             return bad(format!("learning-rate must be in (0, 1], got {}", self.learning_rate));
+        }
+        if let Some(first) = self.first_train_steps
+            && !(1..=100_000_000).contains(&first)
+        {
+            return bad(format!("first-train-steps must be within 1-100000000, got {first}"));
         }
         if self.iterations > 1000 || self.rollouts_per_iteration > 1_000_000 || self.train_steps > 100_000_000 {
             return bad("iterations (at most 1000), rollouts-per-iteration (1000000) or train-steps (100000000) is too large".into());
@@ -429,16 +444,27 @@ mod tests {
     #[test]
     fn train_epochs_raise_the_steps_as_the_data_grows() {
         let mut config = RunConfig::default();
-        assert_eq!(config.train_steps_for(100_000), 800, "0 epochs: always train-steps");
+        assert_eq!(config.train_steps_for(1, 100_000), 800, "0 epochs: always train-steps");
         config.train_epochs = 10.0;
         // The 4 seeds (579 frames): 10 x 579 / 16 = 362 steps, fewer than train-steps.
-        assert_eq!(config.train_steps_for(579), 800);
+        assert_eq!(config.train_steps_for(0, 579), 800);
         // 44 episodes (6396 frames): 3997.5, rounded up.
-        assert_eq!(config.train_steps_for(6396), 3998);
+        assert_eq!(config.train_steps_for(1, 6396), 3998);
         config.batch_size = 32;
-        assert_eq!(config.train_steps_for(6396), 1999);
+        assert_eq!(config.train_steps_for(1, 6396), 1999);
         config.train_epochs = 10_000.0;
-        assert_eq!(config.train_steps_for(usize::MAX), 100_000_000, "capped as train-steps is");
+        assert_eq!(config.train_steps_for(1, usize::MAX), 100_000_000, "capped as train-steps is");
+    }
+
+    #[test]
+    fn first_train_steps_apply_to_iteration_zero_only() {
+        let config = RunConfig::from_toml("first-train-steps = 4000\n", "test").expect("valid");
+        assert_eq!(config.train_steps_for(0, 579), 4000);
+        assert_eq!(config.train_steps_for(1, 579), 800);
+        assert!(config.to_toml().contains("first-train-steps = 4000"), "saved with the run");
+        assert!(!RunConfig::default().to_toml().contains("first-train-steps"), "absent unless set");
+        let error = RunConfig::from_toml("first-train-steps = 0\n", "test").expect_err("zero steps");
+        assert!(error.to_string().contains("first-train-steps"), "{error}");
     }
 
     #[test]

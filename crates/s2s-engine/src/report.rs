@@ -182,7 +182,8 @@ impl Report {
         } else {
             format!("{} training steps", c.train_steps)
         };
-        let training = format!("{budget} per iteration, {}", if c.warm_start { "warm-started" } else { "from scratch" });
+        let first = c.first_train_steps.map_or(String::new(), |steps| format!(" ({steps} at iteration 0)"));
+        let training = format!("{budget} per iteration{first}, {}", if c.warm_start { "warm-started" } else { "from scratch" });
         let mut out = format!(
             "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {training}, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",
             c.tasks,

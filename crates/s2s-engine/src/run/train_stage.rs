@@ -54,7 +54,7 @@ pub(super) fn train_stage(
         set.state_norm = warm.meta.state_norm.clone();
         set.action_norm = warm.meta.action_norm.clone();
     }
-    let steps = config.train_steps_for(set.frames());
+    let steps = config.train_steps_for(iteration, set.frames());
     let train_config = TrainConfig {
         steps,
         batch_size: config.batch_size,
