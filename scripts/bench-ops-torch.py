@@ -22,6 +22,8 @@ def build(spec):
         return torch.nn.Conv2d(spec["cin"], spec["cout"], k, stride=spec["stride"], padding=k // 2, bias=False)
     if kind == "batch_norm_relu":
         return torch.nn.Sequential(torch.nn.BatchNorm2d(spec["channels"]), torch.nn.ReLU())
+    if kind == "group_norm_relu":
+        return torch.nn.Sequential(torch.nn.GroupNorm(spec["groups"], spec["channels"]), torch.nn.ReLU())
     if kind == "max_pool":
         return torch.nn.MaxPool2d(3, stride=2, padding=1)
     raise SystemExit(f"unknown op kind {kind!r}")

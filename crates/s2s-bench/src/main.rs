@@ -68,6 +68,9 @@ enum Bench {
         /// Data-parallel parts per batch (`TrainConfig::parts`).
         #[arg(long, default_value_t = 1)]
         parts: usize,
+        /// The trunk's normalisation, `batch` or `group` (default: the preset's).
+        #[arg(long, value_parser = parse_norm)]
+        norm: Option<s2s_policy::NormKind>,
     },
     /// Target-model (flow matching) training samples/s and chunk latency (all Euler steps),
     /// batch 1 and batched.
@@ -98,6 +101,10 @@ enum Bench {
         /// Input image size (default: the preset's).
         #[arg(long)]
         image_size: Option<usize>,
+        /// The trunk's normalisation, `batch` or `group` (default: the preset's): which norm
+        /// layer each stage's row times.
+        #[arg(long, value_parser = parse_norm)]
+        norm: Option<s2s_policy::NormKind>,
     },
     /// The `vlm` verifier client: cost per rollout of frame sampling + JPEG (+ base64) encoding,
     /// and verdicts/s against a local OpenAI-compatible server that answers after a fixed delay,
@@ -153,10 +160,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
         Bench::Rollouts { task, envs, steps, query_every } => bench_rollouts(&task, envs, steps, &query_every),
-        Bench::Ops { preset, batch_size, repeats, image_size } => bench_ops(&preset, batch_size, repeats, image_size),
+        Bench::Ops { preset, batch_size, repeats, image_size, norm } => bench_ops(&preset, batch_size, repeats, image_size, norm),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
-        Bench::Collector { preset, batch_size, steps, envs, image_size, parts } => {
-            bench_collector(&preset, batch_size, steps, envs, image_size, parts)
+        Bench::Collector { preset, batch_size, steps, envs, image_size, parts, norm } => {
+            bench_collector(&preset, batch_size, steps, envs, image_size, parts, norm)
         }
         Bench::Target { preset, batch_size, steps, envs, parts } => bench_target(&preset, batch_size, steps, envs, parts),
         Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
@@ -464,15 +471,51 @@ fn rollout_bench_set(size: u32) -> anyhow::Result<s2s_policy::TrainingSet> {
 /// One op of a trunk: its name, input shape and how to build it on a device.
 type OpBuilder = Box<dyn Fn(&burn::tensor::Device) -> Box<dyn Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<4>>>;
 
-fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option<usize>) -> anyhow::Result<()> {
+/// `--norm`: `batch` or `group`.
+fn parse_norm(text: &str) -> Result<s2s_policy::NormKind, String> {
+    match text {
+        "batch" => Ok(s2s_policy::NormKind::Batch),
+        "group" => Ok(s2s_policy::NormKind::Group),
+        other => Err(format!("'{other}' is not batch or group")),
+    }
+}
+
+fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option<usize>, norm: Option<s2s_policy::NormKind>) -> anyhow::Result<()> {
     use burn::nn::conv::Conv2dConfig;
     use burn::nn::pool::MaxPool2dConfig;
-    use burn::nn::{BatchNormConfig, PaddingConfig2d};
+    use burn::nn::{BatchNormConfig, GroupNormConfig, PaddingConfig2d};
     use burn::tensor::{Distribution, Tensor, activation::relu};
     let mut config = s2s_policy::SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
     if let Some(size) = image_size {
         config.image_size = size;
     }
+    if let Some(norm) = norm {
+        config.norm = norm;
+    }
+    // The trunk's norm layer (and relu) over `channels`, as its row names and builds it.
+    let norm_op = move |channels: usize| -> (String, serde_json::Value, OpBuilder) {
+        match config.norm {
+            s2s_policy::NormKind::Batch => (
+                format!("batch norm + relu ({channels})"),
+                serde_json::json!({"kind": "batch_norm_relu", "channels": channels}),
+                Box::new(move |device| {
+                    let bn = BatchNormConfig::new(channels).init(device);
+                    Box::new(move |x| relu(bn.forward(x)))
+                }),
+            ),
+            s2s_policy::NormKind::Group => {
+                let groups = s2s_policy::model::norm_groups(channels);
+                (
+                    format!("group norm + relu ({channels}, {groups} groups)"),
+                    serde_json::json!({"kind": "group_norm_relu", "channels": channels, "groups": groups}),
+                    Box::new(move |device| {
+                        let gn = GroupNormConfig::new(groups, channels).init(device);
+                        Box::new(move |x| relu(gn.forward(x)))
+                    }),
+                )
+            }
+        }
+    };
     config.validate().map_err(|message| anyhow::anyhow!("{preset} preset: {message}"))?;
     let images = batch_size * config.cameras;
     let conv = move |cin: usize, cout: usize, k: usize, stride: usize| -> OpBuilder {
@@ -508,16 +551,9 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
             serde_json::json!({"kind": "conv", "cin": 3, "cout": w0 + 1, "kernel": k, "stride": stride}),
             conv(3, w0 + 1, k, stride),
         ),
-        (
-            format!("stem batch norm + relu ({w0})"),
-            [images, w0, res, res],
-            serde_json::json!({"kind": "batch_norm_relu", "channels": w0}),
-            Box::new(move |device| {
-                let bn = BatchNormConfig::new(w0).init(device);
-                Box::new(move |x| relu(bn.forward(x)))
-            }),
-        ),
     ];
+    let (name, spec, build) = norm_op(w0);
+    ops.push((format!("stem {name}"), [images, w0, res, res], spec, build));
     if config.stem_max_pool {
         ops.push((
             "max pool 3x3/2".into(),
@@ -543,6 +579,8 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
         ));
         res = res.div_ceil(stride);
         ops.push((format!("stage {} conv 3x3/1 {out}->{out}", stage + 1), [images, out, res, res], spec(out, 1), conv(out, out, 3, 1)));
+        let (name, spec, build) = norm_op(out);
+        ops.push((format!("stage {} {name}", stage + 1), [images, out, res, res], spec, build));
         channels = out;
     }
     let median = |mut v: Vec<f64>| {
@@ -586,11 +624,22 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
     Ok(())
 }
 
-fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, image_size: Option<usize>, parts: usize) -> anyhow::Result<()> {
+fn bench_collector(
+    preset: &str,
+    batch_size: usize,
+    steps: u64,
+    envs: usize,
+    image_size: Option<usize>,
+    parts: usize,
+    norm: Option<s2s_policy::NormKind>,
+) -> anyhow::Result<()> {
     use s2s_policy::{CollectorPolicy, SuperTinyConfig, TextEncoder, TrainConfig};
     let mut model = SuperTinyConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
     if let Some(size) = image_size {
         model.image_size = size;
+    }
+    if let Some(norm) = norm {
+        model.norm = norm;
     }
     let size = model.image_size as u32;
     let set = bench_set(size)?;
@@ -606,7 +655,7 @@ fn bench_collector(preset: &str, batch_size: usize, steps: u64, envs: usize, ima
     println!(
         "{}",
         serde_json::json!({
-            "bench": "collector", "preset": preset, "image_size": size, "batch_size": batch_size, "parts": parts,
+            "bench": "collector", "preset": preset, "norm": model.norm, "image_size": size, "batch_size": batch_size, "parts": parts,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "inference_batch1_ms": batch1_ms, "inference_batch_envs": envs,
             "inference_batched_ms": batched_ms, "inference_per_env_ms": batched_ms / envs as f64,

@@ -278,7 +278,7 @@ fn yes() -> bool {
 
 /// Groups of a group norm over `channels`: about one per 8 channels, and always a divisor of
 /// `channels` (burn refuses any other).
-fn norm_groups(channels: usize) -> usize {
+pub fn norm_groups(channels: usize) -> usize {
     (1..=(channels / 8).max(1)).rev().find(|groups| channels.is_multiple_of(*groups)).unwrap_or(1)
 }
 
