@@ -14,14 +14,14 @@ fn s2s() -> Command {
 
 fn run_to_end(config: &Path, out: &Path) {
     let output = s2s().args(["run", "--quiet", "--config"]).arg(config).arg("--out").arg(out).output().unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
 }
 
 /// As [`run_to_end`], with the target models trained after the loop in the run's own process
 /// instead of beside it in child processes.
 fn run_to_end_in_one_process(config: &Path, out: &Path) {
     let output = s2s().args(["run", "--quiet", "--config"]).arg(config).arg("--out").arg(out).env("S2S_BACKGROUND_TRAINING", "0").output().unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
 }
 
 /// Waits (up to 10 s) until no `s2s worker` process of the run in `out` is left.
@@ -58,7 +58,8 @@ fn weights_digest(checkpoint: &Path) -> u64 {
 
 fn json(args: &[&str]) -> serde_json::Value {
     let output = s2s().args(args).output().unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    // The status says a signal where stderr is empty (a command killed, not failed).
+    assert!(output.status.success(), "s2s {args:?}: {}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
@@ -337,7 +338,7 @@ fn the_page_renders_in_headless_chromium(page: &Path, png: &Path) -> std::collec
             .arg(&url)
             .output()
             .unwrap_or_else(|e| panic!("cannot start chromium ({e}); scripts/setup.sh --test installs it"));
-        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
         let stderr = String::from_utf8_lossy(&output.stderr).to_string();
         let console: Vec<&str> = stderr.lines().filter(|l| l.contains(":CONSOLE")).collect();
         assert!(console.is_empty(), "{} logged to the console: {console:#?}", page.display());
@@ -383,7 +384,7 @@ fn a_sweep_runs_each_seed_and_reports_the_spread() {
     let sweep =
         |seeds: &str| s2s().args(["sweep", "--quiet", "--json", "--seeds", seeds, "--config"]).arg(&config).arg("--out").arg(&out).output().unwrap();
     let output = sweep("3,5");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
     let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(report["seeds"], serde_json::json!([3, 5]));
     let rows = report["iterations"].as_array().unwrap();
