@@ -8,6 +8,7 @@ pub mod evaluation;
 pub mod experiment;
 pub mod html;
 pub mod mimicgen;
+pub mod policy_ensemble;
 pub mod replay;
 pub mod report;
 pub mod run;

@@ -326,6 +326,33 @@ fn eval_on_held_out_starts_reports_the_set_and_its_interval() {
     assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "0"]), "--held-out must be 1-100000");
 }
 
+/// `--policy` given more than once: one ensemble whose chunk is the members' mean. The same
+/// checkpoint twice acts exactly as it does alone; a member of another shape is refused, named.
+#[test]
+fn eval_with_several_policies_acts_as_their_mean_and_refuses_a_mismatched_member() {
+    let policy = checkpoint_template().to_str().unwrap();
+    let eval = |extra: &[&str]| {
+        let output = run(&[&["eval", "--task", "cylinder-to-box", "--held-out", "2", "--envs", "2", "--json"], extra].concat());
+        assert!(output.status.success(), "{}", stderr(&output));
+        serde_json::from_slice::<serde_json::Value>(&output.stdout).unwrap()
+    };
+    let alone = eval(&["--policy", policy]);
+    let twice = eval(&["--policy", policy, "--policy", policy]);
+    assert_eq!((alone["ensemble"].as_u64(), twice["ensemble"].as_u64()), (Some(1), Some(2)));
+    assert_eq!(twice["policy"].as_array().map(Vec::len), Some(2));
+    assert_eq!(alone["per_episode"], twice["per_episode"]);
+    let dir = tempfile::tempdir().unwrap();
+    let other = dir.path().join("other");
+    copy_dir(checkpoint_template(), &other);
+    let meta_path = other.join("checkpoint.json");
+    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&meta_path).unwrap()).unwrap();
+    meta["source_image_size"] = serde_json::json!(24);
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let output = run(&["eval", "--task", "cylinder-to-box", "--policy", policy, "--policy", other.to_str().unwrap()]);
+    assert_bad_input(&output, "24x24 images");
+    assert!(stderr(&output).contains("cannot join an ensemble"), "{}", stderr(&output));
+}
+
 /// A sweep writes only into its own directory, and a config file that cannot be read is bad
 /// input for `run` and `sweep` alike.
 #[test]

@@ -8,12 +8,16 @@ use s2s_sim::{SimModel, Task};
 
 use s2s_engine::collector::EnsembleSettings;
 use s2s_engine::evaluation::{EvalSet, evaluate_on, wilson_95};
+use s2s_engine::policy_ensemble::{MAX_MEMBERS, PolicyEnsemble};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// A checkpoint directory of either family (collector or target model).
-    #[arg(long)]
-    policy: PathBuf,
+    /// A checkpoint directory of either family (collector or target model). Given more than
+    /// once, the checkpoints act as one ensemble: each predicts a chunk and the mean is
+    /// executed (all must be of one family and shape, e.g. collectors trained under different
+    /// seeds).
+    #[arg(long, required = true)]
+    policy: Vec<PathBuf>,
     /// A built-in task name or a path to a task.toml.
     #[arg(long)]
     task: String,
@@ -70,17 +74,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => EvalSet::Grid(None),
     };
     let sim = SimModel::load(task)?;
-    let policy = open_policy(&args.policy, args.noise_scale)?;
+    if args.policy.len() > MAX_MEMBERS {
+        return Err(super::bad_input(format!("--policy: an ensemble takes at most {MAX_MEMBERS} checkpoints, got {}", args.policy.len())));
+    }
+    let members: Vec<Box<dyn Policy>> = args.policy.iter().map(|dir| open_policy(dir, args.noise_scale)).collect::<anyhow::Result<_>>()?;
+    let policy: Box<dyn Policy> = match members.len() {
+        1 => members.into_iter().next().expect("one member"),
+        _ => Box::new(PolicyEnsemble::new(members)?),
+    };
+    let inputs: Vec<&std::path::Path> = args.policy.iter().map(PathBuf::as_path).collect();
     let query_every = args.query_every.unwrap_or_else(|| EnsembleSettings::default().query_every.min(policy.chunk_len() as u32));
     let settings = EnsembleSettings { query_every, lambda: args.lambda, fade_in: args.fade_in.unwrap_or(EnsembleSettings::default().fade_in) };
     settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
-        super::guard_output(dir, &[&args.policy], args.force, |dir| dir.is_dir())?;
+        super::guard_output(dir, &inputs, args.force, |dir| dir.is_dir())?;
         super::ensure_writable_dir(dir)?;
     }
     let mut record = match &args.record {
         Some(dir) => {
-            super::guard_output(dir, &[&args.policy], args.force, |out| s2s_data::LeRobotDataset::open(out).is_ok())?;
+            super::guard_output(dir, &inputs, args.force, |out| s2s_data::LeRobotDataset::open(out).is_ok())?;
             if args.force && dir.join("meta/info.json").is_file() {
                 std::fs::remove_dir_all(dir).with_context(|| format!("cannot remove {}", dir.display()))?;
             }
@@ -135,7 +147,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "{}",
             serde_json::json!({
                 "task": sim.task.name(),
-                "policy": args.policy,
+                "policy": if args.policy.len() == 1 { serde_json::json!(args.policy[0]) } else { serde_json::json!(args.policy) },
+                "ensemble": args.policy.len(),
                 "family": policy.family().as_str(),
                 "noise_scale": policy.meta().flow.as_ref().map(|flow| flow.noise_scale),
                 "set": set.name(),
@@ -152,9 +165,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         let (low, high) = wilson_95(successes, result.episodes.len());
         println!(
-            "{}: {} policy succeeded on {successes}/{} {} starts ({:.1}%, Wilson 95 % {:.1}-{:.1}%) in {:.0} s",
+            "{}: {} policy{} succeeded on {successes}/{} {} starts ({:.1}%, Wilson 95 % {:.1}-{:.1}%) in {:.0} s",
             sim.task.name(),
             policy.family().as_str(),
+            if args.policy.len() > 1 { format!(" (ensemble of {})", args.policy.len()) } else { String::new() },
             result.episodes.len(),
             set.name(),
             result.success_rate * 100.0,
