@@ -27,35 +27,17 @@ impl PolicyEnsemble {
         if members.len() > MAX_MEMBERS {
             return Err(PolicyError::Data(format!("an ensemble takes at most {MAX_MEMBERS} policies, got {}", members.len())));
         }
-        let shape = |p: &dyn Policy| {
-            (p.family(), p.camera_names().to_vec(), p.image_size(), p.state_dim(), p.action_dim(), p.chunk_len(), p.receding_horizon())
-        };
-        let expected = shape(first.as_ref());
+        let expected = Shape::of(first.as_ref());
         for member in &members[1..] {
-            let found = shape(member.as_ref());
+            let found = Shape::of(member.as_ref());
             if found != expected {
-                let describe = |(family, cameras, (w, h), state, action, chunk, _): &(
-                    PolicyFamily,
-                    Vec<String>,
-                    (u32, u32),
-                    usize,
-                    usize,
-                    usize,
-                    Option<usize>,
-                )| {
-                    format!(
-                        "{} policy, cameras [{}], {w}x{h} images, state/action {state}/{action}, chunks of {chunk}",
-                        family.as_str(),
-                        cameras.join(", ")
-                    )
-                };
                 return Err(PolicyError::Checkpoint {
                     path: member.source().to_path_buf(),
                     message: format!(
                         "cannot join an ensemble with {}: it is a {}, the first member a {}",
                         first.source().display(),
-                        describe(&found),
-                        describe(&expected)
+                        found.describe(),
+                        expected.describe()
                     ),
                 });
             }
@@ -79,6 +61,45 @@ impl PolicyEnsemble {
     /// The members, in the order given.
     pub fn members(&self) -> &[Box<dyn Policy>] {
         &self.members
+    }
+}
+
+/// What members of one ensemble must share.
+#[derive(PartialEq)]
+struct Shape {
+    family: PolicyFamily,
+    cameras: Vec<String>,
+    image: (u32, u32),
+    state: usize,
+    action: usize,
+    chunk: usize,
+    receding_horizon: Option<usize>,
+}
+
+impl Shape {
+    fn of(policy: &dyn Policy) -> Shape {
+        Shape {
+            family: policy.family(),
+            cameras: policy.camera_names().to_vec(),
+            image: policy.image_size(),
+            state: policy.state_dim(),
+            action: policy.action_dim(),
+            chunk: policy.chunk_len(),
+            receding_horizon: policy.receding_horizon(),
+        }
+    }
+
+    fn describe(&self) -> String {
+        let (width, height) = self.image;
+        let horizon = self.receding_horizon.map_or(String::new(), |n| format!(", executing {n} actions of each"));
+        format!(
+            "{} policy, cameras [{}], {width}x{height} images, state/action {}/{}, chunks of {}{horizon}",
+            self.family.as_str(),
+            self.cameras.join(", "),
+            self.state,
+            self.action,
+            self.chunk
+        )
     }
 }
 
