@@ -58,9 +58,19 @@ impl RenderTimes {
 /// Held while a GL context and MuJoCo's resources in it are created or destroyed. Each
 /// [`crate::EnvPool`] worker thread builds its own renderer at the same moment as the others;
 /// Mesa's EGL set-up and tear-down on one display from several threads at once crashed once in
-/// `swrast_dri.so` (a segfault at the start of an evaluation's pool). Drawing needs no lock:
-/// each thread draws only in its own context.
+/// `swrast_dri.so` (a segfault at the start of an evaluation's pool). Drawing needs no lock
+/// after a renderer's first frames ([`SERIALISED_FIRST_FRAMES`]): each thread draws only in its
+/// own context.
 static GL_SETUP: Mutex<()> = Mutex::new(());
+
+/// A renderer's first frames after its warm-up are drawn under [`GL_SETUP`] too. The segfault
+/// in `swrast_dri.so` (always the same address) was still seen twice after the set-up lock and
+/// the warm-up: in the tests' two-episode evaluations, where both environment threads draw their
+/// first frames at once (2026-12-19 and 2026-12-20). Every crash seen so far came in a pool's
+/// first episodes; llvmpipe compiles state variants at the first draws that need them. This is
+/// a mitigation for that window, not a proven fix: serialising every draw would cost the pool
+/// most of its second thread, and the crash is too rare to measure a rate in a test.
+const SERIALISED_FIRST_FRAMES: u32 = 64;
 
 fn gl_setup_lock() -> std::sync::MutexGuard<'static, ()> {
     // The lock guards no data, so a panic while it was held leaves nothing to repair.
@@ -88,6 +98,8 @@ pub struct Cameras {
     height: u32,
     pixels: Vec<u8>,
     profile: Option<RenderTimes>,
+    /// Frames still to draw under [`GL_SETUP`] (see [`SERIALISED_FIRST_FRAMES`]).
+    serialised_frames_left: u32,
 }
 
 impl Cameras {
@@ -118,6 +130,7 @@ impl Cameras {
             height,
             pixels: vec![0; width as usize * height as usize * 3],
             profile: None,
+            serialised_frames_left: SERIALISED_FIRST_FRAMES,
         };
         // One frame of the model's initial state, still under the lock: llvmpipe compiles its
         // shaders at a context's first draw, and two threads compiling at once is the likeliest
@@ -125,7 +138,7 @@ impl Cameras {
         // of a pool's first episodes, after the set-up itself was already serialised.
         let mut data = MjData::new(Arc::clone(&sim.model));
         data.forward();
-        let warm_up = cameras.render(&mut data);
+        let warm_up = cameras.draw(&mut data);
         // Unlocked before `cameras` can drop (its `Drop` takes the lock).
         drop(guard);
         warm_up?;
@@ -160,6 +173,16 @@ impl Cameras {
     }
 
     pub(crate) fn render(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<Image>, SimError> {
+        if self.serialised_frames_left == 0 {
+            return self.draw(data);
+        }
+        self.serialised_frames_left -= 1;
+        let _guard = gl_setup_lock();
+        self.draw(data)
+    }
+
+    /// Draws and reads back every camera (callers hold [`GL_SETUP`] where needed).
+    fn draw(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<Image>, SimError> {
         let mut clock = Clock::new(self.profile.is_some());
         self.make_current()?;
         clock.lap(|t| &mut t.make_current, &mut self.profile);
