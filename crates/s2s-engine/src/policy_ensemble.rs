@@ -5,10 +5,10 @@
 //! blends one policy's overlapping chunks over time; an ensemble's chunks are blended over time
 //! the same way afterwards.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use s2s_policy::checkpoint::CheckpointMeta;
-use s2s_policy::{Policy, PolicyError, PolicyFamily, PolicyInput, load_policy};
+use s2s_policy::{Policy, PolicyError, PolicyFamily, PolicyInput};
 
 /// Members of one family with the same cameras, image size, state, action and chunk sizes.
 pub struct PolicyEnsemble {
@@ -43,24 +43,6 @@ impl PolicyEnsemble {
             }
         }
         Ok(PolicyEnsemble { members })
-    }
-
-    /// Opens each checkpoint directory (any family, all the same).
-    pub fn load(dirs: &[PathBuf]) -> Result<PolicyEnsemble, PolicyError> {
-        PolicyEnsemble::new(dirs.iter().map(|dir| load_policy(dir)).collect::<Result<_, _>>()?)
-    }
-
-    pub fn len(&self) -> usize {
-        self.members.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.members.is_empty()
-    }
-
-    /// The members, in the order given.
-    pub fn members(&self) -> &[Box<dyn Policy>] {
-        &self.members
     }
 }
 
