@@ -37,6 +37,25 @@ enum Bench {
         #[arg(long, default_value_t = 600, value_parser = at_least_one::<u32>)]
         steps: u32,
     },
+    /// A stress test of the offscreen renderer, not a speed figure: each round starts
+    /// `--threads` threads at once, each building its own renderer, drawing `--frames` steps of
+    /// both cameras and dropping it, as an evaluation's pool does. A crash in Mesa ends the
+    /// process (run it in a shell loop to count crashes); otherwise it prints the rounds done.
+    RenderStress {
+        #[arg(long, default_value = "cylinder-to-box")]
+        task: String,
+        #[arg(long, default_value_t = 32)]
+        size: u32,
+        #[arg(long, default_value_t = 20, value_parser = at_least_one::<u32>)]
+        rounds: u32,
+        #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
+        threads: usize,
+        #[arg(long, default_value_t = 40, value_parser = at_least_one::<u32>)]
+        frames: u32,
+        /// Stack size of each render thread (KiB; Rust's default for a spawned thread is 2048).
+        #[arg(long, default_value_t = 2048, value_parser = at_least_one::<usize>)]
+        stack_kib: usize,
+    },
     /// Rollouts of a cpu-preset collector (briefly trained on synthetic data) over the pool:
     /// environment steps/s with its batched inference, beside the pool's own rate with scripted
     /// actions, for each `--query-every`.
@@ -159,6 +178,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
+        Bench::RenderStress { task, size, rounds, threads, frames, stack_kib } => bench_render_stress(&task, size, rounds, threads, frames, stack_kib),
         Bench::Rollouts { task, envs, steps, query_every } => bench_rollouts(&task, envs, steps, &query_every),
         Bench::Ops { preset, batch_size, repeats, image_size, norm } => bench_ops(&preset, batch_size, repeats, image_size, norm),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),
@@ -261,6 +281,41 @@ fn bench_render(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
             })
         );
     }
+    Ok(())
+}
+
+fn bench_render_stress(task: &str, size: u32, rounds: u32, threads: usize, frames: u32, stack_kib: usize) -> anyhow::Result<()> {
+    let sim = SimModel::load(Task::load(task)?)?;
+    let start = Instant::now();
+    for round in 0..rounds {
+        std::thread::scope(|scope| -> anyhow::Result<()> {
+            let workers: Vec<_> = (0..threads)
+                .map(|thread| {
+                    let sim = &sim;
+                    std::thread::Builder::new().stack_size(stack_kib * 1024).spawn_scoped(scope, move || -> anyhow::Result<()> {
+                        let mut env = Env::new(sim.clone());
+                        let mut cameras = Cameras::new(sim, size, size)?;
+                        env.reset([0.45 + 0.01 * thread as f64, -0.1]);
+                        for step in 0..frames {
+                            env.step(&sweep_action(&sim.home_qpos, step + round))?;
+                            env.observe(Some(&mut cameras))?;
+                        }
+                        Ok(())
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+            for worker in workers {
+                worker.join().map_err(|_| anyhow::anyhow!("a render thread panicked"))??;
+            }
+            Ok(())
+        })?;
+    }
+    let lp_threads = std::env::var("LP_NUM_THREADS").unwrap_or_default();
+    println!(
+        "{}",
+        serde_json::json!({"bench": "render-stress", "task": task, "image_size": size, "rounds": rounds, "threads": threads,
+            "frames": frames, "stack_kib": stack_kib, "lp_num_threads": lp_threads, "seconds": start.elapsed().as_secs_f64()})
+    );
     Ok(())
 }
 

@@ -38,6 +38,17 @@ pub struct RunConfig {
     /// With `frontier`, how far (mm) from a covered start the object may be moved. Default 40.
     #[serde(default = "default_frontier_radius_mm")]
     pub frontier_radius_mm: f64,
+    /// Share of rollouts (0-1) whose reach is shifted by a random offset in the table plane until
+    /// the gripper closes (see [`s2s_sim::explore`]): exploration beyond the collector's own
+    /// reaches, the offset drawn from the rollout's seed alone. Default 0 (none).
+    #[serde(default)]
+    pub explore_fraction: f64,
+    /// The offsets are uniform in a disc of this radius (mm). Default 50.
+    #[serde(default = "default_explore_radius_mm")]
+    pub explore_radius_mm: f64,
+    /// Control steps over which the offset fades out once the gripper closes. Default 15.
+    #[serde(default = "default_explore_fade_steps")]
+    pub explore_fade_steps: u32,
     /// Admission threshold: rollouts scoring at least gamma (0-10) join the dataset. Default 6.
     #[serde(default = "default_gamma")]
     pub gamma: f32,
@@ -220,6 +231,12 @@ fn default_frontier_fraction() -> f64 {
 fn default_frontier_radius_mm() -> f64 {
     40.0
 }
+fn default_explore_radius_mm() -> f64 {
+    50.0
+}
+fn default_explore_fade_steps() -> u32 {
+    15
+}
 fn default_train_steps() -> u64 {
     800
 }
@@ -321,6 +338,15 @@ impl RunConfig {
         Ok(model)
     }
 
+    /// The rollouts' exploration settings (`explore-*` keys).
+    pub fn explore(&self) -> s2s_sim::ExploreSettings {
+        s2s_sim::ExploreSettings {
+            fraction: self.explore_fraction,
+            radius_m: self.explore_radius_mm / 1000.0,
+            fade_steps: self.explore_fade_steps,
+        }
+    }
+
     /// Rejects impossible values with the key's name.
     pub fn validate(&self) -> Result<(), EngineError> {
         let bad = |message: String| Err(EngineError::Config(message));
@@ -339,6 +365,7 @@ impl RunConfig {
         if !(self.frontier_radius_mm > 0.0 && self.frontier_radius_mm <= 1000.0) {
             return bad(format!("frontier-radius-mm must be within (0, 1000], got {}", self.frontier_radius_mm));
         }
+        self.explore().validate().map_err(EngineError::Config)?;
         if self.tasks.is_empty() {
             return bad("tasks must name at least one task".into());
         }
@@ -424,6 +451,9 @@ mod tests {
             ("rollout-starts = \"edges\"", "line 1: unknown variant `edges`, expected `uniform` or `frontier`"),
             ("frontier-fraction = 1.5", "frontier-fraction"),
             ("frontier-radius-mm = 0.0", "frontier-radius-mm"),
+            ("explore-fraction = 1.1", "explore-fraction"),
+            ("explore-radius-mm = -5.0", "explore-radius-mm"),
+            ("explore-fade-steps = 100000", "explore-fade-steps"),
             ("train-epochs = -1.0", "train-epochs"),
             ("train-epochs = nan", "train-epochs"),
             ("[target]\nnoise-scale = -1.0", "noise-scale"),

@@ -183,6 +183,11 @@ impl Report {
             format!("{} training steps", c.train_steps)
         };
         let first = c.first_train_steps.map_or(String::new(), |steps| format!(" ({steps} at iteration 0)"));
+        let starts = if c.explore().is_active() {
+            format!("{starts}, {} of them with the reach shifted up to {} mm until the grasp", c.explore_fraction, c.explore_radius_mm)
+        } else {
+            starts
+        };
         let training = format!("{budget} per iteration{first}, {}", if c.warm_start { "warm-started" } else { "from scratch" });
         let mut out = format!(
             "# seed2scale run\n\ntasks {:?}, verifier `{}`, gamma {}, {} iterations, {} rollouts per task per iteration, seeds at the {}, rollout starts {starts}, preset `{}`, {training}, seed {}.\n\n![success rate and dataset size](plots/success.svg)\n\n",

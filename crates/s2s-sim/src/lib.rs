@@ -7,6 +7,7 @@
 pub mod env;
 mod error;
 pub mod expert;
+pub mod explore;
 pub mod ik;
 pub mod pool;
 pub mod render;
@@ -17,6 +18,7 @@ pub mod task;
 pub use env::{ACTION_DIM, CAMERAS, Cameras, ENVIRONMENT_STATE_NAMES, Env, InitialState, Observation, STATE_DIM, SimModel};
 pub use error::SimError;
 pub use expert::GraspOffset;
+pub use explore::{ExploreSettings, ExploringController};
 pub use pool::{EnvPool, PoolConfig};
 pub use render::RenderTimes;
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, for_each_episode, run_episodes};

@@ -58,19 +58,24 @@ impl RenderTimes {
 /// Held while a GL context and MuJoCo's resources in it are created or destroyed. Each
 /// [`crate::EnvPool`] worker thread builds its own renderer at the same moment as the others;
 /// Mesa's EGL set-up and tear-down on one display from several threads at once crashed once in
-/// `swrast_dri.so` (a segfault at the start of an evaluation's pool). Drawing needs no lock
-/// after a renderer's first frames ([`SERIALISED_FIRST_FRAMES`]): each thread draws only in its
-/// own context.
+/// `swrast_dri.so` (a segfault at the start of an evaluation's pool). Drawing takes it too
+/// (see [`serialise_draws`]).
 static GL_SETUP: Mutex<()> = Mutex::new(());
 
-/// A renderer's first frames after its warm-up are drawn under [`GL_SETUP`] too. The segfault
-/// in `swrast_dri.so` (always the same address) was still seen twice after the set-up lock and
-/// the warm-up: in the tests' two-episode evaluations, where both environment threads draw their
-/// first frames at once (2026-12-19 and 2026-12-20). Every crash seen so far came in a pool's
-/// first episodes; llvmpipe compiles state variants at the first draws that need them. This is
-/// a mitigation for that window, not a proven fix: serialising every draw would cost the pool
-/// most of its second thread, and the crash is too rare to measure a rate in a test.
-const SERIALISED_FIRST_FRAMES: u32 = 64;
+/// Every frame is drawn under [`GL_SETUP`] too, unless `S2S_PARALLEL_RENDER=1` is set (read
+/// once). The segfault in `swrast_dri.so` (always the same function) was still seen after the
+/// set-up lock, after a warm-up frame drawn under it, and after a renderer's first 64 frames
+/// were (2026-12-19 and twice on 2026-12-20, in test binaries and once in `s2s run`). It is
+/// rare (about one `.ci/run` in two) and Mesa 22.3's symbols are not at hand, so no single GL
+/// call can be blamed; with every GL call of every renderer behind one lock, no two threads are
+/// ever inside Mesa at once, which rules out every race between contexts. The price is that
+/// frames are drawn one at a time across the pool (physics still runs in parallel); see
+/// BENCHMARKS.md, "The env pool". On a hardware GPU driver, or a Mesa known to be safe,
+/// `S2S_PARALLEL_RENDER=1` draws in parallel again.
+fn serialise_draws() -> bool {
+    static PARALLEL: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    !*PARALLEL.get_or_init(|| std::env::var("S2S_PARALLEL_RENDER").is_ok_and(|value| value == "1"))
+}
 
 fn gl_setup_lock() -> std::sync::MutexGuard<'static, ()> {
     // The lock guards no data, so a panic while it was held leaves nothing to repair.
@@ -98,8 +103,6 @@ pub struct Cameras {
     height: u32,
     pixels: Vec<u8>,
     profile: Option<RenderTimes>,
-    /// Frames still to draw under [`GL_SETUP`] (see [`SERIALISED_FIRST_FRAMES`]).
-    serialised_frames_left: u32,
 }
 
 impl Cameras {
@@ -130,7 +133,6 @@ impl Cameras {
             height,
             pixels: vec![0; width as usize * height as usize * 3],
             profile: None,
-            serialised_frames_left: SERIALISED_FIRST_FRAMES,
         };
         // One frame of the model's initial state, still under the lock: llvmpipe compiles its
         // shaders at a context's first draw, and two threads compiling at once is the likeliest
@@ -173,10 +175,9 @@ impl Cameras {
     }
 
     pub(crate) fn render(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<Image>, SimError> {
-        if self.serialised_frames_left == 0 {
+        if !serialise_draws() {
             return self.draw(data);
         }
-        self.serialised_frames_left -= 1;
         let _guard = gl_setup_lock();
         self.draw(data)
     }

@@ -306,3 +306,41 @@ fn cameras_render_the_scene_top_down_and_two_renderers_share_a_thread() {
         assert!(mean_red(bottom) > mean_red(top) + 40.0, "top {} bottom {}", mean_red(top), mean_red(bottom));
     }
 }
+
+#[test]
+fn an_explored_reach_is_the_experts_reach_moved_by_its_offset_until_the_grasp() {
+    use s2s_sim::{ExploreSettings, ExploringController};
+    let sim = sim("cylinder-to-box");
+    let settings = ExploreSettings { fraction: 1.0, radius_m: 0.04, fade_steps: 10 };
+    let seed = (0..).find(|&seed| settings.offset_for_seed(seed).is_some_and(|[x, y]| x.hypot(y) > 0.025)).unwrap();
+    let offset = settings.offset_for_seed(seed).unwrap();
+    let start = [0.5, -0.14];
+    let request = || EpisodeRequest { start_xy_m: start, seed, provenance: Provenance::unverified(Origin::Collector, Some(0), 0, start) };
+    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs: 1, threads: 1, image_size: None }).expect("pool");
+    let plain = run_episodes(&mut pool, &mut ExpertController::new(sim.clone()), vec![request()], 400, |_| {}).unwrap().remove(0);
+    let mut expert = ExpertController::new(sim.clone());
+    let mut exploring = ExploringController::new(&mut expert, &sim, settings);
+    let explored = run_episodes(&mut pool, &mut exploring, vec![request()], 400, |_| {}).unwrap().remove(0);
+    assert_eq!(plain.frames.len(), explored.frames.len(), "the expert's script runs as long");
+    let mut ik = s2s_sim::ik::Ik::new(sim.model.clone(), sim.arm_chain());
+    let mut tcp = |action: &[f32]| {
+        let q: [f64; s2s_sim::env::ARM_JOINTS] = std::array::from_fn(|j| f64::from(action[j]));
+        ik.tcp_position(&q)
+    };
+    let closed = plain.frames.iter().position(|f| f.action[7] < s2s_data::GRASP_CLOSING_M).expect("the expert grasps");
+    assert!(closed > 10);
+    for (t, (a, b)) in plain.frames.iter().zip(&explored.frames).enumerate() {
+        assert_eq!(a.action[7], b.action[7], "the gripper command is left alone (frame {t})");
+        let (pa, pb) = (tcp(&a.action), tcp(&b.action));
+        if t <= closed {
+            for axis in 0..2 {
+                assert!((pb[axis] - pa[axis] - offset[axis]).abs() < 2e-3, "frame {t}: moved {:?}, offset {offset:?}", [pb[0] - pa[0], pb[1] - pa[1]]);
+            }
+            assert!((pb[2] - pa[2]).abs() < 2e-3, "frame {t}: the height is kept");
+        } else if t >= closed + 10 {
+            assert_eq!(a.action, b.action, "frame {t}: faded out, the reach is the expert's own");
+        }
+    }
+    // The recorded states are the shifted arm's: the episodes differ where they were moved.
+    assert_ne!(plain.frames[closed].state, explored.frames[closed].state);
+}

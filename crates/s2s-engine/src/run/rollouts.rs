@@ -8,7 +8,7 @@ use std::path::Path;
 use s2s_data::lerobot::write_atomic;
 use s2s_data::{Episode, LeRobotDataset, Origin, Provenance, TrajectoryMetrics};
 use s2s_policy::CollectorPolicy;
-use s2s_sim::{EnvPool, EpisodeRequest, PoolConfig, Rng, run_episodes};
+use s2s_sim::{EnvPool, EpisodeRequest, ExploringController, PoolConfig, Rng, run_episodes};
 use s2s_verify::{Judgement, VerifierKind};
 
 use super::{RunDir, TaskContext, debug_pause};
@@ -25,6 +25,11 @@ pub(crate) struct RolloutStats {
     pub(crate) successes: u32,
     pub(crate) precision: Option<f64>,
     pub(crate) admitted_metrics: Option<TrajectoryMetrics>,
+}
+
+/// The seed of one rollout: its start, its controller's randomness and its exploration offset.
+fn rollout_seed(config: &RunConfig, iteration: u32, task_index: usize, rollout_index: u64) -> u64 {
+    Rng::derive(&[config.seed, u64::from(iteration), task_index as u64, rollout_index])
 }
 
 #[expect(clippy::too_many_arguments, reason = "one stage's inputs; a struct would only rename them")]
@@ -73,7 +78,7 @@ pub(super) fn roll_out_task(
             let requests: Vec<EpisodeRequest> = missing
                 .iter()
                 .map(|&index| {
-                    let seed = Rng::derive(&[config.seed, u64::from(iteration), task_index as u64, index as u64]);
+                    let seed = rollout_seed(config, iteration, task_index, index as u64);
                     let mut rng = Rng::new(seed);
                     let start_xy = sampler.draw(&mut rng);
                     EpisodeRequest {
@@ -84,7 +89,9 @@ pub(super) fn roll_out_task(
                 })
                 .collect();
             let mut controller = PolicyController::new(policy, &spec.instruction, settings);
-            let mut episodes = run_episodes(pool, &mut controller, requests, spec.max_steps, |_| progress(1))?;
+            let explore = config.explore();
+            let mut exploring = ExploringController::new(&mut controller, &task.sim, explore);
+            let mut episodes = run_episodes(pool, &mut exploring, requests, spec.max_steps, |_| progress(1))?;
             let judgements = verifier.verify_batch(&episodes.iter().map(|e| (e, &task.reference)).collect::<Vec<_>>());
             if let Some(Judgement::Unscored { reason }) = judgements.first()
                 && judgements.iter().all(|j| j.score().is_none())
@@ -106,6 +113,9 @@ pub(super) fn roll_out_task(
                     &serde_json::json!({
                         "iteration": iteration, "task": spec.name, "instruction": spec.instruction, "rollout": episode.provenance.rollout_index,
                         "predicate_success": episode.success(), "admitted": judgement.admitted(config.gamma), "judgement": judgement,
+                        "start_xy_m": episode.provenance.start_xy_m,
+                        "explore_offset_mm": explore.offset_for_seed(rollout_seed(config, iteration, task_index, episode.provenance.rollout_index))
+                            .map(|[x, y]| [x * 1000.0, y * 1000.0]),
                     })
                     .to_string(),
                 );
