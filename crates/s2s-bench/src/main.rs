@@ -178,7 +178,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.bench {
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
-        Bench::RenderStress { task, size, rounds, threads, frames, stack_kib } => bench_render_stress(&task, size, rounds, threads, frames, stack_kib),
+        Bench::RenderStress { task, size, rounds, threads, frames, stack_kib } => {
+            bench_render_stress(&task, size, rounds, threads, frames, stack_kib)
+        }
         Bench::Rollouts { task, envs, steps, query_every } => bench_rollouts(&task, envs, steps, &query_every),
         Bench::Ops { preset, batch_size, repeats, image_size, norm } => bench_ops(&preset, batch_size, repeats, image_size, norm),
         Bench::Data { size, episodes, frames } => bench_data(size, episodes, frames),

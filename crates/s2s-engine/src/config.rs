@@ -340,11 +340,7 @@ impl RunConfig {
 
     /// The rollouts' exploration settings (`explore-*` keys).
     pub fn explore(&self) -> s2s_sim::ExploreSettings {
-        s2s_sim::ExploreSettings {
-            fraction: self.explore_fraction,
-            radius_m: self.explore_radius_mm / 1000.0,
-            fade_steps: self.explore_fade_steps,
-        }
+        s2s_sim::ExploreSettings { fraction: self.explore_fraction, radius_m: self.explore_radius_mm / 1000.0, fade_steps: self.explore_fade_steps }
     }
 
     /// Rejects impossible values with the key's name.

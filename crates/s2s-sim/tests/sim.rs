@@ -334,7 +334,11 @@ fn an_explored_reach_is_the_experts_reach_moved_by_its_offset_until_the_grasp() 
         let (pa, pb) = (tcp(&a.action), tcp(&b.action));
         if t <= closed {
             for axis in 0..2 {
-                assert!((pb[axis] - pa[axis] - offset[axis]).abs() < 2e-3, "frame {t}: moved {:?}, offset {offset:?}", [pb[0] - pa[0], pb[1] - pa[1]]);
+                assert!(
+                    (pb[axis] - pa[axis] - offset[axis]).abs() < 2e-3,
+                    "frame {t}: moved {:?}, offset {offset:?}",
+                    [pb[0] - pa[0], pb[1] - pa[1]]
+                );
             }
             assert!((pb[2] - pa[2]).abs() < 2e-3, "frame {t}: the height is kept");
         } else if t >= closed + 10 {
