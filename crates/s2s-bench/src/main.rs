@@ -48,13 +48,15 @@ enum Bench {
         size: u32,
         #[arg(long, default_value_t = 20, value_parser = at_least_one::<u32>)]
         rounds: u32,
-        #[arg(long, default_value_t = 2, value_parser = at_least_one::<usize>)]
-        threads: usize,
+        /// Render threads at once, 1-64.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=64))]
+        threads: u16,
         #[arg(long, default_value_t = 40, value_parser = at_least_one::<u32>)]
         frames: u32,
-        /// Stack size of each render thread (KiB; Rust's default for a spawned thread is 2048).
-        #[arg(long, default_value_t = 2048, value_parser = at_least_one::<usize>)]
-        stack_kib: usize,
+        /// Stack size of each render thread, 128-65536 KiB (Rust's default for a spawned thread
+        /// is 2048; a renderer needs under 128, BENCHMARKS.md).
+        #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u32).range(128..=65536))]
+        stack_kib: u32,
     },
     /// Rollouts of a cpu-preset collector (briefly trained on synthetic data) over the pool:
     /// environment steps/s with its batched inference, beside the pool's own rate with scripted
@@ -286,7 +288,7 @@ fn bench_render(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bench_render_stress(task: &str, size: u32, rounds: u32, threads: usize, frames: u32, stack_kib: usize) -> anyhow::Result<()> {
+fn bench_render_stress(task: &str, size: u32, rounds: u32, threads: u16, frames: u32, stack_kib: u32) -> anyhow::Result<()> {
     let sim = SimModel::load(Task::load(task)?)?;
     let start = Instant::now();
     for round in 0..rounds {
@@ -294,7 +296,7 @@ fn bench_render_stress(task: &str, size: u32, rounds: u32, threads: usize, frame
             let workers: Vec<_> = (0..threads)
                 .map(|thread| {
                     let sim = &sim;
-                    std::thread::Builder::new().stack_size(stack_kib * 1024).spawn_scoped(scope, move || -> anyhow::Result<()> {
+                    std::thread::Builder::new().stack_size(stack_kib as usize * 1024).spawn_scoped(scope, move || -> anyhow::Result<()> {
                         let mut env = Env::new(sim.clone());
                         let mut cameras = Cameras::new(sim, size, size)?;
                         env.reset([0.45 + 0.01 * thread as f64, -0.1]);
