@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Regenerates the README's results block from run directories' own report files (never edit
-the block by hand): the table of each run's report.md, its plot copied to docs/, and
+"""Regenerates a results block of README.md or docs/EXPERIMENTS.md from run directories' own
+report files (never edit the block by hand): the table of each run's report.md, its plot copied to docs/, and
 `s2s compare` of the runs.
 
 Usage: scripts/readme-results.py [--block NAME] S2S_BINARY DIR [DIR...]   (a run directory, or a sweep's: one holding sweep.md)

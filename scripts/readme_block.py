@@ -1,16 +1,25 @@
-"""Replaces a generated block of README.md: the text between `<!-- TAG:` and `<!-- /TAG -->`,
-or, the first time, the placeholder word."""
+"""Replaces a generated block of README.md or docs/EXPERIMENTS.md (the lab notebook): the text
+between `<!-- TAG:` and `<!-- /TAG -->` in whichever of the two holds it, or, the first time,
+the placeholder word. Image links written as `docs/NAME` are made relative to the file."""
 import os
 import re
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FILES = ("README.md", os.path.join("docs", "EXPERIMENTS.md"))
 
 
 def replace_block(tag, block, placeholder):
-    path = os.path.join(ROOT, "README.md")
-    readme = open(path).read()
-    if f"<!-- {tag}:" in readme:
-        readme = re.sub(rf"<!-- {tag}:.*?<!-- /{tag} -->", lambda _: block, readme, flags=re.S)
-    else:
-        readme = readme.replace(placeholder, block)
-    open(path, "w").write(readme)
+    for name in FILES:
+        path = os.path.join(ROOT, name)
+        text = open(path).read()
+        if os.path.dirname(name) == "docs":
+            block = block.replace("](docs/", "](")
+        if f"<!-- {tag}:" in text:
+            text = re.sub(rf"<!-- {tag}:.*?<!-- /{tag} -->", lambda _: block, text, flags=re.S)
+        elif placeholder in text:
+            text = text.replace(placeholder, block)
+        else:
+            continue
+        open(path, "w").write(text)
+        return
+    raise SystemExit(f"no block {tag} (nor its placeholder {placeholder}) in {' or '.join(FILES)}")

@@ -207,7 +207,7 @@ pub fn offset_in(environment_state: &[f32]) -> Option<[f64; 2]> {
 /// The tool centre point's position minus the object's (m, world x and y) when the gripper
 /// starts to close: at the first frame whose gripper command (an action's last value) falls
 /// below [`GRASP_CLOSING_M`]. The scripted expert closes on the object's axis (under 0.5 mm);
-/// a grasp 1 cm off it shoves or pinches the object (README, "A grasp that shoves the object").
+/// a grasp 1 cm off it shoves or pinches the object (docs/EXPERIMENTS.md, "A grasp that shoves the object").
 /// `None` when the gripper never closes, or without the positions in `environment_state`
 /// ([`OBJECT_POSITION`], [`TCP_POSITION`]). `actions` and `environment_states` are an
 /// episode's rows, frame by frame.

@@ -41,7 +41,7 @@ impl EnsembleSettings {
 }
 
 /// Query every 10 steps: on the development grid no worse than every step (53/240 against 43/240
-/// over six collectors, README "The SuperTiny collector") at a tenth of the forwards, which are
+/// over six collectors, docs/EXPERIMENTS.md "How often to query") at a tenth of the forwards, which are
 /// most of a rollout step's time.
 impl Default for EnsembleSettings {
     fn default() -> Self {

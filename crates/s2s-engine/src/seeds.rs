@@ -2,7 +2,7 @@
 //!
 //! Where the 4 seeds start is the seed protocol ([`SeedPlacement`]): at the start area's corners,
 //! or at the centres of its four quadrants. A person recording 4 demonstrations spreads them over
-//! the workspace; which spread serves the loop better is measured in the README ("Where the seeds
+//! the workspace; which spread serves the loop better is measured in docs/EXPERIMENTS.md ("Where the seeds
 //! start").
 
 use std::sync::Arc;
@@ -21,7 +21,7 @@ pub enum SeedPlacement {
     /// The centres of the start area's four quadrants: every start is within half the corner
     /// placement's largest distance of a seed. The default since 2026-12-15: on the development
     /// grid, over three run seeds, its seeds-only collector and target model made 27/120 and
-    /// 20/120 where the corners' made 4/40 and 1/40 (README, "Where the seeds start").
+    /// 20/120 where the corners' made 4/40 and 1/40 (docs/EXPERIMENTS.md, "Where the seeds start").
     #[default]
     Centres,
 }

@@ -5,7 +5,7 @@
 //! those with few neighbours (the edge of what the collector can do), and moves the object a
 //! random distance within a radius from that episode's start, so that a collector that succeeds
 //! near a covered start gets the chance to push outwards. Measured on the built-in default
-//! (README, "Frontier starts"): it admits about three times as many rollouts, but from the same
+//! (docs/EXPERIMENTS.md, "Before: corners seeds", "Frontier starts"): it admits about three times as many rollouts, but from the same
 //! corners, and the collector is no better; `uniform` is the default.
 
 use s2s_sim::Rng;

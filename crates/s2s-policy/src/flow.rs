@@ -37,7 +37,7 @@ pub struct FlowSettings {
     pub euler_steps: usize,
     /// Standard deviation of the noise the integration starts from at inference. 1 samples the
     /// learned distribution (SmolVLA's); 0 integrates from the noise's mean, a deterministic
-    /// policy. Chosen on the development grid (README, "The target model"): on 100 expert
+    /// policy. Chosen on the development grid (docs/EXPERIMENTS.md, "The noise scale"): on 100 expert
     /// demonstrations the cpu preset makes 2/40 at 1, 8/40 at 0.5, 21/40 at 0.25, 25/40 at 0.
     /// A checkpoint written before this setting existed samples at 1.
     #[serde(default = "unit_noise")]

@@ -102,7 +102,7 @@ impl SuperTinyConfig {
     /// Sized so that a training run on seeds plus a few hundred rollouts takes minutes on 2 CPU
     /// cores: 96x96 input with coordinate channels, a quarter-width one-block-per-stage ResNet
     /// with group norm, d_model 128. Both were chosen on the development grid, trained on 100
-    /// expert demonstrations over three training seeds (README, "The collector's ceiling"): the
+    /// expert demonstrations over three training seeds (docs/EXPERIMENTS.md, "The collector's ceiling"): the
     /// coordinate channels 53/120 against 21/120 without them, group norm 76/120 against 42/120
     /// with batch norm; in the loop, group norm holds its level where batch norm falls.
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> Self {

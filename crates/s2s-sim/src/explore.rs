@@ -1,7 +1,7 @@
 //! Exploration for the collector's rollouts: a seeded fraction of episodes has its reach shifted
 //! by a constant offset in the table plane until the gripper closes, then faded out.
 //!
-//! Why: a collector trained on 4 seeds replays the nearest seed's reach (README, "Why the
+//! Why: a collector trained on 4 seeds replays the nearest seed's reach (docs/EXPERIMENTS.md, "Why the
 //! collector falls"), so its successes lie near the seeds and teach it nothing new. A rollout
 //! whose reach was moved by a random offset and still succeeded is a demonstration of reaching
 //! somewhere the collector would not have gone. The offset uses no knowledge of where the

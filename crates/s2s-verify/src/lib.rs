@@ -174,7 +174,7 @@ fn same_task(rollout: &Episode, reference: &Episode) -> Option<Judgement> {
 ///   [`OracleConfig::slide_penalty_per_mm`] (default 0: off; 0.5 measured) per mm beyond the
 ///   reference's slide plus [`OracleConfig::slide_tolerance_mm`] (2 mm), at most 6. A grasp
 ///   that closes off the object's centre shoves it before it lifts it; such a success is luck
-///   the collector might learn to count on (README, "A grasp that shoves the object"). A camera
+///   the collector might learn to count on (docs/EXPERIMENTS.md, "A grasp that shoves the object"). A camera
 ///   sees the object move before it leaves the table, so a VLM could be asked the same;
 /// - the gripper closed off the object's axis ([`Episode::grasp_offset_m`]):
 ///   [`OracleConfig::grasp_offset_penalty_per_mm`] (default 0: off) per mm beyond the
@@ -194,7 +194,7 @@ pub struct OracleVerifier {
 pub struct OracleConfig {
     /// Score lost per mm the object slides before the lift beyond the reference's slide plus
     /// `slide-tolerance-mm` (at most 6 in all). Default 0 (off): at 0.5 it admitted half as
-    /// many successes and changed nothing measurable on the development grid (README, "A grasp
+    /// many successes and changed nothing measurable on the development grid (docs/EXPERIMENTS.md, "A grasp
     /// that shoves the object").
     #[serde(default = "default_slide_penalty_per_mm")]
     pub slide_penalty_per_mm: f64,
