@@ -3,6 +3,7 @@ between `<!-- TAG:` and `<!-- /TAG -->` in whichever of the two holds it, or, th
 the placeholder word. Image links written as `docs/NAME` are made relative to the file."""
 import os
 import re
+import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FILES = ("README.md", os.path.join("docs", "EXPERIMENTS.md"))
@@ -22,4 +23,5 @@ def replace_block(tag, block, placeholder):
             continue
         open(path, "w").write(text)
         return
-    raise SystemExit(f"no block {tag} (nor its placeholder {placeholder}) in {' or '.join(FILES)}")
+    print(f"error: no block {tag} (nor its placeholder {placeholder}) in {' or '.join(FILES)}", file=sys.stderr)
+    sys.exit(2)
