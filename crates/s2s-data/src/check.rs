@@ -63,6 +63,12 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
     if on_disk.len() != data_files {
         problems.push(format!("{} data files on disk, episodes refer to {data_files}", on_disk.len()));
     }
+    for (chunk, file) in by_data_file.keys() {
+        let path = dataset.data_path(*chunk, *file);
+        if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink()) {
+            problems.push(format!("{}: a symbolic link (a dataset's files must lie in its own directory)", path.display()));
+        }
+    }
     for ((chunk, file), episode_indices) in &by_data_file {
         let frames = match dataset.read_data_file(*chunk, *file) {
             Ok(frames) => frames,
@@ -82,6 +88,12 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
             let label = format!("data/chunk-{chunk:03}/file-{file:03}.parquet: episode {index}");
             if episode_frames.state.len() as u64 != meta.length {
                 problems.push(format!("{label}: {} data rows, length {}", episode_frames.state.len(), meta.length));
+            }
+            if let Some((row, index)) =
+                episode_frames.index.iter().enumerate().find(|(row, index)| **index != (meta.dataset_from_index + *row as u64) as i64)
+            {
+                problems
+                    .push(format!("{label}: index {index} at frame {row}, dataset_from_index + frame is {}", meta.dataset_from_index + row as u64));
             }
             for (row, (&frame_index, &timestamp)) in episode_frames.frame_index.iter().zip(&episode_frames.timestamp).enumerate() {
                 if frame_index != row as i64 {
@@ -107,6 +119,17 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
         let mut by_file: BTreeMap<(u64, u64), u64> = BTreeMap::new();
         for episode in episodes {
             let location = &episode.videos[camera];
+            // Episodes of one file follow each other in it: each starts where the frames of the
+            // ones before it in that file end.
+            let before = by_file.get(&(location.chunk_index, location.file_index)).copied().unwrap_or(0);
+            if (location.from_timestamp - before as f64 / fps).abs() > FRAME_TIME_TOLERANCE_SECS {
+                problems.push(format!(
+                    "meta/episodes: episode {} camera {name}: video starts at {:.4} s, the episodes before it in its file end at {:.4} s",
+                    episode.episode_index,
+                    location.from_timestamp,
+                    before as f64 / fps
+                ));
+            }
             *by_file.entry((location.chunk_index, location.file_index)).or_default() += episode.length;
             let span = location.to_timestamp - location.from_timestamp;
             if (span - episode.length as f64 / fps).abs() > 1e-6 {
@@ -148,7 +171,7 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
 
     // Stats: present for every feature, counts adding up.
     let stats_path = root.join("meta/stats.json");
-    match std::fs::read(&stats_path).map(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes)) {
+    match crate::fsutil::read_limited(&stats_path, 64 << 20).map(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes)) {
         Ok(Ok(stats)) => {
             if !episodes.is_empty() {
                 let mut names: Vec<String> = dataset.features().cameras.iter().map(|c| DatasetFeatures::camera_key(c)).collect();
@@ -166,7 +189,7 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
             }
         }
         Ok(Err(error)) => problems.push(format!("{}: not JSON ({error})", stats_path.display())),
-        Err(error) => problems.push(format!("{}: {error}", stats_path.display())),
+        Err(error) => problems.push(error.to_string()),
     }
 
     Ok(CheckReport { episodes: episodes.len() as u64, frames: dataset.total_frames(), data_files, video_files, problems })

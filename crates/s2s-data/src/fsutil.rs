@@ -52,10 +52,47 @@ pub(crate) fn rename_synced(from: &Path, to: &Path) -> Result<(), DataError> {
     sync_dir(to.parent().expect("dataset files have parents"))
 }
 
+/// Checks that `path` is a plain file of its own: not a symbolic link (which could lead out of
+/// the dataset's directory), a pipe (which would block a reader) or a device (`/dev/zero` never
+/// ends). Every file of a dataset is read through this check.
+pub fn check_plain_file(path: &Path) -> Result<std::fs::Metadata, DataError> {
+    let meta = std::fs::symlink_metadata(path).map_err(DataError::io(path))?;
+    let kind = meta.file_type();
+    if kind.is_symlink() {
+        return Err(DataError::Corrupt {
+            path: path.to_path_buf(),
+            message: "a symbolic link; a dataset's files are read only from its own directory (copy it with `cp -rL` to resolve links)".into(),
+        });
+    }
+    if !kind.is_file() {
+        return Err(DataError::Corrupt { path: path.to_path_buf(), message: "not a plain file (a directory, pipe or device)".into() });
+    }
+    Ok(meta)
+}
+
+/// Makes room to write `path` without following what is there: a file, link or pipe at that name
+/// is removed (a link itself, never its target), so that the writer creates a new file. A
+/// temporary name planted as a link to a file elsewhere can then not be written through.
+pub fn clear_for_write(path: &Path) -> Result<(), DataError> {
+    match std::fs::symlink_metadata(path) {
+        Ok(meta) if meta.is_dir() => Err(DataError::Invalid(format!("cannot write {}: a directory is in the way", path.display()))),
+        Ok(_) => std::fs::remove_file(path).map_err(DataError::io(path)),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(error) => Err(DataError::io(path)(error)),
+    }
+}
+
+/// Creates `path` as a new file ([`clear_for_write`] first; `create_new` so that nothing is
+/// followed if a link appears in between).
+pub fn create_fresh(path: &Path) -> Result<std::fs::File, DataError> {
+    clear_for_write(path)?;
+    std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(DataError::io(path))
+}
+
 /// Reads `path`, refusing files larger than `limit` bytes (metadata files are small; a huge one
-/// is not ours to load into memory).
+/// is not ours to load into memory) and anything but a plain file ([`check_plain_file`]).
 pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>, DataError> {
-    let meta = std::fs::metadata(path).map_err(DataError::io(path))?;
+    let meta = check_plain_file(path)?;
     if meta.len() > limit {
         return Err(DataError::Corrupt {
             path: path.to_path_buf(),
@@ -68,6 +105,10 @@ pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>, DataError
 /// Writes `bytes` to `path` atomically: a temporary file, fsync, rename, fsync the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DataError> {
     let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(DataError::io(&tmp))?;
+    {
+        use std::io::Write;
+        let mut file = create_fresh(&tmp)?;
+        file.write_all(bytes).map_err(DataError::io(&tmp))?;
+    }
     rename_synced(&tmp, path)
 }

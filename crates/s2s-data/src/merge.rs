@@ -30,14 +30,24 @@ pub fn merge(sources: &[&Path], out: &Path) -> Result<LeRobotDataset, DataError>
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(DataError::io(&tmp))?;
     }
-    let mut merged = LeRobotDataset::create(&tmp, first.features.clone())?;
-    for source in &datasets {
-        append_dataset(&mut merged, source)?;
+    let built = (|| {
+        let mut merged = LeRobotDataset::create(&tmp, first.features.clone())?;
+        for source in &datasets {
+            append_dataset(&mut merged, source)?;
+        }
+        merged.write_tasks(&tmp.join("meta/tasks.parquet"))?;
+        crate::lerobot::write_atomic(
+            &tmp.join("meta/stats.json"),
+            &serde_json::to_vec_pretty(&merged.dataset_stats_json()).expect("stats serialise"),
+        )?;
+        merged.update_totals();
+        crate::lerobot::write_atomic(&tmp.join("meta/info.json"), &serde_json::to_vec_pretty(&merged.info).expect("info serialises"))
+    })();
+    if let Err(error) = built {
+        // Nothing of a failed merge is left behind (the sources were only read).
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(error);
     }
-    merged.write_tasks(&tmp.join("meta/tasks.parquet"))?;
-    crate::lerobot::write_atomic(&tmp.join("meta/stats.json"), &serde_json::to_vec_pretty(&merged.dataset_stats_json()).expect("stats serialise"))?;
-    merged.update_totals();
-    crate::lerobot::write_atomic(&tmp.join("meta/info.json"), &serde_json::to_vec_pretty(&merged.info).expect("info serialises"))?;
     rename_synced(&tmp, out)?;
     LeRobotDataset::open(out)
 }
@@ -77,6 +87,15 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
                 let from = source.video_path(&camera_keys[camera], key.0, key.1);
                 let to = merged.video_path(&camera_keys[camera], chunk, file);
                 crate::lerobot::create_parent(&to)?;
+                // Copied as it is, so checked first: a readable MP4 holding the frames of every
+                // episode the metadata places in it (a truncated or foreign file is refused).
+                crate::fsutil::check_plain_file(&from)?;
+                let probed = crate::video::probe(&from).map_err(|error| DataError::Corrupt { path: from.clone(), message: error.to_string() })?;
+                let frames: u64 =
+                    source.episodes.iter().filter(|e| (e.videos[camera].chunk_index, e.videos[camera].file_index) == key).map(|e| e.length).sum();
+                if probed.frames != frames {
+                    return Err(DataError::Corrupt { path: from, message: format!("{} frames, its episodes need {frames}", probed.frames) });
+                }
                 std::fs::copy(&from, &to).map_err(DataError::io(&from))?;
                 video_map[camera].insert(key, (chunk, file));
             }
@@ -85,6 +104,7 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
     // Rewrite each data file with the new indices.
     for (&(chunk, file), &(new_chunk, new_file)) in &data_map {
         let frames = source.read_data_file(chunk, file)?;
+        check_rows_match_metadata(source, (chunk, file), &frames)?;
         let mut batches = Vec::new();
         for (episode_index, rows) in frames {
             let meta = source.episode(episode_index)?;
@@ -124,5 +144,34 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
     crate::lerobot::create_parent(&meta_path)?;
     table::write_parquet(&meta_path, &[episodes_batch(&metas, &merged.features)?])?;
     merged.episodes.extend(metas);
+    Ok(())
+}
+
+/// Checks that a data file holds rows for exactly the episodes the metadata places in it, each
+/// as many as its length: a merge copies by the rows, and must not drop or add an episode.
+fn check_rows_match_metadata(
+    source: &LeRobotDataset,
+    (chunk, file): (u64, u64),
+    frames: &BTreeMap<u64, crate::lerobot::EpisodeFrames>,
+) -> Result<(), DataError> {
+    let corrupt = |message: String| DataError::Corrupt { path: source.data_path(chunk, file), message };
+    let placed: Vec<_> = source.episodes.iter().filter(|e| (e.data_chunk_index, e.data_file_index) == (chunk, file)).collect();
+    for meta in &placed {
+        match frames.get(&meta.episode_index) {
+            Some(rows) if rows.state.len() as u64 == meta.length => {}
+            Some(rows) => {
+                return Err(corrupt(format!(
+                    "episode {} has {} rows, its metadata says length {}",
+                    meta.episode_index,
+                    rows.state.len(),
+                    meta.length
+                )));
+            }
+            None => return Err(corrupt(format!("no rows for episode {}, which the metadata places in this file", meta.episode_index))),
+        }
+    }
+    if let Some(extra) = frames.keys().find(|index| !placed.iter().any(|meta| meta.episode_index == **index)) {
+        return Err(corrupt(format!("rows of episode {extra}, which the metadata does not place in this file")));
+    }
     Ok(())
 }

@@ -92,7 +92,7 @@ pub fn opt_bool(values: &[Option<bool>]) -> ArrayRef {
 /// Writes `batches` (one row group each) to `path` with snappy compression, and fsyncs it.
 pub fn write_parquet(path: &Path, batches: &[RecordBatch]) -> Result<(), DataError> {
     let schema = batches.first().map(|batch| batch.schema()).ok_or_else(|| DataError::Invalid("nothing to write".into()))?;
-    let file = File::create(path).map_err(DataError::io(path))?;
+    let file = crate::fsutil::create_fresh(path)?;
     let props = WriterProperties::builder().set_compression(Compression::SNAPPY).build();
     let corrupt = |error: parquet::errors::ParquetError| DataError::Corrupt { path: path.to_path_buf(), message: error.to_string() };
     let mut writer = ArrowWriter::try_new(file.try_clone().map_err(DataError::io(path))?, schema, Some(props)).map_err(corrupt)?;
@@ -107,6 +107,7 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch]) -> Result<(), DataErr
 
 /// Reads a whole parquet file as record batches.
 pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, DataError> {
+    crate::fsutil::check_plain_file(path)?;
     let file = File::open(path).map_err(DataError::io(path))?;
     let corrupt = |message: String| DataError::Corrupt { path: path.to_path_buf(), message };
     let reader = ParquetRecordBatchReaderBuilder::try_new(file)

@@ -42,8 +42,9 @@ impl VideoEncoder {
         if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
             return Err(DataError::Video { path: path.to_path_buf(), message: format!("yuv420p needs even sizes, got {width}x{height}") });
         }
-        // Open the file ourselves first, so an unwritable path is reported as what it is.
-        std::fs::File::create(path).map_err(DataError::io(path))?;
+        // Create the file ourselves first (never through a link planted at its name), so an
+        // unwritable path is reported as what it is.
+        crate::fsutil::create_fresh(path)?;
         let mut command = Command::new("ffmpeg");
         command
             .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
@@ -124,13 +125,18 @@ impl VideoEncoder {
 pub fn concat_copy(parts: &[(&Path, u64)], fps: u32, out: &Path, list: &Path) -> Result<(), DataError> {
     let mut text = String::new();
     for (part, frames) in parts {
+        check_video_file(part)?;
         let absolute = std::path::absolute(part).map_err(DataError::io(part))?;
         let name = absolute.to_str().ok_or_else(|| DataError::Video { path: part.to_path_buf(), message: "the path is not UTF-8".into() })?;
         // The concat list quotes with '...'; a quote inside is closed, escaped and reopened.
         text.push_str(&format!("file '{}'\n", name.replace('\'', "'\\''")));
         text.push_str(&format!("duration {:.6}\n", *frames as f64 / f64::from(fps.max(1))));
     }
-    std::fs::write(list, text).map_err(DataError::io(list))?;
+    {
+        use std::io::Write;
+        crate::fsutil::create_fresh(list)?.write_all(text.as_bytes()).map_err(DataError::io(list))?;
+    }
+    crate::fsutil::clear_for_write(out)?;
     let output = Command::new("ffmpeg")
         .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "concat", "-safe", "0", "-i"])
         .arg(list)
@@ -223,8 +229,9 @@ pub fn retime(path: &Path, fps: u32) -> Result<bool, DataError> {
     let delay = first.pts - first.dts;
     let file_name = path.file_name().and_then(|n| n.to_str()).unwrap_or("video");
     let tmp = path.with_file_name(format!(".{file_name}.retime"));
+    crate::fsutil::clear_for_write(&tmp)?;
     let output = Command::new("ffmpeg")
-        .args(["-hide_banner", "-loglevel", "error", "-y", "-i"])
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "mp4", "-i"])
         .arg(path)
         .args(["-map", "0:v:0", "-c", "copy", "-bsf:v", &format!("setts=pts=N*{ticks}:dts=N*{ticks}-{delay}")])
         .args(["-movflags", "+faststart", "-f", "mp4"])
@@ -375,8 +382,10 @@ pub fn copy_frames(index: &PacketIndex, ranges: &[(u64, u64)], fps: u32, out: &P
     // Keep packet n where some range holds it; ',' separates filters, so it is escaped.
     let kept: Vec<String> = ranges.iter().map(|(from, frames)| format!("between(n\\,{from}\\,{})", from + frames - 1)).collect();
     let filters = format!("noise=drop=not({}),setts=pts=N*{ticks}:dts=N*{ticks}-{delay}", kept.join("+"));
+    check_video_file(source)?;
+    crate::fsutil::clear_for_write(out)?;
     let output = Command::new("ffmpeg")
-        .args(["-hide_banner", "-loglevel", "error", "-y", "-i"])
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "mp4", "-i"])
         .arg(source)
         .args(["-map", "0:v:0", "-c", "copy", "-bsf:v", &filters, "-movflags", "+faststart", "-f", "mp4"])
         .arg(out)
@@ -396,10 +405,18 @@ pub fn copy_frames(index: &PacketIndex, ranges: &[(u64, u64)], fps: u32, out: &P
     Ok(())
 }
 
+/// Checks that a video to read is a plain file ([`crate::fsutil::check_plain_file`]). Every
+/// reader also names the format (`-f mp4`): left to probe the content, ffmpeg would follow a
+/// playlist saved under an `.mp4` name to files outside the dataset.
+fn check_video_file(path: &Path) -> Result<(), DataError> {
+    crate::fsutil::check_plain_file(path).map(|_| ())
+}
+
 /// ffprobe's output on the first video stream with `args`.
 fn ffprobe(path: &Path, args: &[&str]) -> Result<String, DataError> {
+    check_video_file(path)?;
     let output = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0"])
+        .args(["-v", "error", "-f", "mp4", "-select_streams", "v:0"])
         .args(args)
         .arg(path)
         .output()
@@ -435,8 +452,9 @@ pub fn probe(path: &Path) -> Result<VideoProbe, DataError> {
 
 /// Decodes `frames` RGB frames of `width` x `height` starting at `from_secs`.
 pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, height: u32) -> Result<Vec<Image>, DataError> {
+    check_video_file(path)?;
     let output = Command::new("ffmpeg")
-        .args(["-hide_banner", "-loglevel", "error", "-ss", &format!("{from_secs:.6}"), "-i"])
+        .args(["-hide_banner", "-loglevel", "error", "-ss", &format!("{from_secs:.6}"), "-f", "mp4", "-i"])
         .arg(path)
         .args(["-frames:v", &frames.to_string(), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
         .output()

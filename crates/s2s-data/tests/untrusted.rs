@@ -347,3 +347,172 @@ fn read_only_commands_report_a_journal_planted_with_traversal_paths() {
     assert!(error.contains("committed"), "{error}");
     assert_eq!(snapshot(work.path()), before);
 }
+
+/// Rewrites column `name` of the parquet file at `path` (every batch) with `f`.
+fn rewrite_column(path: &Path, name: &str, f: impl Fn(&ArrayRef) -> ArrayRef) {
+    let file = std::fs::File::open(path).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let batches: Vec<RecordBatch> = reader
+        .map(|batch| {
+            let batch = batch.unwrap();
+            let index = batch.schema().index_of(name).unwrap();
+            let mut columns = batch.columns().to_vec();
+            columns[index] = f(&columns[index]);
+            RecordBatch::try_new(batch.schema(), columns).unwrap()
+        })
+        .collect();
+    let file = std::fs::File::create(path).unwrap();
+    let mut writer = parquet::arrow::ArrowWriter::try_new(file, batches[0].schema(), None).unwrap();
+    for batch in &batches {
+        writer.write(batch).unwrap();
+    }
+    writer.close().unwrap();
+}
+
+const DATA_FILE: &str = "data/chunk-000/file-000.parquet";
+const VIDEO_FILE: &str = "videos/observation.images.front/chunk-000/file-000.mp4";
+
+#[test]
+fn links_planted_at_the_names_an_append_writes_are_replaced_not_written_through() {
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    let victim = work.path().join("victim.txt");
+    // A link at a file name the next append creates (it packs into file-001): refused, as any
+    // file there that no episode refers to.
+    let new_file = root.join("data/chunk-000/file-001.parquet");
+    std::os::unix::fs::symlink(&victim, &new_file).unwrap();
+    let error = LeRobotDataset::open(&root).unwrap().append(&[episode(4, 6, "pick")]).unwrap_err().to_string();
+    assert!(error.contains("file-001.parquet") && error.contains("no episode refers to it"), "{error}");
+    std::fs::remove_file(&new_file).unwrap();
+    // The temporary names its metadata goes through: replaced, not followed.
+    for name in ["meta/stats.json.tmp", "meta/info.json.tmp", "meta/tasks.parquet.tmp"] {
+        std::os::unix::fs::symlink(&victim, root.join(name)).unwrap();
+    }
+    let mut dataset = LeRobotDataset::open(&root).unwrap();
+    dataset.append(&[episode(4, 6, "pick")]).unwrap();
+    assert_eq!(std::fs::read(&victim).unwrap(), b"outside the dataset", "an append wrote through a planted link");
+    for name in ["meta/stats.json", "meta/info.json", "meta/tasks.parquet"] {
+        assert!(std::fs::symlink_metadata(root.join(name)).unwrap().is_file(), "{name} is not a plain file");
+    }
+    read_everything(&root).unwrap();
+    assert_eq!(LeRobotDataset::open(&root).unwrap().episodes().len(), 4);
+}
+
+#[test]
+fn links_pipes_devices_and_playlists_in_a_dataset_are_refused_naming_the_file() {
+    let work = tempfile::tempdir().unwrap();
+    // A data file that is a link to a sound copy outside: refused, though its content is fine.
+    let root = fresh(work.path());
+    let outside = work.path().join("outside.parquet");
+    std::fs::rename(root.join(DATA_FILE), &outside).unwrap();
+    std::os::unix::fs::symlink(&outside, root.join(DATA_FILE)).unwrap();
+    let error = read_everything(&root).unwrap_err();
+    assert!(error.contains("symbolic link") && error.contains("file-000.parquet"), "{error}");
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("symbolic link")), "{:?}", report.problems);
+
+    // stats.json as a link to /dev/zero (endless), a data file as a pipe (a reader would block).
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    std::fs::remove_file(root.join("meta/stats.json")).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", root.join("meta/stats.json")).unwrap();
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("stats.json") && p.contains("symbolic link")), "{:?}", report.problems);
+    std::fs::remove_file(root.join(DATA_FILE)).unwrap();
+    let status = std::process::Command::new("mkfifo").arg(root.join(DATA_FILE)).status().unwrap();
+    assert!(status.success());
+    let error = LeRobotDataset::open(&root).unwrap().read_frames(0).unwrap_err().to_string();
+    assert!(error.contains("not a plain file") && error.contains("file-000.parquet"), "{error}");
+
+    // A video that is an HLS playlist naming a video outside: ffmpeg would follow it if it
+    // probed the content; every reader names the format, so it is not a readable video.
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    let outside = work.path().join("outside.mp4");
+    std::fs::copy(root.join(VIDEO_FILE), &outside).unwrap();
+    let playlist = format!("#EXTM3U\n#EXT-X-TARGETDURATION:10\n#EXTINF:10,\n{}\n#EXT-X-ENDLIST\n", outside.display());
+    std::fs::write(root.join(VIDEO_FILE), playlist).unwrap();
+    let dataset = LeRobotDataset::open(&root).unwrap();
+    let error = dataset.read_episode(0, true).unwrap_err().to_string();
+    assert!(error.contains("file-000.mp4"), "{error}");
+    assert!(s2s_data::video::probe(&root.join(VIDEO_FILE)).is_err());
+    assert!(!check(&root).unwrap().ok());
+}
+
+#[test]
+fn rows_the_metadata_does_not_account_for_are_refused_by_merge_and_named_by_check() {
+    use arrow_array::Array;
+    use arrow_array::cast::AsArray;
+    // Episode 2's rows relabelled as episode 1's: a merge used to drop an episode silently.
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    rewrite_column(&root.join(DATA_FILE), "episode_index", |column| {
+        let values = column.as_primitive::<arrow_array::types::Int64Type>();
+        Arc::new(Int64Array::from(values.values().iter().map(|&e| if e == 2 { 1 } else { e }).collect::<Vec<_>>()))
+    });
+    let out = work.path().join("merged");
+    let error = s2s_data::merge::merge(&[template(), &root], &out).unwrap_err().to_string();
+    assert!(error.contains("file-000.parquet") && error.contains("episode"), "{error}");
+    assert!(!out.exists());
+    let leftovers: Vec<_> =
+        std::fs::read_dir(work.path()).unwrap().map(|e| e.unwrap().file_name()).filter(|n| n.to_string_lossy().contains("merging")).collect();
+    assert!(leftovers.is_empty(), "a failed merge left {leftovers:?}");
+    // A video cut short is refused too, not copied into the merged dataset.
+    let root = fresh(&work.path().join("cut"));
+    let video = root.join(VIDEO_FILE);
+    let bytes = std::fs::read(&video).unwrap();
+    std::fs::write(&video, &bytes[..bytes.len() / 2]).unwrap();
+    let error = s2s_data::merge::merge(&[template(), &root], &out).unwrap_err().to_string();
+    assert!(error.contains("file-000.mp4"), "{error}");
+    assert!(!out.exists());
+
+    // The global index column off by 7: check names it.
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    rewrite_column(&root.join(DATA_FILE), "index", |column| {
+        let values = column.as_primitive::<arrow_array::types::Int64Type>();
+        Arc::new(Int64Array::from(values.values().iter().map(|&i| i + 7).collect::<Vec<_>>()))
+    });
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("index 7 at frame 0")), "{:?}", report.problems);
+
+    // A NaN action: an error naming the file and the row, for every reader.
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    rewrite_column(&root.join(DATA_FILE), "action", |column| {
+        let list = column.as_fixed_size_list();
+        let mut values = list.values().as_primitive::<arrow_array::types::Float32Type>().values().to_vec();
+        values[3] = f32::NAN;
+        let field = match list.data_type() {
+            arrow_schema::DataType::FixedSizeList(field, _) => field.clone(),
+            other => panic!("action is {other:?}"),
+        };
+        Arc::new(arrow_array::FixedSizeListArray::new(
+            field,
+            list.value_length(),
+            Arc::new(arrow_array::Float32Array::from(values)),
+            list.nulls().cloned(),
+        ))
+    });
+    let error = LeRobotDataset::open(&root).unwrap().read_episode(0, false).unwrap_err().to_string();
+    assert!(error.contains("file-000.parquet") && error.contains("row 1") && error.contains("not finite"), "{error}");
+}
+
+#[test]
+fn video_spans_that_overlap_or_leave_their_file_are_named_by_check() {
+    use arrow_array::cast::AsArray;
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    // Episode 1 (the second, 5 frames) made to start at 0 s too, over episode 0's frames.
+    let episodes = root.join("meta/episodes/chunk-000/file-000.parquet");
+    rewrite_column(&episodes, "videos/observation.images.front/from_timestamp", |c| {
+        let values = c.as_primitive::<arrow_array::types::Float64Type>().values().to_vec();
+        Arc::new(Float64Array::from(vec![values[0], 0.0, values[2]]))
+    });
+    rewrite_column(&episodes, "videos/observation.images.front/to_timestamp", |c| {
+        let values = c.as_primitive::<arrow_array::types::Float64Type>().values().to_vec();
+        Arc::new(Float64Array::from(vec![values[0], 5.0 / 15.0, values[2]]))
+    });
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("episode 1 camera front: video starts at 0.0000 s")), "{:?}", report.problems);
+}

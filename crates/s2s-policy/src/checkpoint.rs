@@ -51,7 +51,11 @@ pub fn read_family(dir: &Path) -> Result<PolicyFamily, PolicyError> {
 fn read_meta_value(dir: &Path) -> Result<serde_json::Value, PolicyError> {
     let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
     let meta_path = dir.join("checkpoint.json");
-    let size = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a policy checkpoint".into()))?.len();
+    let meta = std::fs::metadata(&meta_path).map_err(|_| bad("no checkpoint.json: not a policy checkpoint".into()))?;
+    if !meta.is_file() {
+        return Err(bad("checkpoint.json is not a plain file (a directory, pipe or device)".into()));
+    }
+    let size = meta.len();
     if size > MAX_META_BYTES {
         return Err(bad(format!("checkpoint.json is {size} bytes, too large to be one")));
     }

@@ -290,6 +290,16 @@ impl Task {
         Ok(Task { spec, source: TaskSource::File(path) })
     }
 
+    /// A built-in task by name only, never a path: for names read from a file someone else made
+    /// (a dataset's episodes), which must not lead the reader to a `task.toml` on this machine.
+    pub fn builtin(name: &str) -> Result<Task, SimError> {
+        if BUILTIN_TASKS.contains(&name) {
+            Task::load(name)
+        } else {
+            Err(SimError::UnknownTask { name: name.to_string(), known: BUILTIN_TASKS.join(", ") })
+        }
+    }
+
     pub fn name(&self) -> &str {
         &self.spec.name
     }
@@ -388,5 +398,25 @@ impl BuiltinDir {
 impl Drop for BuiltinDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_name_from_a_file_loads_only_a_built_in_task_never_a_path() {
+        assert_eq!(Task::builtin("cylinder-to-box").unwrap().name(), "cylinder-to-box");
+        let dir = std::env::temp_dir().join(format!("s2s-builtin-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("task.toml"), "not a task").unwrap();
+        for name in ["/etc/passwd", dir.to_str().unwrap(), "../cylinder-to-box"] {
+            let error = Task::builtin(name).unwrap_err();
+            assert!(matches!(error, SimError::UnknownTask { .. }), "{name}: {error}");
+        }
+        // Task::load takes the path (a user's own scene), and finds the file malformed.
+        assert!(Task::load(dir.to_str().unwrap()).is_err_and(|e| !matches!(e, SimError::UnknownTask { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

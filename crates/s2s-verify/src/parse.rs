@@ -78,12 +78,21 @@ fn fenced_blocks(text: &str) -> Vec<String> {
     blocks
 }
 
+/// At most this many `{` are tried as the start of an object that then fails to parse: each
+/// try scans to its closing brace, so a garbled answer of nested braces would otherwise cost
+/// time quadratic in its length (seconds for a 1 MB answer).
+const MAX_FAILED_OBJECTS: usize = 32;
+
 /// Every balanced `{...}` span of `text` that parses as a JSON object, outermost first.
 fn json_objects(text: &str) -> Vec<serde_json::Map<String, serde_json::Value>> {
     let bytes = text.as_bytes();
     let mut objects = Vec::new();
     let mut start = 0;
+    let mut failed = 0;
     while let Some(offset) = text[start..].find('{') {
+        if failed >= MAX_FAILED_OBJECTS {
+            break;
+        }
         let open = start + offset;
         let mut depth = 0usize;
         let mut in_string = false;
@@ -118,6 +127,7 @@ fn json_objects(text: &str) -> Vec<serde_json::Map<String, serde_json::Value>> {
                     objects.push(map);
                     start = close + 1;
                 } else {
+                    failed += 1;
                     start = open + 1;
                 }
             }
@@ -190,6 +200,16 @@ fn numbers_in(text: &str) -> Vec<(usize, usize, f64)> {
             while i < bytes.len() && (bytes[i].is_ascii_digit() || (bytes[i] == b'.' && i + 1 < bytes.len() && bytes[i + 1].is_ascii_digit())) {
                 i += 1;
             }
+            // An exponent belongs to the number ("1e400" is not a 1).
+            if i < bytes.len() && bytes[i] == b'e' {
+                let digits = i + 1 + usize::from(matches!(bytes.get(i + 1), Some(b'+' | b'-')));
+                if bytes.get(digits).is_some_and(u8::is_ascii_digit) {
+                    i = digits;
+                    while i < bytes.len() && bytes[i].is_ascii_digit() {
+                        i += 1;
+                    }
+                }
+            }
             if let Ok(value) = text[start..i].parse::<f64>() {
                 out.push((start, i, value));
             }
@@ -230,5 +250,20 @@ mod tests {
         assert!(parse_answer("{\"score\": -3}").unwrap_err().contains("outside 0-10"));
         assert!(parse_answer("{\"score\": \"high\"}").unwrap_err().contains("not a number"));
         assert!(parse_answer("It scores 42 out of 10").unwrap_err().contains("outside"));
+        // A number too large for JSON is not read as its leading digit.
+        assert!(parse_answer("{\"score\": 1e400}").unwrap_err().contains("outside 0-10"));
+        assert_eq!(parse_answer("score: 7e-1").unwrap().score, 0.7);
+    }
+
+    #[test]
+    fn nested_braces_are_given_up_on_after_a_bounded_number_of_tries() {
+        // 20 000 nested braces: each '{' used to be scanned to its close (seconds of CPU for a
+        // long answer); the search now gives up after a few and the prose score is found.
+        let garbage = format!("{}{} score: 6", "{".repeat(20_000), "}".repeat(20_000));
+        assert_eq!(parse_answer(&garbage).unwrap().score, 6.0);
+        assert!(json_objects(&garbage).is_empty());
+        // Objects after a few failed tries are still found.
+        let answer = format!("{} {{\"score\": 8}}", "{oops} ".repeat(5));
+        assert_eq!(parse_answer(&answer).unwrap().score, 8.0);
     }
 }

@@ -597,6 +597,23 @@ fn a_corrupt_report_is_named() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("report.json"), b"{\"iterations\": [").unwrap();
     assert_bad_input(&run(&["compare", dir.path().to_str().unwrap()]), "report.json");
+    // A rate no run can have (it printed "500.0%" and "inf%").
+    std::fs::write(dir.path().join("report.json"), br#"{"iterations": [{"iteration": 0, "task": "t", "success_rate": 5.0}]}"#).unwrap();
+    assert_bad_input(&run(&["compare", dir.path().to_str().unwrap()]), "success_rate 5.0, not a rate 0-1");
+}
+
+/// `--vlm-config` takes the `[vlm]` keys with or without the header (as a run config has it),
+/// and names a wrong key either way.
+#[test]
+fn a_vlm_config_file_is_read_with_or_without_its_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("no-data-needed-before-the-config");
+    for (name, text) in [("bare.toml", "frames = 4\nno-such-key = 1\n"), ("headed.toml", "[vlm]\nframes = 4\nno-such-key = 1\n")] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        let output = run(&["verify", "--data", data.to_str().unwrap(), "--verifier", "vlm", "--vlm-config", path.to_str().unwrap()]);
+        assert_bad_input(&output, "no-such-key");
+    }
 }
 
 #[test]

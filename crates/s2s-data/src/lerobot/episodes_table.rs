@@ -279,6 +279,19 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
             });
         }
     }
+    if has_s2s {
+        let mut reals = vec!["s2s/start_x_m".to_string(), "s2s/start_y_m".into(), "s2s/verdict_score".into()];
+        for axis in 0..3 {
+            reals.extend([format!("s2s/final_object_pos_m/{axis}"), format!("s2s/target_pos_m/{axis}")]);
+        }
+        check_engine_columns(
+            batch,
+            path,
+            &episode_index,
+            &[("iteration", &iteration), ("table_contact_steps", &contacts), ("success_step", &success_step)],
+            &reals,
+        )?;
+    }
     let mut metas = Vec::with_capacity(batch.num_rows());
     for r in 0..batch.num_rows() {
         let provenance = if has_s2s {
@@ -332,6 +345,32 @@ fn parse_episode_rows(batch: &RecordBatch, path: &Path, features: &DatasetFeatur
         });
     }
     Ok(metas)
+}
+
+/// The engine's own columns (`s2s/...`): counts and steps within 0..2^32 (they are kept as u32),
+/// positions and scores finite.
+fn check_engine_columns(
+    batch: &RecordBatch,
+    path: &Path,
+    episode_index: &[i64],
+    counts: &[(&str, &Vec<Option<i64>>)],
+    reals: &[String],
+) -> Result<(), DataError> {
+    let corrupt = |message: String| DataError::Corrupt { path: path.to_path_buf(), message };
+    for (name, values) in counts {
+        if let Some((row, value)) = values.iter().enumerate().find_map(|(r, v)| v.filter(|v| !(0..=i64::from(u32::MAX)).contains(v)).map(|v| (r, v)))
+        {
+            let episode = episode_index.get(row).copied().unwrap_or(-1);
+            return Err(corrupt(format!("episode {episode}: s2s/{name} is {value}, not a count 0-{}", u32::MAX)));
+        }
+    }
+    for name in reals {
+        // Null where an episode has no provenance or outcome; a value present must be finite.
+        if let Some(value) = table::opt_f64_values(batch, name, path)?.into_iter().flatten().find(|v| !v.is_finite()) {
+            return Err(corrupt(format!("{name} holds {value}, not a finite number")));
+        }
+    }
+    Ok(())
 }
 
 /// `s2s/rollout_index`, or in datasets written before it was named so, `s2s/rollout_seed` (which

@@ -16,6 +16,8 @@ pub struct EpisodeFrames {
     pub action: Vec<Vec<f32>>,
     pub timestamp: Vec<f32>,
     pub frame_index: Vec<i64>,
+    /// The global `index` column (row of the dataset).
+    pub index: Vec<i64>,
     pub task_index: Vec<i64>,
 }
 
@@ -66,6 +68,23 @@ impl LeRobotDataset {
             let frame_index = table::i64_values(&batch, "frame_index", &path)?;
             let episode_index = table::i64_values(&batch, "episode_index", &path)?;
             let task_index = table::i64_values(&batch, "task_index", &path)?;
+            let index = table::i64_values(&batch, "index", &path)?;
+            let bad_row = |row: usize, message: String| DataError::Corrupt { path: path.clone(), message: format!("row {row}: {message}") };
+            for row in 0..batch.num_rows() {
+                if episode_index[row] < 0 || frame_index[row] < 0 || task_index[row] < 0 {
+                    return Err(bad_row(
+                        row,
+                        format!("negative index (episode {}, frame {}, task {})", episode_index[row], frame_index[row], task_index[row]),
+                    ));
+                }
+                let values = [("observation.state", &state[row]), ("action", &action[row]), (ENVIRONMENT_STATE, &environment[row])];
+                if let Some((name, _)) = values.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
+                    return Err(bad_row(row, format!("{name} holds a value that is not finite (NaN or infinite)")));
+                }
+                if !timestamp[row].is_finite() {
+                    return Err(bad_row(row, format!("timestamp {} is not finite", timestamp[row])));
+                }
+            }
             for row in 0..batch.num_rows() {
                 let frames = out.entry(episode_index[row] as u64).or_insert_with(|| EpisodeFrames {
                     state: Vec::new(),
@@ -73,6 +92,7 @@ impl LeRobotDataset {
                     action: Vec::new(),
                     timestamp: Vec::new(),
                     frame_index: Vec::new(),
+                    index: Vec::new(),
                     task_index: Vec::new(),
                 });
                 frames.state.push(state[row].clone());
@@ -80,6 +100,7 @@ impl LeRobotDataset {
                 frames.action.push(action[row].clone());
                 frames.timestamp.push(timestamp[row] as f32);
                 frames.frame_index.push(frame_index[row]);
+                frames.index.push(index[row]);
                 frames.task_index.push(task_index[row]);
             }
         }

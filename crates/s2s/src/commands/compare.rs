@@ -20,6 +20,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if !json["iterations"].is_array() {
             return Err(super::bad_input(format!("{} is not a report: it has no \"iterations\" list", path.display())));
         }
+        for row in json["iterations"].as_array().into_iter().flatten() {
+            let rate = &row["success_rate"];
+            if !rate.is_null() && !rate.as_f64().is_some_and(|r| (0.0..=1.0).contains(&r)) {
+                return Err(super::bad_input(format!(
+                    "{} is not a sound report: iteration {} has success_rate {rate}, not a rate 0-1",
+                    path.display(),
+                    row["iteration"]
+                )));
+            }
+        }
         let label = format!("{} ({})", dir.display(), json["config"]["verifier"].as_str().unwrap_or("?"));
         columns.push((label, json["iterations"].as_array().cloned().unwrap_or_default()));
     }

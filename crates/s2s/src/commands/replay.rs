@@ -48,9 +48,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(sim) = loaded.borrow().get(&episode.task) {
             return Ok(sim.clone());
         }
-        let sim = Task::load(&episode.task)
-            .and_then(SimModel::load)
-            .map_err(|error| EngineError::Config(format!("episode of task '{}': {error}; name the task with --task", episode.task)))?;
+        // The dataset names its task; only a built-in name is taken from it (a path in a file
+        // someone else made must not pick a scene on this machine).
+        let sim = Task::builtin(&episode.task).and_then(SimModel::load).map_err(|error| {
+            EngineError::BadInput(format!(
+                "{}: an episode of task '{}': {error}; name the task (or a task.toml) with --task",
+                args.data.display(),
+                episode.task
+            ))
+        })?;
         loaded.borrow_mut().insert(episode.task.clone(), sim.clone());
         Ok(sim)
     };

@@ -43,7 +43,7 @@ pub struct Args {
 /// and flags that override it.
 #[derive(clap::Args, Clone)]
 pub struct VlmArgs {
-    /// A TOML file of `[vlm]` keys (endpoint, model, api-key-env, frames, image-size, camera,
+    /// A TOML file of `[vlm]` keys, with or without the `[vlm]` header (endpoint, model, api-key-env, frames, image-size, camera,
     /// video, jpeg-quality, timeout-secs, retries, backoff-secs, concurrency, prompt, max-tokens,
     /// temperature, cache).
     #[arg(long, value_name = "FILE")]
@@ -104,7 +104,13 @@ impl VlmArgs {
         let mut config = match &self.vlm_config {
             Some(path) => {
                 let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-                toml::from_str::<VlmConfig>(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?
+                let value: toml::Table = toml::from_str(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?;
+                // The keys on their own, or under a `[vlm]` header as in a run config.
+                let keys = match value.get("vlm") {
+                    Some(toml::Value::Table(vlm)) if value.len() == 1 => vlm.clone(),
+                    _ => value,
+                };
+                keys.try_into::<VlmConfig>().map_err(|error| bad(format!("{}: {error}", path.display())))?
             }
             None => VlmConfig::default(),
         };
