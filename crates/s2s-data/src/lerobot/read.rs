@@ -34,6 +34,7 @@ impl LeRobotDataset {
     pub fn read_data_file(&self, chunk: u64, file: u64) -> Result<BTreeMap<u64, EpisodeFrames>, DataError> {
         let path = self.data_path(chunk, file);
         let mut out: BTreeMap<u64, EpisodeFrames> = BTreeMap::new();
+        let mut rows_before = 0;
         for batch in table::read_parquet(&path)? {
             let to_f32 = |rows: Vec<Vec<f64>>| rows.into_iter().map(|r| r.into_iter().map(|v| v as f32).collect()).collect::<Vec<Vec<f32>>>();
             let state = to_f32(table::nested_f64_rows(&batch, "observation.state", &path)?);
@@ -69,7 +70,8 @@ impl LeRobotDataset {
             let episode_index = table::i64_values(&batch, "episode_index", &path)?;
             let task_index = table::i64_values(&batch, "task_index", &path)?;
             let index = table::i64_values(&batch, "index", &path)?;
-            let bad_row = |row: usize, message: String| DataError::Corrupt { path: path.clone(), message: format!("row {row}: {message}") };
+            let bad_row =
+                |row: usize, message: String| DataError::Corrupt { path: path.clone(), message: format!("row {}: {message}", rows_before + row) };
             for row in 0..batch.num_rows() {
                 if episode_index[row] < 0 || frame_index[row] < 0 || task_index[row] < 0 {
                     return Err(bad_row(
@@ -103,6 +105,7 @@ impl LeRobotDataset {
                 frames.index.push(index[row]);
                 frames.task_index.push(task_index[row]);
             }
+            rows_before += batch.num_rows();
         }
         Ok(out)
     }
