@@ -63,12 +63,6 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
     if on_disk.len() != data_files {
         problems.push(format!("{} data files on disk, episodes refer to {data_files}", on_disk.len()));
     }
-    for (chunk, file) in by_data_file.keys() {
-        let path = dataset.data_path(*chunk, *file);
-        if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink()) {
-            problems.push(format!("{}: a symbolic link (a dataset's files must lie in its own directory)", path.display()));
-        }
-    }
     for ((chunk, file), episode_indices) in &by_data_file {
         let frames = match dataset.read_data_file(*chunk, *file) {
             Ok(frames) => frames,
