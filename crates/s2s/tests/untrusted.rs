@@ -462,6 +462,34 @@ fn nonsense_flags_are_refused_before_any_work() {
         run(&["train", "collector", "--data", out_s, "--out", warm.to_str().unwrap(), "--warm-start", ckpt_s, "--set", "model.image-size=16"]);
     assert_bad_input(&refused, "coord-channels false in the checkpoint, true here");
     assert!(!warm.exists(), "a refused warm start created its --out");
+    // The target model's `--set`: `model.` keys change its SuperTiny part, `flow.` keys its
+    // flow-matching settings; the collector has no `flow.` section, and the noise scale has a
+    // flag of its own.
+    let target = dir.path().join("target-set");
+    let target_s = target.to_str().unwrap();
+    for (set, needle) in [
+        ("flow.euler-steps=0", "euler-steps 0 (1-1000)"),
+        ("flow.n-action-steps=51", "n-action-steps 51 (1-50, the horizon)"),
+        ("flow.no-such-key=1", "--set flow.no-such-key: no such setting"),
+        ("flow.noise-scale=1", "--noise-scale decides it"),
+        ("model.cameras=1", "the data decides it"),
+        ("zz.a=1", "must start with `model.`, `flow.` or `train.`"),
+    ] {
+        assert_bad_input(&run(&["train", "target", "--data", out_s, "--out", target_s, "--set", set]), needle);
+        assert!(!target.exists(), "a refused --set {set} left {target_s} behind");
+    }
+    assert_bad_input(&run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--force", "--set", "flow.euler-steps=2"]), "`model.` or `train.`");
+    let mut args = vec!["train", "target", "--data", out_s, "--out", target_s, "--steps", "2", "--batch-size", "2", "--quiet"];
+    for set in ["model.image-size=16", "model.norm=group", "model.coord-channels=true", "flow.euler-steps=3", "model.chunk-len=12", "flow.n-action-steps=4"] {
+        args.extend(["--set", set]);
+    }
+    let trained = run(&args);
+    assert!(trained.status.success(), "{}", stderr(&trained));
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(target.join("checkpoint.json")).unwrap()).unwrap();
+    assert_eq!((&meta["family"], &meta["model"]["norm"], &meta["model"]["coord-channels"]), (&"flow-matching".into(), &"group".into(), &true.into()));
+    assert_eq!((&meta["model"]["chunk-len"], &meta["flow"]["euler-steps"], &meta["flow"]["n-action-steps"]), (&12.into(), &3.into(), &4.into()));
+    let evaluated = run(&["eval", "--policy", target_s, "--task", "cylinder-to-box", "--held-out", "1", "--json", "--quiet"]);
+    assert!(evaluated.status.success(), "{}", stderr(&evaluated));
     // The internal worker on what is not a run directory, or asked for no known training. The
     // seeds directory holds a dataset but no config.toml, and is left as it was.
     assert_bad_input(&run(&["worker", "train-target", out_s, "seeds-only"]), "not a run directory");

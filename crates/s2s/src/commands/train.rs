@@ -43,6 +43,13 @@ pub struct TargetArgs {
     /// default, 0, is deterministic; `s2s eval --noise-scale` overrides it).
     #[arg(long, default_value_t = s2s_policy::flow::DEFAULT_NOISE_SCALE)]
     noise_scale: f32,
+    /// Change one setting of the preset, as TOML: `model.KEY=VALUE` for the trunk, text, state
+    /// and expert sizes (the collector's keys, `model.norm=group`, `model.coord-channels=true`;
+    /// `model.chunk-len` is the horizon H), `flow.KEY=VALUE` for the flow-matching settings
+    /// (`flow.n-action-steps`, `flow.euler-steps`, `flow.context-layers`) or `train.KEY=VALUE`.
+    /// Repeatable; checkpoint.json records the resulting model and settings.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    sets: Vec<String>,
     #[arg(long)]
     quiet: bool,
 }
@@ -114,7 +121,7 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let Some(mut model) = SuperTinyConfig::preset(&args.preset, 1, 1, 1) else {
         return Err(s2s_policy::PolicyError::UnknownPreset(args.preset.clone()).into());
     };
-    let sets = Sets::parse(&args.sets)?;
+    let sets = Sets::parse(&args.sets, false)?;
     sets.apply(&mut model, &mut config)?;
     config.validate()?;
     let invalid_model = |error: String| {
@@ -171,6 +178,7 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
 /// `--set SECTION.KEY=VALUE` settings, parsed (each value as TOML) and checked by name.
 struct Sets {
     model: toml::Table,
+    flow: toml::Table,
     train: toml::Table,
 }
 
@@ -189,8 +197,9 @@ impl Sets {
         ("train.seed", "--seed"),
     ];
 
-    fn parse(sets: &[String]) -> anyhow::Result<Sets> {
-        let mut parsed = Sets { model: toml::Table::new(), train: toml::Table::new() };
+    /// `flow` says whether `flow.` settings (the target model's) are allowed.
+    fn parse(sets: &[String], flow: bool) -> anyhow::Result<Sets> {
+        let mut parsed = Sets { model: toml::Table::new(), flow: toml::Table::new(), train: toml::Table::new() };
         for set in sets {
             let Some((name, value)) = set.split_once('=') else {
                 return Err(super::bad_input(format!("--set '{set}' is not SECTION.KEY=VALUE")));
@@ -202,6 +211,8 @@ impl Sets {
             let table = match name.split_once('.') {
                 Some(("model", _)) => &mut parsed.model,
                 Some(("train", _)) => &mut parsed.train,
+                Some(("flow", _)) if flow => &mut parsed.flow,
+                _ if flow => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.`, `flow.` or `train.`"))),
                 _ => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.` or `train.`"))),
             };
             let key = &name[name.find('.').expect("checked above") + 1..];
@@ -232,6 +243,17 @@ impl Sets {
         }
         if !self.train.is_empty() {
             *train = merge(train, &self.train, "train")?;
+        }
+        Ok(())
+    }
+
+    /// [`Sets::apply`] for the target model: `model.` keys change its SuperTiny sizes,
+    /// `flow.` keys its flow-matching settings.
+    fn apply_target(&self, model: &mut FlowConfig, train: &mut TrainConfig) -> anyhow::Result<()> {
+        self.apply(&mut model.base, train)?;
+        if !self.flow.is_empty() {
+            model.flow =
+                s2s_policy::settings::with_settings(&model.flow, &self.flow, "flow").map_err(|error| super::bad_input(format!("--set {error}")))?;
         }
         Ok(())
     }
@@ -303,19 +325,31 @@ impl Watch {
 
 fn target(args: TargetArgs) -> anyhow::Result<()> {
     let paths: Vec<&std::path::Path> = args.data.iter().map(PathBuf::as_path).collect();
-    let config = TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
-    config.validate()?;
-    if FlowConfig::preset(&args.preset, 1, 1, 1).is_none() {
+    let mut config =
+        TrainConfig { steps: args.steps, batch_size: args.batch_size, learning_rate: args.lr, seed: args.seed, ..TrainConfig::default() };
+    let Some(mut model) = FlowConfig::preset(&args.preset, 1, 1, 1) else {
         return Err(super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, FlowConfig::PRESETS)));
-    }
+    };
     s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
+    model.flow.noise_scale = args.noise_scale;
+    if args.sets.iter().any(|set| set.trim_start().starts_with("flow.noise-scale")) {
+        return Err(super::bad_input("--set flow.noise-scale: --noise-scale decides it"));
+    }
+    let sets = Sets::parse(&args.sets, true)?;
+    sets.apply_target(&mut model, &mut config)?;
+    config.validate()?;
+    let invalid_model = |error: String| {
+        let with = if args.sets.is_empty() { "" } else { " with --set" };
+        super::bad_input(format!("the target model{with}: {error}"))
+    };
+    model.validate().map_err(invalid_model)?;
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
-    let mut model = FlowConfig::preset(&args.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-        .expect("the preset was checked above");
-    model.flow.noise_scale = args.noise_scale;
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
+    (model.base.cameras, model.base.state_dim, model.base.action_dim) =
+        (features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.base.text_dim = encoder.dim();
+    model.validate().map_err(invalid_model)?;
     if !args.quiet {
         eprintln!(
             "training {} target model (flow matching, horizon {}) on {} episodes ({} frames) for {} steps of batch {}",
