@@ -147,6 +147,12 @@ pub struct RunConfig {
     /// dataset (the paper's Table I).
     #[serde(default)]
     pub target: TargetSettings,
+    /// Keys of the target preset's model changed for this run: its SuperTiny part's, named as
+    /// for `[collector-model]` (`norm = "group"`, `coord-channels = true`, `chunk-len`), and its
+    /// flow-matching settings (`n-action-steps`, `euler-steps`, `context-layers`; the noise
+    /// scale is `[target] noise-scale`). Default: none.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub target_model: toml::Table,
 }
 
 /// `[target]`: the flow-matching target model's training after the loop.
@@ -317,6 +323,30 @@ impl RunConfig {
         steps.max(epochs as u64).min(100_000_000)
     }
 
+    /// The target model for data of these sizes: `[target] preset` with `[target-model]`
+    /// written over it, and `[target] noise-scale` (the text encoder's width is set by the
+    /// caller).
+    pub fn target_model(&self, cameras: usize, state_dim: usize, action_dim: usize) -> Result<s2s_policy::flow::FlowConfig, EngineError> {
+        let target = &self.target;
+        let mut model = s2s_policy::flow::FlowConfig::preset(&target.preset, cameras, state_dim, action_dim).ok_or_else(|| {
+            EngineError::Config(format!("target.preset '{}' is not one of {}", target.preset, s2s_policy::flow::FlowConfig::PRESETS))
+        })?;
+        model.flow.noise_scale = target.noise_scale;
+        let flow_keys = toml::Table::try_from(&model.flow).expect("the flow settings serialise");
+        let (mut flow, mut base) = (toml::Table::new(), toml::Table::new());
+        for (key, value) in &self.target_model {
+            if key == "noise-scale" || s2s_policy::settings::FIXED_MODEL_KEYS.contains(&key.as_str()) {
+                return Err(EngineError::Config(format!("target-model.{key}: `[target]`, the data or the text encoder decides it")));
+            }
+            let part = if flow_keys.contains_key(key) { &mut flow } else { &mut base };
+            part.insert(key.clone(), value.clone());
+        }
+        model.base = s2s_policy::settings::with_settings(&model.base, &base, "target-model").map_err(EngineError::Config)?;
+        model.flow = s2s_policy::settings::with_settings(&model.flow, &flow, "target-model").map_err(EngineError::Config)?;
+        model.validate().map_err(|error| EngineError::Config(format!("target-model: {error}")))?;
+        Ok(model)
+    }
+
     /// How the collector's chunks become actions in this run.
     pub fn ensemble(&self) -> crate::collector::EnsembleSettings {
         crate::collector::EnsembleSettings { query_every: self.query_every, lambda: self.lambda, fade_in: self.fade_in }
@@ -404,13 +434,11 @@ impl RunConfig {
         self.oracle.validate().map_err(EngineError::Config)?;
         let model = self.collector_model(1, 1, 1)?;
         let target = &self.target;
-        if s2s_policy::flow::FlowConfig::preset(&target.preset, 1, 1, 1).is_none() {
-            return bad(format!("target.preset '{}' is not one of {}", target.preset, s2s_policy::flow::FlowConfig::PRESETS));
-        }
         if !(1..=100_000_000).contains(&target.steps) || !(1..=4096).contains(&target.batch_size) {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
+        self.target_model(1, 1, 1)?;
         self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;
         Ok(())
     }
@@ -440,6 +468,15 @@ mod tests {
         let model = no_state.collector_model(2, 8, 8).unwrap();
         assert_eq!(model, s2s_policy::SuperTinyConfig { state_input: false, ..s2s_policy::SuperTinyConfig::cpu(2, 8, 8) });
         assert!(!config.to_toml().contains("collector-model"), "a run without the table saves none");
+        // The target model's: SuperTiny keys go to its trunk and expert, flow keys to the flow
+        // settings; `[target] noise-scale` is kept.
+        let target = RunConfig::from_toml("[target]\nnoise-scale = 0.5\n[target-model]\nnorm = \"group\"\neuler-steps = 4", "run.toml").unwrap();
+        assert_eq!(RunConfig::from_toml(&target.to_toml(), "x").unwrap(), target);
+        let mut expected = s2s_policy::flow::FlowConfig::cpu(2, 8, 8);
+        expected.base.norm = s2s_policy::NormKind::Group;
+        (expected.flow.euler_steps, expected.flow.noise_scale) = (4, 0.5);
+        assert_eq!(target.target_model(2, 8, 8).unwrap(), expected);
+        assert!(!config.to_toml().contains("target-model"), "a run without the table saves none");
         let typo = RunConfig::from_toml("[vlm]\nendpiont = \"x\"", "run.toml").unwrap_err().to_string();
         assert!(typo.contains("endpiont"), "{typo}");
         assert!(RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"gpu-box\"", "run.toml").is_err());
@@ -461,6 +498,12 @@ mod tests {
             ("[collector-model]\nstate-input = \"no\"", "collector-model.state-input: "),
             ("[collector-model]\ncameras = 3", "collector-model.cameras: the data"),
             ("[collector-model]\nd-model = 0", "collector-model: d-model"),
+            ("[target-model]\nnorms = \"group\"", "target-model.norms: no such setting"),
+            ("[target-model]\nnoise-scale = 1.0", "target-model.noise-scale: `[target]`"),
+            ("[target-model]\ncameras = 1", "target-model.cameras: "),
+            ("[target-model]\neuler-steps = 0", "target-model: flow settings out of range"),
+            ("[target-model]\nn-action-steps = 11\nchunk-len = 10", "n-action-steps 11 (1-10, the horizon)"),
+            ("[target]\npreset = \"tiny\"", "target.preset 'tiny' is not one of"),
         ] {
             let error = RunConfig::from_toml(text, "run.toml").unwrap_err().to_string();
             assert!(error.contains(key), "{text}: {error}");

@@ -478,9 +478,14 @@ fn nonsense_flags_are_refused_before_any_work() {
         assert_bad_input(&run(&["train", "target", "--data", out_s, "--out", target_s, "--set", set]), needle);
         assert!(!target.exists(), "a refused --set {set} left {target_s} behind");
     }
-    assert_bad_input(&run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--force", "--set", "flow.euler-steps=2"]), "`model.` or `train.`");
+    assert_bad_input(
+        &run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--force", "--set", "flow.euler-steps=2"]),
+        "`model.` or `train.`",
+    );
     let mut args = vec!["train", "target", "--data", out_s, "--out", target_s, "--steps", "2", "--batch-size", "2", "--quiet"];
-    for set in ["model.image-size=16", "model.norm=group", "model.coord-channels=true", "flow.euler-steps=3", "model.chunk-len=12", "flow.n-action-steps=4"] {
+    for set in
+        ["model.image-size=16", "model.norm=group", "model.coord-channels=true", "flow.euler-steps=3", "model.chunk-len=12", "flow.n-action-steps=4"]
+    {
         args.extend(["--set", set]);
     }
     let trained = run(&args);

@@ -7,7 +7,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use s2s_data::{DatasetFeatures, Origin};
-use s2s_policy::flow::FlowConfig;
 use s2s_policy::{EpisodeCache, FlowCheckpoint, TargetPolicy, TextEncoder, TrainConfig, TrainingSet, train_target};
 use s2s_sim::{Rng, SimModel};
 use serde::{Deserialize, Serialize};
@@ -106,10 +105,8 @@ pub(crate) fn train_and_evaluate_target(
     } else {
         let started = Instant::now();
         let set = TrainingSet::load_cached(&variant.datasets, variant.keep, cache, |_, _| {})?;
-        let mut model = FlowConfig::preset(&settings.preset, features.cameras.len(), features.state_names.len(), features.action_names.len())
-            .ok_or_else(|| EngineError::Config(format!("target.preset '{}' is unknown", settings.preset)))?;
+        let mut model = config.target_model(features.cameras.len(), features.state_names.len(), features.action_names.len())?;
         model.base.text_dim = text_encoder.dim();
-        model.flow.noise_scale = settings.noise_scale;
         let train_config = TrainConfig {
             steps: settings.steps,
             batch_size: settings.batch_size,
