@@ -471,7 +471,8 @@ fn nonsense_flags_are_refused_before_any_work() {
         ("flow.euler-steps=0", "euler-steps 0 (1-1000)"),
         ("flow.n-action-steps=51", "n-action-steps 51 (1-50, the horizon)"),
         ("flow.no-such-key=1", "--set flow.no-such-key: no such setting"),
-        ("flow.noise-scale=1", "--noise-scale decides it"),
+        ("flow.noise-scale = 1", "--noise-scale decides it"),
+        ("flow.noise-scales=1", "--set flow.noise-scales: no such setting"),
         ("model.cameras=1", "the data decides it"),
         ("zz.a=1", "must start with `model.`, `flow.` or `train.`"),
     ] {

@@ -124,11 +124,8 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let sets = Sets::parse(&args.sets, false)?;
     sets.apply(&mut model, &mut config)?;
     config.validate()?;
-    let invalid_model = |error: String| {
-        let with = if args.sets.is_empty() { "" } else { " with --set" };
-        super::bad_input(format!("the model{with}: {error}"))
-    };
-    model.validate().map_err(invalid_model)?;
+    let invalid_model = invalid_model("the model", &args.sets);
+    model.validate().map_err(&invalid_model)?;
     // A warm start must be of the same model (but for what the data decides): checked before
     // anything is loaded or created.
     let warm_start = match &args.warm_start {
@@ -158,7 +155,7 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     (model.cameras, model.state_dim, model.action_dim) = (features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.text_dim = encoder.dim();
-    model.validate().map_err(invalid_model)?;
+    model.validate().map_err(&invalid_model)?;
     if !args.quiet {
         eprintln!(
             "training {} collector on {} episodes ({} frames) for {} steps of batch {}",
@@ -173,6 +170,12 @@ fn collector(args: CollectorArgs) -> anyhow::Result<()> {
     let checkpoint = train(&set, &model, &encoder, &config, warm_start, |progress| watch.step(progress))?;
     checkpoint.save(&args.out)?;
     watch.finish(&args.out, &checkpoint.meta.training, &format!("{} preset", args.preset))
+}
+
+/// The bad-input error for a model that does not validate, saying whether `--set` made it.
+fn invalid_model<'a>(what: &'a str, sets: &[String]) -> impl Fn(String) -> anyhow::Error + 'a {
+    let with = if sets.is_empty() { "" } else { " with --set" };
+    move |error| super::bad_input(format!("{what}{with}: {error}"))
 }
 
 /// `--set SECTION.KEY=VALUE` settings, parsed (each value as TOML) and checked by name.
@@ -332,24 +335,21 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     };
     s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
     model.flow.noise_scale = args.noise_scale;
-    if args.sets.iter().any(|set| set.trim_start().starts_with("flow.noise-scale")) {
+    if args.sets.iter().any(|set| set.split_once('=').is_some_and(|(name, _)| name.trim() == "flow.noise-scale")) {
         return Err(super::bad_input("--set flow.noise-scale: --noise-scale decides it"));
     }
     let sets = Sets::parse(&args.sets, true)?;
     sets.apply_target(&mut model, &mut config)?;
     config.validate()?;
-    let invalid_model = |error: String| {
-        let with = if args.sets.is_empty() { "" } else { " with --set" };
-        super::bad_input(format!("the target model{with}: {error}"))
-    };
-    model.validate().map_err(invalid_model)?;
+    let invalid_model = invalid_model("the target model", &args.sets);
+    model.validate().map_err(&invalid_model)?;
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     (model.base.cameras, model.base.state_dim, model.base.action_dim) =
         (features.cameras.len(), features.state_names.len(), features.action_names.len());
     model.base.text_dim = encoder.dim();
-    model.validate().map_err(invalid_model)?;
+    model.validate().map_err(&invalid_model)?;
     if !args.quiet {
         eprintln!(
             "training {} target model (flow matching, horizon {}) on {} episodes ({} frames) for {} steps of batch {}",
