@@ -188,7 +188,7 @@ struct Sets {
 impl Sets {
     /// Keys a `--set` may not change: what the data and the text encoder decide, and what has
     /// a flag of its own.
-    const FIXED: [(&'static str, &'static str); 9] = [
+    const FIXED: [(&'static str, &'static str); 10] = [
         ("model.preset", "--preset"),
         ("model.cameras", "the data"),
         ("model.state-dim", "the data"),
@@ -198,6 +198,7 @@ impl Sets {
         ("train.batch-size", "--batch-size"),
         ("train.learning-rate", "--lr"),
         ("train.seed", "--seed"),
+        ("flow.noise-scale", "--noise-scale"),
     ];
 
     /// `flow` says whether `flow.` settings (the target model's) are allowed.
@@ -208,9 +209,6 @@ impl Sets {
                 return Err(super::bad_input(format!("--set '{set}' is not SECTION.KEY=VALUE")));
             };
             let (name, value) = (name.trim(), value.trim());
-            if let Some((_, decided_by)) = Self::FIXED.iter().find(|(fixed, _)| *fixed == name) {
-                return Err(super::bad_input(format!("--set {name}: {decided_by} decides it")));
-            }
             let table = match name.split_once('.') {
                 Some(("model", _)) => &mut parsed.model,
                 Some(("train", _)) => &mut parsed.train,
@@ -218,6 +216,9 @@ impl Sets {
                 _ if flow => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.`, `flow.` or `train.`"))),
                 _ => return Err(super::bad_input(format!("--set '{name}': the name must start with `model.` or `train.`"))),
             };
+            if let Some((_, decided_by)) = Self::FIXED.iter().find(|(fixed, _)| *fixed == name) {
+                return Err(super::bad_input(format!("--set {name}: {decided_by} decides it")));
+            }
             let key = &name[name.find('.').expect("checked above") + 1..];
             // A TOML value, or else a bare word as text (`model.norm=group`).
             let bare_word = !value.is_empty() && value.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
@@ -335,9 +336,6 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     };
     s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
     model.flow.noise_scale = args.noise_scale;
-    if args.sets.iter().any(|set| set.split_once('=').is_some_and(|(name, _)| name.trim() == "flow.noise-scale")) {
-        return Err(super::bad_input("--set flow.noise-scale: --noise-scale decides it"));
-    }
     let sets = Sets::parse(&args.sets, true)?;
     sets.apply_target(&mut model, &mut config)?;
     config.validate()?;
