@@ -150,8 +150,9 @@ pub struct RunConfig {
     /// Keys of the target preset's model changed for this run: its SuperTiny part's, named as
     /// for `[collector-model]` (`norm = "group"`, `coord-channels = true`, `chunk-len`), and its
     /// flow-matching settings (`n-action-steps`, `euler-steps`, `context-layers`; the noise
-    /// scale is `[target] noise-scale`). Default: none.
-    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    /// scale is `[target] noise-scale`). Default: none. Always saved (empty or not): a saved
+    /// config without the table predates 2026-12-21, when the cpu preset's trunk changed.
+    #[serde(default)]
     pub target_model: toml::Table,
 }
 
@@ -165,7 +166,8 @@ pub struct TargetSettings {
     /// `cpu` (default) or `gpu`.
     #[serde(default = "default_target_preset")]
     pub preset: String,
-    /// Optimiser steps of each of the two trainings (same steps and seed). Default 1000.
+    /// Optimiser steps of each of the two trainings (same steps and seed). Default 3000 (1000
+    /// before 2026-12-21; a saved config always names its steps).
     #[serde(default = "default_target_steps")]
     pub steps: u64,
     /// Default 16.
@@ -198,7 +200,7 @@ fn default_target_preset() -> String {
     "cpu".into()
 }
 fn default_target_steps() -> u64 {
-    1000
+    3000
 }
 
 fn default_tasks() -> Vec<String> {
@@ -290,8 +292,8 @@ impl RunConfig {
 
     /// A run directory's saved config.toml. One written before a setting existed gets the value
     /// that reproduces what that run did: `rollout-starts = "uniform"`, a target `noise-scale`
-    /// of 1 (SmolVLA's sampling) and an oracle without the slide term, whatever today's
-    /// defaults are.
+    /// of 1 (SmolVLA's sampling), an oracle without the slide term and the target's earlier cpu
+    /// trunk (batch norm, no coordinate channels), whatever today's defaults are.
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
@@ -307,6 +309,12 @@ impl RunConfig {
             let mut target = toml::Table::new();
             target.insert("noise-scale".into(), toml::Value::Float(1.0));
             table.insert("target".into(), toml::Value::Table(target));
+        }
+        if !table.contains_key("target-model") {
+            let mut before = toml::Table::new();
+            before.insert("norm".into(), toml::Value::String("batch".into()));
+            before.insert("coord-channels".into(), toml::Value::Boolean(false));
+            table.insert("target-model".into(), toml::Value::Table(before));
         }
         RunConfig::from_toml(&toml::to_string(&table).expect("a parsed table serialises"), origin)
     }
@@ -470,13 +478,16 @@ mod tests {
         assert!(!config.to_toml().contains("collector-model"), "a run without the table saves none");
         // The target model's: SuperTiny keys go to its trunk and expert, flow keys to the flow
         // settings; `[target] noise-scale` is kept.
-        let target = RunConfig::from_toml("[target]\nnoise-scale = 0.5\n[target-model]\nnorm = \"group\"\neuler-steps = 4", "run.toml").unwrap();
+        let target = RunConfig::from_toml("[target]\nnoise-scale = 0.5\n[target-model]\nnorm = \"batch\"\neuler-steps = 4", "run.toml").unwrap();
         assert_eq!(RunConfig::from_toml(&target.to_toml(), "x").unwrap(), target);
         let mut expected = s2s_policy::flow::FlowConfig::cpu(2, 8, 8);
-        expected.base.norm = s2s_policy::NormKind::Group;
+        expected.base.norm = s2s_policy::NormKind::Batch;
         (expected.flow.euler_steps, expected.flow.noise_scale) = (4, 0.5);
         assert_eq!(target.target_model(2, 8, 8).unwrap(), expected);
-        assert!(!config.to_toml().contains("target-model"), "a run without the table saves none");
+        // The preset is the collector's trunk with the target's horizon and expert.
+        let preset = config.target_model(2, 8, 8).unwrap();
+        assert_eq!(preset.base, s2s_policy::SuperTinyConfig { chunk_len: 50, decoder_layers: 2, ..s2s_policy::SuperTinyConfig::cpu(2, 8, 8) });
+        assert!(config.to_toml().contains("[target-model]"), "saved even when empty: its absence marks an older run");
         let typo = RunConfig::from_toml("[vlm]\nendpiont = \"x\"", "run.toml").unwrap_err().to_string();
         assert!(typo.contains("endpiont"), "{typo}");
         assert!(RunConfig::from_toml("verifier = \"vlm\"\n[vlm]\nendpoint = \"gpu-box\"", "run.toml").is_err());
@@ -544,12 +555,15 @@ mod tests {
         legacy.remove("fade-in");
         legacy.remove("oracle");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
+        legacy.remove("target-model");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
         assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
         assert!(!saved.fade_in);
         assert_eq!(saved.target.noise_scale, 1.0);
         assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
+        let trunk = saved.target_model(2, 8, 8).unwrap().base;
+        assert_eq!((trunk.norm, trunk.coord_channels), (s2s_policy::NormKind::Batch, false), "the target's trunk before 2026-12-21");
         // A config that names them keeps its values.
         let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();
         assert_eq!(current, RunConfig::default());

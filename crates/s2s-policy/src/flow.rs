@@ -19,7 +19,7 @@ use burn::prelude::*;
 use burn::tensor::activation::silu;
 use serde::{Deserialize, Serialize};
 
-use crate::model::{NormKind, SuperTiny, SuperTinyConfig, SuperTinyInput};
+use crate::model::{SuperTiny, SuperTinyConfig, SuperTinyInput};
 use s2s_data::Rng;
 
 /// SmolVLA's time distribution, Beta(alpha, beta).
@@ -62,15 +62,13 @@ pub struct FlowConfig {
 impl FlowConfig {
     /// `cpu`: trains on 2 cores in minutes (96 px, quarter-width ResNet, d_model 128, H = 50).
     pub fn cpu(cameras: usize, state_dim: usize, action_dim: usize) -> FlowConfig {
-        // The collector's trunk without its coordinate channels and with batch norm: the target
-        // model was measured so, and Table I compares the data, not trunks.
-        let base = SuperTinyConfig {
-            chunk_len: 50,
-            decoder_layers: 2,
-            coord_channels: false,
-            norm: NormKind::Batch,
-            ..SuperTinyConfig::cpu(cameras, state_dim, action_dim)
-        };
+        // The collector's trunk (group norm, coordinate channels). Chosen on the development grid
+        // (docs/EXPERIMENTS.md, "The target model's trunk and training length"): trained 3000 steps
+        // on a curated D(2), 35/120 against 29/120 for the earlier batch-norm trunk without
+        // coordinate channels at 1000 steps. Before 2026-12-21 the preset had that earlier trunk;
+        // a run saved before then keeps it (`RunConfig::from_saved_toml`), and a checkpoint carries
+        // its own config.
+        let base = SuperTinyConfig { chunk_len: 50, decoder_layers: 2, ..SuperTinyConfig::cpu(cameras, state_dim, action_dim) };
         FlowConfig { base, flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
     }
 

@@ -27,8 +27,8 @@ pub struct TargetArgs {
     /// Model preset: `cpu` (default) or `gpu`.
     #[arg(long, default_value = "cpu")]
     preset: String,
-    /// Optimiser steps.
-    #[arg(long, default_value_t = 1000)]
+    /// Optimiser steps (the loop's `[target] steps` default).
+    #[arg(long, default_value_t = 3000)]
     steps: u64,
     #[arg(long, default_value_t = 16)]
     batch_size: usize,
