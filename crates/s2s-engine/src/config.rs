@@ -40,10 +40,11 @@ pub struct RunConfig {
     pub frontier_radius_mm: f64,
     /// Share of rollouts (0-1) whose reach is shifted by a random offset in the table plane until
     /// the gripper closes (see [`s2s_sim::explore`]): exploration beyond the collector's own
-    /// reaches, the offset drawn from the rollout's seed alone. Default 0 (none).
-    #[serde(default)]
+    /// reaches, the offset drawn from the rollout's seed alone. Default 0.75 since 2026-12-21 (0
+    /// before: a saved config without the key resumes with 0).
+    #[serde(default = "default_explore_fraction")]
     pub explore_fraction: f64,
-    /// The offsets are uniform in a disc of this radius (mm). Default 50.
+    /// The offsets are uniform in a disc of this radius (mm). Default 40 (50 before 2026-12-21).
     #[serde(default = "default_explore_radius_mm")]
     pub explore_radius_mm: f64,
     /// Control steps over which the offset fades out once the gripper closes. Default 15.
@@ -239,8 +240,11 @@ fn default_frontier_fraction() -> f64 {
 fn default_frontier_radius_mm() -> f64 {
     40.0
 }
+fn default_explore_fraction() -> f64 {
+    0.75
+}
 fn default_explore_radius_mm() -> f64 {
-    50.0
+    40.0
 }
 fn default_explore_fade_steps() -> u32 {
     15
@@ -299,6 +303,8 @@ impl RunConfig {
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
         table.entry("seed-starts").or_insert_with(|| toml::Value::String("corners".into()));
         table.entry("fade-in").or_insert(toml::Value::Boolean(false));
+        table.entry("explore-fraction").or_insert(toml::Value::Float(0.0));
+        table.entry("explore-radius-mm").or_insert(toml::Value::Float(50.0));
         if !table.contains_key("oracle") {
             let before = s2s_verify::OracleConfig::without_slide();
             table.insert("oracle".into(), toml::Value::try_from(before).expect("the oracle's settings serialise"));
@@ -553,6 +559,8 @@ mod tests {
         legacy.remove("rollout-starts");
         legacy.remove("seed-starts");
         legacy.remove("fade-in");
+        legacy.remove("explore-fraction");
+        legacy.remove("explore-radius-mm");
         legacy.remove("oracle");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
         legacy.remove("target-model");
@@ -560,6 +568,7 @@ mod tests {
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
         assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
         assert!(!saved.fade_in);
+        assert_eq!((saved.explore_fraction, saved.explore_radius_mm), (0.0, 50.0), "no exploration before 2026-12-21");
         assert_eq!(saved.target.noise_scale, 1.0);
         assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
         let trunk = saved.target_model(2, 8, 8).unwrap().base;
