@@ -28,7 +28,7 @@ pub struct TargetArgs {
     #[arg(long, default_value = "cpu")]
     preset: String,
     /// Optimiser steps (the loop's `[target] steps` default).
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, default_value_t = s2s_engine::config::TargetSettings::default().steps)]
     steps: u64,
     #[arg(long, default_value_t = 16)]
     batch_size: usize,
