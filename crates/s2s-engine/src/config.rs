@@ -171,6 +171,14 @@ pub struct TargetSettings {
     /// before 2026-12-21; a saved config always names its steps).
     #[serde(default = "default_target_steps")]
     pub steps: u64,
+    /// Passes over its own data each of the two trainings makes at least: a training runs
+    /// `steps` or ceil(epochs x frames / batch-size) steps, whichever is more, so the model
+    /// trained on a large curated D is not cut short while the one on the 4 seeds (a few
+    /// hundred frames) keeps `steps`. Default 10 (since 2026-12-21: "The other two tasks at the
+    /// built-in default" in docs/EXPERIMENTS.md); 0 gives both exactly `steps` (a saved config
+    /// without the key, as every run before then).
+    #[serde(default = "default_target_epochs")]
+    pub epochs: f64,
     /// Default 16.
     #[serde(default = "default_batch_size")]
     pub batch_size: usize,
@@ -187,6 +195,7 @@ impl Default for TargetSettings {
             enabled: true,
             preset: default_target_preset(),
             steps: default_target_steps(),
+            epochs: default_target_epochs(),
             batch_size: default_batch_size(),
             noise_scale: default_noise_scale(),
         }
@@ -202,6 +211,18 @@ fn default_target_preset() -> String {
 }
 fn default_target_steps() -> u64 {
     3000
+}
+fn default_target_epochs() -> f64 {
+    10.0
+}
+
+impl TargetSettings {
+    /// The optimiser steps of a target training on `frames` frames (see `epochs`); at most
+    /// 1e8, as the collector's.
+    pub fn steps_for(&self, frames: usize) -> u64 {
+        let epochs = (self.epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
+        self.steps.max(epochs as u64).min(100_000_000)
+    }
 }
 
 fn default_tasks() -> Vec<String> {
@@ -296,7 +317,7 @@ impl RunConfig {
 
     /// A run directory's saved config.toml. One written before a setting existed gets the value
     /// that reproduces what that run did: `rollout-starts = "uniform"`, a target `noise-scale`
-    /// of 1 (SmolVLA's sampling), an oracle without the slide term and the target's earlier cpu
+    /// of 1 (SmolVLA's sampling) and no target `epochs` (both trainings exactly `steps`), an oracle without the slide term and the target's earlier cpu
     /// trunk (batch norm, no coordinate channels), whatever today's defaults are.
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
@@ -309,12 +330,12 @@ impl RunConfig {
             let before = s2s_verify::OracleConfig::without_slide();
             table.insert("oracle".into(), toml::Value::try_from(before).expect("the oracle's settings serialise"));
         }
+        if !table.contains_key("target") {
+            table.insert("target".into(), toml::Value::Table(toml::Table::new()));
+        }
         if let Some(toml::Value::Table(target)) = table.get_mut("target") {
             target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
-        } else if !table.contains_key("target") {
-            let mut target = toml::Table::new();
-            target.insert("noise-scale".into(), toml::Value::Float(1.0));
-            table.insert("target".into(), toml::Value::Table(target));
+            target.entry("epochs").or_insert(toml::Value::Float(0.0));
         }
         if !table.contains_key("target-model") {
             let mut before = toml::Table::new();
@@ -451,6 +472,9 @@ impl RunConfig {
         if !(1..=100_000_000).contains(&target.steps) || !(1..=4096).contains(&target.batch_size) {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
+        if !(target.epochs.is_finite() && (0.0..=10_000.0).contains(&target.epochs)) {
+            return bad(format!("target.epochs must be within 0-10000, got {}", target.epochs));
+        }
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
         self.target_model(1, 1, 1)?;
         self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;
@@ -507,6 +531,8 @@ mod tests {
             ("train-epochs = -1.0", "train-epochs"),
             ("train-epochs = nan", "train-epochs"),
             ("[target]\nnoise-scale = -1.0", "noise-scale"),
+            ("[target]\nepochs = -2.0", "target.epochs must be within 0-10000, got -2"),
+            ("[target]\nepochs = inf", "target.epochs"),
             ("verifier = \"noisy-oracle\"\n[noisy-oracle]\nfalse-negative-rate = 2.0", "noisy-oracle.false-negative-rate"),
             ("[oracle]\nslide-penalty-per-mm = -0.5", "oracle.slide-penalty-per-mm"),
             ("[oracle]\nslide-tolerance-mm = inf", "oracle.slide-tolerance-mm"),
@@ -543,6 +569,20 @@ mod tests {
     }
 
     #[test]
+    fn target_epochs_lengthen_only_the_training_on_more_data() {
+        let mut target = TargetSettings::default();
+        assert_eq!((target.steps, target.epochs), (3000, 10.0));
+        // The 4 seeds (579 frames): 362 steps' worth, so `steps`.
+        assert_eq!(target.steps_for(579), 3000);
+        // A curated D of 64 episodes (8877 frames): 10 x 8877 / 16 = 5548.1, rounded up.
+        assert_eq!(target.steps_for(8877), 5549);
+        target.epochs = 0.0;
+        assert_eq!(target.steps_for(8877), 3000, "0 epochs: always `steps`");
+        target.epochs = 10_000.0;
+        assert_eq!(target.steps_for(usize::MAX), 100_000_000, "capped as `steps` is");
+    }
+
+    #[test]
     fn first_train_steps_apply_to_iteration_zero_only() {
         let config = RunConfig::from_toml("first-train-steps = 4000\n", "test").expect("valid");
         assert_eq!(config.train_steps_for(0, 579), 4000);
@@ -563,6 +603,7 @@ mod tests {
         legacy.remove("explore-radius-mm");
         legacy.remove("oracle");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
+        legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("epochs");
         legacy.remove("target-model");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
@@ -570,6 +611,7 @@ mod tests {
         assert!(!saved.fade_in);
         assert_eq!((saved.explore_fraction, saved.explore_radius_mm), (0.0, 50.0), "no exploration before 2026-12-21");
         assert_eq!(saved.target.noise_scale, 1.0);
+        assert_eq!(saved.target.epochs, 0.0, "both target trainings exactly `steps` before 2026-12-21");
         assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
         let trunk = saved.target_model(2, 8, 8).unwrap().base;
         assert_eq!((trunk.norm, trunk.coord_channels), (s2s_policy::NormKind::Batch, false), "the target's trunk before 2026-12-21");

@@ -102,6 +102,9 @@ pub struct PaperTables {
     pub run: PathBuf,
     pub target_preset: String,
     pub target_steps: u64,
+    /// `[target] epochs` of the run (0 in tables written before it existed).
+    #[serde(default)]
+    pub target_epochs: f64,
     pub perturb_mm: f64,
     pub table1: Vec<TargetRow>,
     pub table2: Vec<Table2Row>,
@@ -392,6 +395,7 @@ pub fn paper(run: &Path, out: &Path, settings: &PaperSettings, mut events: impl 
         run: run.to_path_buf(),
         target_preset: config.target.preset.clone(),
         target_steps: config.target.steps,
+        target_epochs: config.target.epochs,
         perturb_mm: settings.perturb_mm,
         table1,
         table2,
@@ -412,11 +416,12 @@ fn pct(rate: f64) -> String {
 pub fn markdown(t: &PaperTables) -> String {
     let mut md = String::new();
     md.push_str(&format!(
-        "# The paper's tables on {}\n\nTarget model: the flow-matching policy, preset `{}`, {} steps, the same seed for every training. \
+        "# The paper's tables on {}\n\nTarget model: the flow-matching policy, preset `{}`, {} steps{}, the same seed for every training. \
          Success rates are on each task's 40-point grid; the paper's rows are its own tasks and robot (GR-1, SmolVLA).\n\n",
         t.run.display(),
         t.target_preset,
-        t.target_steps
+        t.target_steps,
+        if t.target_epochs > 0.0 { format!(" or {} passes over a training's data if more", t.target_epochs) } else { String::new() }
     ));
     md.push_str("## Table I: the target model on the seeds alone and on the curated data\n\n| task | seeds only | Seed2Scale |\n|---|---|---|\n");
     for row in &t.table1 {

@@ -260,12 +260,28 @@ impl Report {
     /// Table I: the target model trained on the seeds alone and on the curated data, beside the
     /// paper's averages (SmolVLA, 4 seeds -> Seed2Scale data).
     pub fn target_table(&self) -> String {
+        let target = &self.config.target;
+        let budget = if target.epochs > 0.0 {
+            format!("at least {} steps and {} passes over each training's data", target.steps, target.epochs)
+        } else {
+            format!("{} steps", target.steps)
+        };
         let mut out = format!(
-            "\n## Table I: the target model ({} preset, {} steps, flow matching, noise scale {})\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
-            self.config.target.preset, self.config.target.steps, self.config.target.noise_scale
+            "\n## Table I: the target model ({} preset, {budget}, flow matching, noise scale {})\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
+            target.preset, target.noise_scale
         );
+        // The steps each training made, where the report knows them.
+        let steps = |n: u64| if n > 0 { format!(" ({n} steps)") } else { String::new() };
         for row in &self.target {
-            let _ = writeln!(out, "| {} | {} | {} |", row.task, self.grid_rate(&row.task, row.seeds_only), self.grid_rate(&row.task, row.curated));
+            let _ = writeln!(
+                out,
+                "| {} | {}{} | {}{} |",
+                row.task,
+                self.grid_rate(&row.task, row.seeds_only),
+                steps(row.seeds_only_steps),
+                self.grid_rate(&row.task, row.curated),
+                steps(row.curated_steps)
+            );
         }
         out.push_str("| (the paper, SmolVLA, mean of its tasks) | 22.18% | 68.57% |\n");
         out

@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\nrollout-starts = \"frontier\"\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\ncompute-matched-baseline = true\nheld-out-episodes = 2\n[target]\nsteps = 4\nbatch-size = 4\n";
+const TINY: &str = "iterations = 2\nrollouts-per-iteration = 4\nrollout-starts = \"frontier\"\ntrain-steps = 4\nbatch-size = 4\nenvs = 2\nimage-size = 32\neval-episodes = 1\nverifier = \"none\"\ncompute-matched-baseline = true\nheld-out-episodes = 2\n[target]\nsteps = 4\nepochs = 0.02\nbatch-size = 4\n";
 
 fn s2s() -> Command {
     Command::new(env!("CARGO_BIN_EXE_s2s"))
@@ -105,7 +105,17 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
         assert_eq!(meta["family"], "flow-matching");
         let episodes = meta["training"]["episodes"].as_u64().unwrap();
         assert_eq!(episodes, if variant == "seeds-only" { 4 } else { 8 }, "{variant}");
+        // `epochs = 0.02`: the 4 seeds' few hundred frames keep `steps = 4`; the curated
+        // training makes ceil(0.02 x frames / 4) steps where that is more.
+        let frames = meta["training"]["frames"].as_u64().unwrap();
+        if variant == "curated" {
+            assert_eq!(Some(frames), expected["frames"].as_u64(), "the curated model trains on the whole of D");
+        }
+        let steps = 4u64.max((0.02 * frames as f64 / 4.0).ceil() as u64);
+        assert_eq!(meta["training"]["steps"].as_u64(), Some(steps), "{variant}: {frames} frames");
+        assert_eq!(target[0][format!("{}_steps", variant.replace('-', "_"))].as_u64(), Some(steps), "report.json names them");
     }
+    assert!(target[0]["curated_steps"].as_u64() > Some(4), "the curated D is long enough to lengthen its training: {expected}");
     // The compute-matched baseline: the seeds alone for both iterations' steps (warm start).
     let baseline = expected["baseline"].as_array().unwrap();
     assert_eq!((baseline.len(), baseline[0]["steps"].as_u64()), (1, Some(8)), "{expected}");

@@ -387,6 +387,9 @@ fn a_training_with_missing_data_leaves_no_output() {
     let output = run(&["train", "target", "--data", "/nonexistent/data", "--out", out.to_str().unwrap(), "--noise-scale=-1"]);
     assert_bad_input(&output, "--noise-scale must be within 0-10, got -1");
     assert!(!out.exists());
+    let output = run(&["train", "target", "--data", "/nonexistent/data", "--out", out.to_str().unwrap(), "--epochs", "NaN"]);
+    assert_bad_input(&output, "--epochs must be within 0-10000, got NaN");
+    assert!(!out.exists());
     let output = run(&["replay", "--data", "/nonexistent/data", "--perturb-mm", "1e300"]);
     assert_bad_input(&output, "--perturb-mm must be within 0-100, got 1e300");
 }
@@ -483,7 +486,8 @@ fn nonsense_flags_are_refused_before_any_work() {
         &run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--force", "--set", "flow.euler-steps=2"]),
         "`model.` or `train.`",
     );
-    let mut args = vec!["train", "target", "--data", out_s, "--out", target_s, "--steps", "2", "--batch-size", "2", "--quiet"];
+    // `--epochs 0.01` on the 4 seeds (a few hundred frames): more than `--steps 2`.
+    let mut args = vec!["train", "target", "--data", out_s, "--out", target_s, "--steps", "2", "--epochs", "0.01", "--batch-size", "2", "--quiet"];
     for set in
         ["model.image-size=16", "model.norm=group", "model.coord-channels=true", "flow.euler-steps=3", "model.chunk-len=12", "flow.n-action-steps=4"]
     {
@@ -494,6 +498,9 @@ fn nonsense_flags_are_refused_before_any_work() {
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(target.join("checkpoint.json")).unwrap()).unwrap();
     assert_eq!((&meta["family"], &meta["model"]["norm"], &meta["model"]["coord-channels"]), (&"flow-matching".into(), &"group".into(), &true.into()));
     assert_eq!((&meta["model"]["chunk-len"], &meta["flow"]["euler-steps"], &meta["flow"]["n-action-steps"]), (&12.into(), &3.into(), &4.into()));
+    let frames = meta["training"]["frames"].as_u64().unwrap();
+    assert!(frames > 400, "{frames} frames");
+    assert_eq!(meta["training"]["steps"].as_u64(), Some((0.01 * frames as f64 / 2.0).ceil() as u64), "{frames} frames");
     let evaluated = run(&["eval", "--policy", target_s, "--task", "cylinder-to-box", "--held-out", "1", "--json", "--quiet"]);
     assert!(evaluated.status.success(), "{}", stderr(&evaluated));
     // The internal worker on what is not a run directory, or asked for no known training. The

@@ -23,6 +23,12 @@ pub struct TargetRow {
     pub task: String,
     pub seeds_only: f64,
     pub curated: f64,
+    /// The optimiser steps each training made (`[target] epochs` makes them depend on the
+    /// data); 0 in a report written before they were recorded.
+    #[serde(default)]
+    pub seeds_only_steps: u64,
+    #[serde(default)]
+    pub curated_steps: u64,
 }
 
 /// Whether an episode of D belongs to a training's data.
@@ -48,11 +54,16 @@ pub(super) fn target_stage(
     let sims: Vec<Arc<SimModel>> = tasks.iter().map(|t| t.sim.clone()).collect();
     let dataset = dir.dataset();
     let mut rates: Vec<Vec<(String, f64)>> = Vec::new();
+    let mut steps = Vec::new();
     for (name, _) in &VARIANTS {
         // A training started in the background ends here (its checkpoint is then reused).
         background.finish(name, events)?;
         let variant = variant(dir, name, &dataset).expect("a variant's own name");
         rates.push(train_and_evaluate_target(&variant, config, &sims, features, text_encoder, threads, cache, events)?);
+        steps.push(
+            read_json::<s2s_policy::CheckpointMeta>(&variant.root.join("checkpoint").join("checkpoint.json"))
+                .map_or(0, |meta| meta.training.steps.min(100_000_000)),
+        );
     }
     Ok(rates[0]
         .iter()
@@ -60,6 +71,8 @@ pub(super) fn target_stage(
             task: task.clone(),
             seeds_only: *seeds_only,
             curated: rates[1].iter().find(|(t, _)| t == task).map_or(0.0, |(_, r)| *r),
+            seeds_only_steps: steps[0],
+            curated_steps: steps[1],
         })
         .collect())
 }
@@ -107,17 +120,18 @@ pub(crate) fn train_and_evaluate_target(
         let set = TrainingSet::load_cached(&variant.datasets, variant.keep, cache, |_, _| {})?;
         let mut model = config.target_model(features.cameras.len(), features.state_names.len(), features.action_names.len())?;
         model.base.text_dim = text_encoder.dim();
+        let steps = settings.steps_for(set.frames());
         let train_config = TrainConfig {
-            steps: settings.steps,
+            steps,
             batch_size: settings.batch_size,
             learning_rate: config.learning_rate,
             seed: Rng::derive(&[config.seed, 0x7A26E7]),
             ..TrainConfig::default()
         };
-        events(Event::Stage { iteration: config.iterations, stage: &stage, total: settings.steps });
+        events(Event::Stage { iteration: config.iterations, stage: &stage, total: steps });
         let checkpoint: FlowCheckpoint = train_target(&set, &model, text_encoder, &train_config, |p| {
             events(Event::Progress { done: p.step + 1 });
-            if variant.name == "curated" && p.step + 1 == settings.steps / 2 {
+            if variant.name == "curated" && p.step + 1 == steps / 2 {
                 debug_pause("target");
             }
         })?;
@@ -126,7 +140,7 @@ pub(crate) fn train_and_evaluate_target(
             iteration: config.iterations,
             stage: &stage,
             secs: started.elapsed().as_secs_f64(),
-            summary: format!("{} episodes, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
+            summary: format!("{} episodes, {steps} steps, final loss {:.4}", set.episodes.len(), checkpoint.meta.training.final_loss),
         });
     }
     let eval_path = variant.root.join("eval.json");

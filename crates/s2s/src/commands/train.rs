@@ -30,6 +30,11 @@ pub struct TargetArgs {
     /// Optimiser steps (the loop's `[target] steps` default).
     #[arg(long, default_value_t = s2s_engine::config::TargetSettings::default().steps)]
     steps: u64,
+    /// Passes over the data to make at least: train ceil(epochs x frames / batch-size) steps
+    /// where that is more than --steps. 0 (default): exactly --steps. The loop's `[target]
+    /// epochs` is 10 (`--epochs 10` trains as `s2s run` does).
+    #[arg(long, default_value_t = 0.0)]
+    epochs: f64,
     #[arg(long, default_value_t = 16)]
     batch_size: usize,
     #[arg(long, default_value_t = TrainConfig::default().learning_rate)]
@@ -335,6 +340,9 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, FlowConfig::PRESETS)));
     };
     s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
+    if !(args.epochs.is_finite() && (0.0..=10_000.0).contains(&args.epochs)) {
+        return Err(super::bad_input(format!("--epochs must be within 0-10000, got {}", args.epochs)));
+    }
     model.flow.noise_scale = args.noise_scale;
     let sets = Sets::parse(&args.sets, true)?;
     sets.apply_target(&mut model, &mut config)?;
@@ -343,6 +351,8 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     model.validate().map_err(&invalid_model)?;
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
+    let budget = s2s_engine::config::TargetSettings { steps: config.steps, epochs: args.epochs, batch_size: config.batch_size, ..Default::default() };
+    config.steps = budget.steps_for(set.frames());
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     (model.base.cameras, model.base.state_dim, model.base.action_dim) =
         (features.cameras.len(), features.state_names.len(), features.action_names.len());
