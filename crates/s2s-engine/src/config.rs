@@ -217,12 +217,23 @@ fn default_target_epochs() -> f64 {
 }
 
 impl TargetSettings {
-    /// The optimiser steps of a target training on `frames` frames (see `epochs`); at most
-    /// 1e8, as the collector's.
+    /// The optimiser steps of a target training on `frames` frames (see `epochs`).
     pub fn steps_for(&self, frames: usize) -> u64 {
-        let epochs = (self.epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
-        self.steps.max(epochs as u64).min(100_000_000)
+        steps_with_epochs(self.steps, self.epochs, frames, self.batch_size)
     }
+}
+
+/// A training's optimiser steps: `steps`, or ceil(epochs x frames / batch-size) where that is
+/// more (the collector's `train-epochs`, the target's `epochs`, `s2s train target --epochs`);
+/// at most 1e8, as `steps` itself.
+pub fn steps_with_epochs(steps: u64, epochs: f64, frames: usize, batch_size: usize) -> u64 {
+    let passes = (epochs * frames as f64 / batch_size.max(1) as f64).ceil();
+    steps.max(passes as u64).min(100_000_000)
+}
+
+/// That `value`, a number of passes named `name`, is finite and within 0-10000.
+pub fn check_epochs(name: &str, value: f64) -> Result<(), String> {
+    if value.is_finite() && (0.0..=10_000.0).contains(&value) { Ok(()) } else { Err(format!("{name} must be within 0-10000, got {value}")) }
 }
 
 fn default_tasks() -> Vec<String> {
@@ -317,8 +328,9 @@ impl RunConfig {
 
     /// A run directory's saved config.toml. One written before a setting existed gets the value
     /// that reproduces what that run did: `rollout-starts = "uniform"`, a target `noise-scale`
-    /// of 1 (SmolVLA's sampling) and no target `epochs` (both trainings exactly `steps`), an oracle without the slide term and the target's earlier cpu
-    /// trunk (batch norm, no coordinate channels), whatever today's defaults are.
+    /// of 1 (SmolVLA's sampling) and no target `epochs` (both trainings exactly `steps`), an
+    /// oracle without the slide term and the target's earlier cpu trunk (batch norm, no
+    /// coordinate channels), whatever today's defaults are.
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
@@ -349,13 +361,11 @@ impl RunConfig {
     /// The optimiser steps of iteration `iteration`'s collector training on `frames` frames (see
     /// `first-train-steps` and `train-epochs`).
     pub fn train_steps_for(&self, iteration: u32, frames: usize) -> u64 {
-        let epochs = (self.train_epochs * frames as f64 / self.batch_size.max(1) as f64).ceil();
         let steps = match (iteration, self.first_train_steps) {
             (0, Some(first)) => first,
             _ => self.train_steps,
         };
-        // As `train-steps` itself, at most 1e8 steps.
-        steps.max(epochs as u64).min(100_000_000)
+        steps_with_epochs(steps, self.train_epochs, frames, self.batch_size)
     }
 
     /// The target model for data of these sizes: `[target] preset` with `[target-model]`
@@ -417,9 +427,7 @@ impl RunConfig {
         if self.held_out_episodes > 100_000 {
             return bad(format!("held-out-episodes must be at most 100000, got {}", self.held_out_episodes));
         }
-        if !(self.train_epochs.is_finite() && (0.0..=10_000.0).contains(&self.train_epochs)) {
-            return bad(format!("train-epochs must be within 0-10000, got {}", self.train_epochs));
-        }
+        check_epochs("train-epochs", self.train_epochs).map_err(EngineError::Config)?;
         if !(0.0..=1.0).contains(&self.frontier_fraction) {
             return bad(format!("frontier-fraction must be within 0-1, got {}", self.frontier_fraction));
         }
@@ -472,9 +480,7 @@ impl RunConfig {
         if !(1..=100_000_000).contains(&target.steps) || !(1..=4096).contains(&target.batch_size) {
             return bad(format!("target.steps must be 1-100000000 and target.batch-size 1-4096, got {} and {}", target.steps, target.batch_size));
         }
-        if !(target.epochs.is_finite() && (0.0..=10_000.0).contains(&target.epochs)) {
-            return bad(format!("target.epochs must be within 0-10000, got {}", target.epochs));
-        }
+        check_epochs("target.epochs", target.epochs).map_err(EngineError::Config)?;
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
         self.target_model(1, 1, 1)?;
         self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;

@@ -340,9 +340,7 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--preset '{}' is not a target-model preset ({})", args.preset, FlowConfig::PRESETS)));
     };
     s2s_policy::flow::check_noise_scale(args.noise_scale).map_err(|error| super::bad_input(format!("--{error}")))?;
-    if !(args.epochs.is_finite() && (0.0..=10_000.0).contains(&args.epochs)) {
-        return Err(super::bad_input(format!("--epochs must be within 0-10000, got {}", args.epochs)));
-    }
+    s2s_engine::config::check_epochs("--epochs", args.epochs).map_err(super::bad_input)?;
     model.flow.noise_scale = args.noise_scale;
     let sets = Sets::parse(&args.sets, true)?;
     sets.apply_target(&mut model, &mut config)?;
@@ -351,8 +349,7 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     model.validate().map_err(&invalid_model)?;
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
-    let budget = s2s_engine::config::TargetSettings { steps: config.steps, epochs: args.epochs, batch_size: config.batch_size, ..Default::default() };
-    config.steps = budget.steps_for(set.frames());
+    config.steps = s2s_engine::config::steps_with_epochs(config.steps, args.epochs, set.frames(), config.batch_size);
     let encoder = text_encoder(args.t5.as_deref(), args.quiet)?;
     (model.base.cameras, model.base.state_dim, model.base.action_dim) =
         (features.cameras.len(), features.state_names.len(), features.action_names.len());
