@@ -223,6 +223,15 @@ pub fn euler(x1: Vec<f32>, steps: usize, mut field: impl FnMut(&[f32], f32) -> V
 }
 
 /// A noise scale must be finite and within 0-10.
+/// How many actions of a `chunk_len`-step chunk a receding horizon may execute: 1 to all of them.
+pub fn check_n_action_steps(steps: usize, chunk_len: usize) -> Result<(), String> {
+    if (1..=chunk_len).contains(&steps) {
+        Ok(())
+    } else {
+        Err(format!("n-action-steps must be 1-{chunk_len} (the checkpoint's chunk length), got {steps}"))
+    }
+}
+
 pub fn check_noise_scale(scale: f32) -> Result<(), String> {
     if scale.is_finite() && (0.0..=10.0).contains(&scale) { Ok(()) } else { Err(format!("noise-scale must be within 0-10, got {scale}")) }
 }

@@ -169,6 +169,15 @@ impl TargetPolicy {
         Ok(())
     }
 
+    /// Replaces how many actions of each chunk are executed before the next is predicted
+    /// ([`crate::flow::FlowSettings::n_action_steps`]) for this policy; refuses 0 or more than
+    /// the chunk's length.
+    pub fn set_n_action_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
+        crate::flow::check_n_action_steps(steps, self.checkpoint.meta.model.chunk_len).map_err(PolicyError::Config)?;
+        self.checkpoint.meta.flow.as_mut().expect("a flow-matching checkpoint has flow settings (validated)").n_action_steps = steps;
+        Ok(())
+    }
+
     /// Restarts the noise sequence (so two evaluations of the same checkpoint agree).
     pub fn reseed(&self, seed: u64) {
         *self.rng.borrow_mut() = Rng::new(seed);

@@ -159,15 +159,33 @@ fn write_chw(rgb: &[u8], (width, height): (usize, usize), target: usize, dx: i64
     }
 }
 
-/// The training device: the CPU (flex) backend, or CUDA with the `cuda` feature.
+/// The training device: the CPU (flex) backend, CUDA with the `cuda` feature, or LibTorch
+/// (its CPU kernels) with the `tch` feature.
 pub fn device() -> Device {
     #[cfg(feature = "cuda")]
     {
         Device::cuda(0)
     }
-    #[cfg(not(feature = "cuda"))]
+    // burn 0.22 marks its LibTorch backend deprecated; measured here as the faster CPU path.
+    #[cfg(all(feature = "tch", not(feature = "cuda")))]
+    #[allow(deprecated)]
+    {
+        Device::libtorch()
+    }
+    #[cfg(not(any(feature = "cuda", feature = "tch")))]
     {
         Device::flex()
+    }
+}
+
+/// The backend [`device`] runs on, as benchmarks name it: `flex`, `cuda` or `libtorch`.
+pub fn backend_name() -> &'static str {
+    if cfg!(feature = "cuda") {
+        "cuda"
+    } else if cfg!(feature = "tch") {
+        "libtorch"
+    } else {
+        "flex"
     }
 }
 

@@ -503,6 +503,26 @@ fn nonsense_flags_are_refused_before_any_work() {
     assert_eq!(meta["training"]["steps"].as_u64(), Some((0.01 * frames as f64 / 2.0).ceil() as u64), "{frames} frames");
     let evaluated = run(&["eval", "--policy", target_s, "--task", "cylinder-to-box", "--held-out", "1", "--json", "--quiet"]);
     assert!(evaluated.status.success(), "{}", stderr(&evaluated));
+    let report: serde_json::Value = serde_json::from_slice(&evaluated.stdout).unwrap();
+    assert_eq!((&report["n_action_steps"], &report["query_every"]), (&4.into(), &serde_json::Value::Null));
+    // The target replans every n-action-steps: `--n-action-steps` replaces the checkpoint's
+    // (within the chunk), and the collector's ensembling flags, which it would ignore, are refused.
+    let replanned =
+        run(&["eval", "--policy", target_s, "--task", "cylinder-to-box", "--held-out", "1", "--json", "--quiet", "--n-action-steps", "12"]);
+    assert!(replanned.status.success(), "{}", stderr(&replanned));
+    let report: serde_json::Value = serde_json::from_slice(&replanned.stdout).unwrap();
+    assert_eq!(report["n_action_steps"], 12);
+    for (flags, needle) in [
+        (&["--n-action-steps", "0"][..], "--n-action-steps must be 1-12 (the checkpoint's chunk length), got 0"),
+        (&["--n-action-steps", "13"], "got 13"),
+        (&["--query-every", "2"], "--query-every applies to collector checkpoints"),
+        (&["--lambda", "0.5"], "--lambda applies to collector checkpoints"),
+        (&["--fade-in", "true"], "use --n-action-steps"),
+    ] {
+        let mut args = vec!["eval", "--policy", target_s, "--task", "cylinder-to-box", "--held-out", "1"];
+        args.extend(flags);
+        assert_bad_input(&run(&args), needle);
+    }
     // The internal worker on what is not a run directory, or asked for no known training. The
     // seeds directory holds a dataset but no config.toml, and is left as it was.
     assert_bad_input(&run(&["worker", "train-target", out_s, "seeds-only"]), "not a run directory");
@@ -693,5 +713,9 @@ fn eval_refuses_a_nan_lambda_and_a_query_every_past_the_chunk() {
     assert_bad_input(
         &run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--noise-scale", "0.5"]),
         "--noise-scale applies to target (flow-matching) checkpoints",
+    );
+    assert_bad_input(
+        &run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--n-action-steps", "5"]),
+        "--n-action-steps applies to target (flow-matching) checkpoints",
     );
 }

@@ -38,17 +38,24 @@ pub struct Args {
     /// Environments run at once (one batched forward for all).
     #[arg(long, default_value_t = 8)]
     envs: usize,
-    /// Predict a new chunk every this many steps (1: every step, ensembling all overlaps).
-    /// Default: the run config's default (10), or the policy's chunk length if that is shorter.
+    /// Collector checkpoints only: predict a new chunk every this many steps (1: every step,
+    /// ensembling all overlaps). Default: the run config's default (10), or the policy's chunk
+    /// length if that is shorter. A target model replans instead (--n-action-steps).
     #[arg(long)]
     query_every: Option<u32>,
-    /// Temporal-ensembling decay lambda (weights exp(-lambda * age)).
-    #[arg(long, default_value_t = EnsembleSettings::default().lambda)]
-    lambda: f64,
-    /// Fade each new chunk in over the query interval instead of giving it its full weight at
-    /// once (default: the run config's default)
+    /// Collector checkpoints only: the temporal-ensembling decay lambda (weights
+    /// exp(-lambda * age)) [default: 0.1].
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// Collector checkpoints only: fade each new chunk in over the query interval instead of
+    /// giving it its full weight at once (default: the run config's default).
     #[arg(long)]
     fade_in: Option<bool>,
+    /// Target (flow-matching) checkpoints only: execute this many actions of each predicted chunk,
+    /// then predict the next (receding horizon), 1 to the chunk's length (default: the
+    /// checkpoint's `n-action-steps`, 10 in both presets).
+    #[arg(long)]
+    n_action_steps: Option<usize>,
     /// Target (flow-matching) checkpoints only: the standard deviation of the noise each chunk's
     /// integration starts from, 0-10 (default: the checkpoint's `noise-scale`; 1 samples as
     /// SmolVLA does, 0 is deterministic).
@@ -77,14 +84,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.policy.len() > MAX_MEMBERS {
         return Err(super::bad_input(format!("--policy: an ensemble takes at most {MAX_MEMBERS} checkpoints, got {}", args.policy.len())));
     }
-    let members: Vec<Box<dyn Policy>> = args.policy.iter().map(|dir| open_policy(dir, args.noise_scale)).collect::<anyhow::Result<_>>()?;
+    let overrides = TargetOverrides { noise_scale: args.noise_scale, n_action_steps: args.n_action_steps };
+    let members: Vec<Box<dyn Policy>> = args.policy.iter().map(|dir| open_policy(dir, overrides)).collect::<anyhow::Result<_>>()?;
     let policy: Box<dyn Policy> = match members.len() {
         1 => members.into_iter().next().expect("one member"),
         _ => Box::new(PolicyEnsemble::new(members)?),
     };
     let inputs: Vec<&std::path::Path> = args.policy.iter().map(PathBuf::as_path).collect();
-    let query_every = args.query_every.unwrap_or_else(|| EnsembleSettings::default().query_every.min(policy.chunk_len() as u32));
-    let settings = EnsembleSettings { query_every, lambda: args.lambda, fade_in: args.fade_in.unwrap_or(EnsembleSettings::default().fade_in) };
+    if policy.receding_horizon().is_some() {
+        // These would be ignored: a target model executes n-action-steps of each chunk, then replans.
+        let given = [("--query-every", args.query_every.is_some()), ("--lambda", args.lambda.is_some()), ("--fade-in", args.fade_in.is_some())];
+        if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
+            return Err(super::bad_input(format!(
+                "{flag} applies to collector checkpoints (temporal ensembling); a target (flow-matching) model replans every n-action-steps actions instead: use --n-action-steps"
+            )));
+        }
+    }
+    let defaults = EnsembleSettings::default();
+    let query_every = args.query_every.unwrap_or_else(|| defaults.query_every.min(policy.chunk_len() as u32));
+    let settings =
+        EnsembleSettings { query_every, lambda: args.lambda.unwrap_or(defaults.lambda), fade_in: args.fade_in.unwrap_or(defaults.fade_in) };
     settings.validate(policy.chunk_len()).map_err(super::bad_input)?;
     if let Some(dir) = &args.videos {
         super::guard_output(dir, &inputs, args.force, |dir| dir.is_dir())?;
@@ -151,6 +170,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "ensemble": args.policy.len(),
                 "family": policy.family().as_str(),
                 "noise_scale": policy.meta().flow.as_ref().map(|flow| flow.noise_scale),
+                "n_action_steps": policy.receding_horizon(),
+                "query_every": policy.receding_horizon().is_none().then_some(settings.query_every),
                 "set": set.name(),
                 "episodes": result.episodes.len(),
                 "successes": successes,
@@ -180,21 +201,40 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The checkpoint in `dir`, of either family; `noise_scale` replaces a target model's, and is
-/// refused for a collector.
-fn open_policy(dir: &std::path::Path, noise_scale: Option<f32>) -> anyhow::Result<Box<dyn Policy>> {
-    let Some(scale) = noise_scale else { return Ok(load_policy(dir)?) };
-    s2s_policy::flow::check_noise_scale(scale).map_err(|error| super::bad_input(format!("--{error}")))?;
+/// What `s2s eval` may replace in a target model's inference settings.
+#[derive(Clone, Copy)]
+struct TargetOverrides {
+    noise_scale: Option<f32>,
+    n_action_steps: Option<usize>,
+}
+
+/// The checkpoint in `dir`, of either family; the overrides replace a target model's settings,
+/// and are refused for a collector.
+fn open_policy(dir: &std::path::Path, overrides: TargetOverrides) -> anyhow::Result<Box<dyn Policy>> {
+    let flag = match overrides {
+        TargetOverrides { noise_scale: None, n_action_steps: None } => return Ok(load_policy(dir)?),
+        TargetOverrides { noise_scale: Some(_), .. } => "--noise-scale",
+        TargetOverrides { n_action_steps: Some(_), .. } => "--n-action-steps",
+    };
+    if let Some(scale) = overrides.noise_scale {
+        s2s_policy::flow::check_noise_scale(scale).map_err(|error| super::bad_input(format!("--{error}")))?;
+    }
     let family = s2s_policy::checkpoint::read_family(dir)?;
     if family != PolicyFamily::FlowMatching {
         return Err(super::bad_input(format!(
-            "--noise-scale applies to target (flow-matching) checkpoints; {} holds a {} checkpoint",
+            "{flag} applies to target (flow-matching) checkpoints; {} holds a {} checkpoint",
             dir.display(),
             family.as_str()
         )));
     }
     let mut policy = TargetPolicy::load(dir)?;
-    policy.set_noise_scale(scale)?;
+    if let Some(scale) = overrides.noise_scale {
+        policy.set_noise_scale(scale)?;
+    }
+    if let Some(steps) = overrides.n_action_steps {
+        s2s_policy::flow::check_n_action_steps(steps, policy.chunk_len()).map_err(|error| super::bad_input(format!("--{error}")))?;
+        policy.set_n_action_steps(steps)?;
+    }
     Ok(Box::new(policy))
 }
 
