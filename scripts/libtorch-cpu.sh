@@ -19,6 +19,10 @@ if [ -f "$dir/lib/libtorch_cpu.so" ] && [ -f "$dir/build-version" ]; then
     echo "libtorch-cpu: $dir is already assembled"
     exit 0
 fi
+if [ -e "$dir" ]; then
+    echo "libtorch-cpu: $dir exists and is not an assembled libtorch; give a new directory" >&2
+    exit 2
+fi
 python=${PYTHON:-python3}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
@@ -32,13 +36,14 @@ for lib in torch/lib/libtorch_cpu.so torch/lib/libc10.so torch/lib/libgomp.so.1 
     nvidia/cuda_runtime/lib/libcudart.so.12 nvidia/cuda_cupti/lib/libcupti.so.12; do
     [ -f "$work/x/$lib" ] || { echo "libtorch-cpu: $lib is missing from the wheels" >&2; exit 1; }
 done
-rm -rf "$dir.partial"
-mkdir -p "$dir.partial/lib"
-mv "$work/x/torch/include" "$dir.partial/include"
+# Assembled beside DIR, then renamed into place: an interrupted run leaves no half-made DIR.
+mkdir -p "$(dirname "$dir")"
+partial=$(mktemp -d "$dir.partial.XXXXXX")
+mkdir "$partial/lib"
+mv "$work/x/torch/include" "$partial/include"
 cp "$work/x/torch/lib/libtorch_cpu.so" "$work/x/torch/lib/libc10.so" "$work/x/torch/lib/libgomp.so.1" \
-    "$work/x/nvidia/cuda_runtime/lib/libcudart.so.12" "$work/x/nvidia/cuda_cupti/lib/libcupti.so.12" "$dir.partial/lib/"
-echo "" | ${CC:-cc} -shared -x c - -o "$dir.partial/lib/libtorch.so"
-echo "2.9.0+cpu" > "$dir.partial/build-version"
-rm -rf "$dir"
-mv "$dir.partial" "$dir"
+    "$work/x/nvidia/cuda_runtime/lib/libcudart.so.12" "$work/x/nvidia/cuda_cupti/lib/libcupti.so.12" "$partial/lib/"
+echo "" | ${CC:-cc} -shared -x c - -o "$partial/lib/libtorch.so"
+echo "2.9.0+cpu" > "$partial/build-version"
+mv "$partial" "$dir"
 echo "libtorch-cpu: $dir"
