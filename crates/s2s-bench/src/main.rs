@@ -166,6 +166,7 @@ fn at_least_one<T: std::str::FromStr + PartialOrd + From<u8>>(text: &str) -> Res
 
 fn main() -> std::process::ExitCode {
     s2s_sim::render::rasterise_on_the_calling_thread();
+    s2s_policy::train::one_kernel_thread_unless_told();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -674,7 +675,7 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
         println!(
             "{}",
             serde_json::json!({
-                "bench": "ops", "backend": s2s_policy::train::backend_name(), "preset": preset, "op": name, "input": shape, "spec": spec,
+                "bench": "ops", "backend": s2s_policy::train::backend_name(), "kernel_threads": s2s_policy::train::kernel_threads(), "preset": preset, "op": name, "input": shape, "spec": spec,
                 "forward_ms": median(forward), "forward_backward_ms": median(both),
                 "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
             })
@@ -714,7 +715,7 @@ fn bench_collector(
     println!(
         "{}",
         serde_json::json!({
-            "bench": "collector", "backend": s2s_policy::train::backend_name(), "preset": preset, "norm": model.norm, "image_size": size, "batch_size": batch_size, "parts": parts,
+            "bench": "collector", "backend": s2s_policy::train::backend_name(), "kernel_threads": s2s_policy::train::kernel_threads(), "preset": preset, "norm": model.norm, "image_size": size, "batch_size": batch_size, "parts": parts,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "inference_batch1_ms": batch1_ms, "inference_batch_envs": envs,
             "inference_batched_ms": batched_ms, "inference_per_env_ms": batched_ms / envs as f64,
@@ -741,7 +742,7 @@ fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize, parts:
     println!(
         "{}",
         serde_json::json!({
-            "bench": "target", "backend": s2s_policy::train::backend_name(), "preset": preset, "parts": parts, "image_size": size, "batch_size": batch_size,
+            "bench": "target", "backend": s2s_policy::train::backend_name(), "kernel_threads": s2s_policy::train::kernel_threads(), "preset": preset, "parts": parts, "image_size": size, "batch_size": batch_size,
             "euler_steps": model.flow.euler_steps, "horizon": model.base.chunk_len,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "chunk_batch1_ms": batch1_ms, "chunk_batch_envs": envs,

@@ -189,6 +189,36 @@ pub fn backend_name() -> &'static str {
     }
 }
 
+/// With the `tch` feature, makes LibTorch run its kernels on one thread per process unless the
+/// user set `OMP_NUM_THREADS`; without it, does nothing. A run trains its target models in child
+/// processes beside its own training, so two LibTorch processes share the 2 cores: at LibTorch's
+/// default (a thread per core each) their OpenMP threads wait for each other and both train at a
+/// quarter of their speed, while at one thread each they make 190-220 samples/s together against
+/// 104-112 for one process alone; spinning OpenMP threads also slow the simulator's threads
+/// beside inference (BENCHMARKS.md, "LibTorch's threads"). One thread also keeps the figures
+/// independent of the machine's load (a count that followed what is free would change the order
+/// of sums). LibTorch applies the setting to every thread that calls it (libgomp has read the
+/// environment before `main`, so setting `OMP_NUM_THREADS` here would be too late).
+pub fn one_kernel_thread_unless_told() {
+    #[cfg(all(feature = "tch", not(feature = "cuda")))]
+    if std::env::var_os("OMP_NUM_THREADS").is_none() {
+        tch::set_num_threads(1);
+    }
+}
+
+/// The threads of [`device`]'s backend's kernels with the `tch` feature (LibTorch's intra-op
+/// threads); `None` for Flex and CUDA, which choose their own.
+pub fn kernel_threads() -> Option<i32> {
+    #[cfg(all(feature = "tch", not(feature = "cuda")))]
+    {
+        Some(tch::get_num_threads())
+    }
+    #[cfg(not(all(feature = "tch", not(feature = "cuda"))))]
+    {
+        None
+    }
+}
+
 /// What `train` reports per logged step.
 #[derive(Debug, Clone, Copy)]
 pub struct TrainProgress {

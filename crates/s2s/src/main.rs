@@ -71,6 +71,7 @@ pub const EXIT_BAD_INPUT: u8 = 2;
 
 fn main() -> ExitCode {
     s2s_sim::render::rasterise_on_the_calling_thread();
+    s2s_policy::train::one_kernel_thread_unless_told();
     let cli = Cli::parse();
     // Runs train their target models in child processes of this binary, beside the collector
     // loop (the same results; S2S_BACKGROUND_TRAINING=0 trains them after the loop instead).
