@@ -107,6 +107,12 @@ enum Bench {
         /// Data-parallel parts per batch (`TrainConfig::parts`).
         #[arg(long, default_value_t = 1)]
         parts: usize,
+        /// (time, noise) draws per training sample (`flow.noise-draws`).
+        #[arg(long, default_value_t = 1)]
+        noise_draws: usize,
+        /// Decay of the weight average kept while training (`train.ema-decay`; 0: none).
+        #[arg(long, default_value_t = 0.0)]
+        ema_decay: f64,
     },
     /// Forward and forward+backward time of each op of a collector preset's image trunk (the
     /// stem, its batch norm and pooling, each stage's 3x3 convolutions), one JSON line per op;
@@ -190,7 +196,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Bench::Collector { preset, batch_size, steps, envs, image_size, parts, norm } => {
             bench_collector(&preset, batch_size, steps, envs, image_size, parts, norm)
         }
-        Bench::Target { preset, batch_size, steps, envs, parts } => bench_target(&preset, batch_size, steps, envs, parts),
+        Bench::Target { preset, batch_size, steps, envs, parts, noise_draws, ema_decay } => {
+            bench_target(&preset, batch_size, steps, envs, parts, noise_draws, ema_decay)
+        }
         Bench::Verifier { delay_ms, rollouts, concurrency, frames, image_size } => {
             bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
         }
@@ -725,15 +733,16 @@ fn bench_collector(
     Ok(())
 }
 
-fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize, parts: usize) -> anyhow::Result<()> {
+fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize, parts: usize, noise_draws: usize, ema_decay: f64) -> anyhow::Result<()> {
     use s2s_policy::flow::FlowConfig;
     use s2s_policy::{TargetPolicy, TextEncoder, TrainConfig, train_target};
-    let model = FlowConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown target preset {preset}"))?;
+    let mut model = FlowConfig::preset(preset, 2, 8, 8).ok_or_else(|| anyhow::anyhow!("unknown target preset {preset}"))?;
+    model.flow.noise_draws = noise_draws;
     let size = model.base.image_size as u32;
     let set = bench_set(size)?;
     let encoder = TextEncoder::Hashed { dim: model.base.text_dim };
     let warmup = 2;
-    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, parts, ..TrainConfig::default() };
+    let config = TrainConfig { steps: steps + warmup, batch_size, warmup_steps: 1, parts, ema_decay, ..TrainConfig::default() };
     let mut step_started = Vec::new();
     let checkpoint = train_target(&set, &model, &encoder, &config, |_| step_started.push(Instant::now()))?;
     let train_secs = step_secs(&step_started, warmup as usize);
@@ -743,7 +752,7 @@ fn bench_target(preset: &str, batch_size: usize, steps: u64, envs: usize, parts:
         "{}",
         serde_json::json!({
             "bench": "target", "backend": s2s_policy::train::backend_name(), "kernel_threads": s2s_policy::train::kernel_threads(), "preset": preset, "parts": parts, "image_size": size, "batch_size": batch_size,
-            "euler_steps": model.flow.euler_steps, "horizon": model.base.chunk_len,
+            "noise_draws": noise_draws, "ema_decay": ema_decay, "euler_steps": model.flow.euler_steps, "horizon": model.base.chunk_len,
             "train_step_ms": train_secs * 1000.0, "train_samples_per_s": batch_size as f64 / train_secs,
             "chunk_batch1_ms": batch1_ms, "chunk_batch_envs": envs,
             "chunk_batched_ms": batched_ms, "chunk_per_env_ms": batched_ms / envs as f64,

@@ -150,9 +150,9 @@ pub struct RunConfig {
     pub target: TargetSettings,
     /// Keys of the target preset's model changed for this run: its SuperTiny part's, named as
     /// for `[collector-model]` (`norm = "group"`, `coord-channels = true`, `chunk-len`), and its
-    /// flow-matching settings (`n-action-steps`, `euler-steps`, `context-layers`; the noise
-    /// scale is `[target] noise-scale`). Default: none. Always saved (empty or not): a saved
-    /// config without the table predates 2026-12-21, when the cpu preset's trunk changed.
+    /// flow-matching settings (`n-action-steps`, `euler-steps`, `context-layers`, `noise-draws`;
+    /// the noise scale is `[target] noise-scale`). Default: none. Always saved (empty or not): a
+    /// saved config without the table predates 2026-12-21, when the cpu preset's trunk changed.
     #[serde(default)]
     pub target_model: toml::Table,
 }
@@ -187,6 +187,11 @@ pub struct TargetSettings {
     /// default, chosen on the development grid) is deterministic.
     #[serde(default = "default_noise_scale")]
     pub noise_scale: f32,
+    /// The decay of the exponential moving average of the weights each training keeps; the
+    /// checkpoints hold the average (see `TrainConfig::ema_decay`). 0 (the default, and every run
+    /// saved before the setting existed): the last step's weights.
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 impl Default for TargetSettings {
@@ -198,6 +203,7 @@ impl Default for TargetSettings {
             epochs: default_target_epochs(),
             batch_size: default_batch_size(),
             noise_scale: default_noise_scale(),
+            ema_decay: 0.0,
         }
     }
 }
@@ -482,6 +488,9 @@ impl RunConfig {
         }
         check_epochs("target.epochs", target.epochs).map_err(EngineError::Config)?;
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
+        if !(target.ema_decay.is_finite() && (0.0..1.0).contains(&target.ema_decay)) {
+            return bad(format!("target.ema-decay must be in [0, 1) (0: no average), got {}", target.ema_decay));
+        }
         self.target_model(1, 1, 1)?;
         self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;
         Ok(())
@@ -551,6 +560,9 @@ mod tests {
             ("[target-model]\nnoise-scale = 1.0", "target-model.noise-scale: `[target]`"),
             ("[target-model]\ncameras = 1", "target-model.cameras: "),
             ("[target-model]\neuler-steps = 0", "target-model: flow settings out of range"),
+            ("[target-model]\nnoise-draws = 0", "target-model: flow settings out of range: noise-draws 0 (1-64)"),
+            ("[target]\nema-decay = 1.0", "target.ema-decay must be in [0, 1) (0: no average), got 1"),
+            ("[target]\nema-decay = -0.5", "target.ema-decay must be in [0, 1)"),
             ("[target-model]\nn-action-steps = 11\nchunk-len = 10", "n-action-steps 11 (1-10, the horizon)"),
             ("[target]\npreset = \"tiny\"", "target.preset 'tiny' is not one of"),
         ] {

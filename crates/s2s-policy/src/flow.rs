@@ -42,11 +42,24 @@ pub struct FlowSettings {
     /// A checkpoint written before this setting existed samples at 1.
     #[serde(default = "unit_noise")]
     pub noise_scale: f32,
+    /// Training only: the (time, noise) pairs drawn for each sample of a batch. The context
+    /// (images, text, state) is encoded once per sample and shared by its draws, so more draws
+    /// average the flow-matching loss's noise over one pass of the trunk. 1 (SmolVLA's, and every
+    /// checkpoint written before the setting existed) draws one pair per sample.
+    #[serde(default = "one_draw")]
+    pub noise_draws: usize,
 }
 
 fn unit_noise() -> f32 {
     1.0
 }
+
+fn one_draw() -> usize {
+    1
+}
+
+/// The most (time, noise) draws per training sample a config may ask for.
+pub const MAX_NOISE_DRAWS: usize = 64;
 
 /// The presets' noise scale (see [`FlowSettings::noise_scale`]).
 pub const DEFAULT_NOISE_SCALE: f32 = 0.0;
@@ -69,14 +82,20 @@ impl FlowConfig {
         // a run saved before then keeps it (`RunConfig::from_saved_toml`), and a checkpoint carries
         // its own config.
         let base = SuperTinyConfig { chunk_len: 50, decoder_layers: 2, ..SuperTinyConfig::cpu(cameras, state_dim, action_dim) };
-        FlowConfig { base, flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
+        FlowConfig {
+            base,
+            flow: FlowSettings { context_layers: 1, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE, noise_draws: 1 },
+        }
     }
 
     /// `gpu`: full ResNet-18 at 224 px, d_model 256, a 4-layer context and 4-layer expert.
     pub fn gpu(cameras: usize, state_dim: usize, action_dim: usize) -> FlowConfig {
         let base =
             SuperTinyConfig { preset: "gpu".into(), chunk_len: 50, decoder_layers: 4, ..SuperTinyConfig::paper(cameras, state_dim, action_dim) };
-        FlowConfig { base, flow: FlowSettings { context_layers: 4, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE } }
+        FlowConfig {
+            base,
+            flow: FlowSettings { context_layers: 4, n_action_steps: 10, euler_steps: 10, noise_scale: DEFAULT_NOISE_SCALE, noise_draws: 1 },
+        }
     }
 
     pub const PRESETS: &'static str = "cpu, gpu";
@@ -98,6 +117,9 @@ impl FlowConfig {
                 "flow settings out of range: context-layers {} (0-64), euler-steps {} (1-1000), n-action-steps {} (1-{}, the horizon)",
                 f.context_layers, f.euler_steps, f.n_action_steps, self.base.chunk_len
             ));
+        }
+        if !(1..=MAX_NOISE_DRAWS).contains(&f.noise_draws) {
+            return Err(format!("flow settings out of range: noise-draws {} (1-{MAX_NOISE_DRAWS})", f.noise_draws));
         }
         check_noise_scale(f.noise_scale)
     }
@@ -155,6 +177,23 @@ impl FlowMatching {
         let tokens = self.action_in.forward(noisy) + self.base.queries().unsqueeze_dim::<3>(0) + time;
         self.base.decode(tokens, context, pad)
     }
+}
+
+/// Each row of `[B, ...]` repeated `times` times in place: `[B * times, ...]`, sample b's copies
+/// at rows b * times .. (b + 1) * times (how a sample's context meets its noise draws).
+pub fn repeat_rows<const D: usize, K>(tensor: Tensor<D, K>, times: usize) -> Tensor<D, K>
+where
+    K: burn::tensor::kind::Basic,
+{
+    if times == 1 {
+        return tensor;
+    }
+    let dims = tensor.dims();
+    let mut shape = dims;
+    shape[0] = dims[0] * times;
+    // [B, ...] -> [B, 1 * rest] -> [B, times * rest] -> [B * times, ...].
+    let rest: usize = dims[1..].iter().product();
+    tensor.reshape([dims[0], rest]).repeat_dim(1, times).reshape(shape)
 }
 
 /// Sinusoidal embeddings of times in [0, 1], `times.len()` rows of `dim` values (sines then
@@ -314,5 +353,31 @@ mod tests {
         let mut config = FlowConfig::cpu(2, 8, 8);
         config.flow.n_action_steps = 51;
         assert!(config.validate().unwrap_err().contains("n-action-steps"));
+        let mut config = FlowConfig::cpu(2, 8, 8);
+        for draws in [0, MAX_NOISE_DRAWS + 1] {
+            config.flow.noise_draws = draws;
+            assert!(config.validate().unwrap_err().contains("noise-draws"), "{draws}");
+        }
+        config.flow.noise_draws = MAX_NOISE_DRAWS;
+        config.validate().unwrap();
+    }
+
+    #[test]
+    fn repeated_rows_keep_each_sample_s_copies_together() {
+        let device = crate::train::device();
+        let values: Vec<f32> = (0..12).map(|v| v as f32).collect();
+        let tensor = Tensor::<3>::from_data(TensorData::new(values, [2, 3, 2]), &device);
+        let repeated = repeat_rows(tensor.clone(), 3);
+        assert_eq!(repeated.dims(), [6, 3, 2]);
+        let rows = repeated.into_data().try_to_vec::<f32>().unwrap();
+        for (row, copy) in rows.chunks(6).enumerate() {
+            let sample = row / 3;
+            let expected: Vec<f32> = (sample * 6..sample * 6 + 6).map(|v| v as f32).collect();
+            assert_eq!(copy, expected.as_slice(), "row {row}");
+        }
+        assert_eq!(repeat_rows(tensor.clone(), 1).into_data(), tensor.into_data());
+        let pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![true, false, false, true], [2, 2]), &device);
+        let pad = repeat_rows(pad, 2).into_data().try_to_vec::<bool>().unwrap();
+        assert_eq!(pad, vec![true, false, true, false, false, true, false, true]);
     }
 }

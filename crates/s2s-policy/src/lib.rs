@@ -6,6 +6,7 @@
 //! actions.
 
 pub mod checkpoint;
+mod ema;
 pub mod ensemble;
 mod error;
 pub mod flow;
@@ -24,7 +25,7 @@ pub use error::PolicyError;
 pub use model::{NormKind, Preset, SuperTiny, SuperTinyConfig};
 pub use policy::{CollectorPolicy, Policy, PolicyInput, load_policy};
 pub use samples::{EpisodeCache, Normalizer, TrainingEpisode, TrainingSet};
-pub use target::{FlowCheckpoint, TargetPolicy, train_target};
+pub use target::{FlowCheckpoint, TargetPolicy, train_target, train_target_keeping_last};
 pub use text::{T5Encoder, TextEncoder, UnigramTokenizer};
 pub use train::{TrainConfig, TrainProgress, train};
 

@@ -10,7 +10,7 @@ use s2s_data::Rng;
 
 use crate::PolicyError;
 use crate::checkpoint::{Checkpoint, CheckpointMeta, PolicyFamily, load_meta, load_weights, save_parts};
-use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss_over, noisy_and_target, sample_time, time_embedding};
+use crate::flow::{FlowConfig, FlowMatching, euler, flow_loss_over, noisy_and_target, repeat_rows, sample_time, time_embedding};
 use crate::policy::{Policy, PolicyInput, check_inputs};
 use crate::samples::TrainingSet;
 use crate::text::TextEncoder;
@@ -56,8 +56,21 @@ pub fn train_target(
     model_config: &FlowConfig,
     text_encoder: &TextEncoder,
     config: &TrainConfig,
-    mut progress: impl FnMut(TrainProgress),
+    progress: impl FnMut(TrainProgress),
 ) -> Result<FlowCheckpoint, PolicyError> {
+    Ok(train_target_keeping_last(set, model_config, text_encoder, config, progress)?.0)
+}
+
+/// [`train_target`], and with a weight average (`TrainConfig::ema_decay` > 0) also the last
+/// step's weights as a checkpoint of their own (its `ema_decay` recorded as 0): two readouts of
+/// one training, to compare.
+pub fn train_target_keeping_last(
+    set: &TrainingSet,
+    model_config: &FlowConfig,
+    text_encoder: &TextEncoder,
+    config: &TrainConfig,
+    mut progress: impl FnMut(TrainProgress),
+) -> Result<(FlowCheckpoint, Option<FlowCheckpoint>), PolicyError> {
     model_config.validate().map_err(PolicyError::Config)?;
     check_fits(set, &model_config.base, text_encoder, config)?;
     let started = Instant::now();
@@ -72,44 +85,57 @@ pub fn train_target(
     let base = &model_config.base;
     let (horizon, action_dim, d) = (base.chunk_len, base.action_dim, base.d_model);
     let mut last_loss = f32::NAN;
-    // One part's noisy chunks, times and target velocities (drawn here, on the calling thread,
-    // in order), then its masked velocity MSE divided by the whole batch's valid values.
+    // One part's noisy chunks, times and target velocities, `draws` of each per sample (drawn
+    // here, on the calling thread, in order: a sample's draws are adjacent rows), then its masked
+    // velocity MSE divided by the whole batch's valid values. The context is encoded once per
+    // sample and repeated for its draws.
+    let draws = model_config.flow.noise_draws;
     let prepare = |part: Batch, rng: &mut Rng| {
         let per_sample = horizon * action_dim;
-        let mut noisy = Vec::with_capacity(part.targets.len());
-        let mut velocity = Vec::with_capacity(part.targets.len());
-        let mut times = Vec::with_capacity(part.size);
-        for actions in part.targets.chunks(per_sample) {
-            let t = sample_time(rng);
-            let noise: Vec<f32> = (0..per_sample).map(|_| rng.normal() as f32).collect();
-            let (x, u) = noisy_and_target(actions, &noise, t);
-            noisy.extend(x);
-            velocity.extend(u);
-            times.push(t);
+        let mut noisy = Vec::with_capacity(part.targets.len() * draws);
+        let mut velocity = Vec::with_capacity(part.targets.len() * draws);
+        let mut times = Vec::with_capacity(part.size * draws);
+        let mut mask = Vec::with_capacity(part.mask.len() * draws);
+        for (actions, valid) in part.targets.chunks(per_sample).zip(part.mask.chunks(horizon)) {
+            for _ in 0..draws {
+                let t = sample_time(rng);
+                let noise: Vec<f32> = (0..per_sample).map(|_| rng.normal() as f32).collect();
+                let (x, u) = noisy_and_target(actions, &noise, t);
+                noisy.extend(x);
+                velocity.extend(u);
+                times.push(t);
+                mask.extend_from_slice(valid);
+            }
         }
-        (part, noisy, velocity, time_embedding(&times, d))
+        (part, noisy, velocity, mask, time_embedding(&times, d))
     };
-    let part_loss = |model: &FlowMatching, prepared: (Batch, Vec<f32>, Vec<f32>, Vec<f32>), valid_values: f32, device: &Device| {
-        let (part, noisy, velocity, time) = prepared;
-        let shape = [part.size, horizon, action_dim];
+    let part_loss = |model: &FlowMatching, prepared: (Batch, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>), valid_values: f32, device: &Device| {
+        let (part, noisy, velocity, mask, time) = prepared;
+        let rows = part.size * draws;
+        let shape = [rows, horizon, action_dim];
         let noisy = Tensor::<3>::from_data(TensorData::new(noisy, shape), device);
         let velocity = Tensor::<3>::from_data(TensorData::new(velocity, shape), device);
-        let time = Tensor::<2>::from_data(TensorData::new(time, [part.size, d]), device);
-        let mask = Tensor::<3>::from_data(TensorData::new(part.mask, [part.size, horizon, 1]), device);
+        let time = Tensor::<2>::from_data(TensorData::new(time, [rows, d]), device);
+        let mask = Tensor::<3>::from_data(TensorData::new(mask, [rows, horizon, 1]), device);
         let (context, pad) = model.context(part.input);
+        let (context, pad) = (repeat_rows(context, draws), repeat_rows(pad, draws));
         flow_loss_over(model.velocity(context, pad, noisy, time), velocity, mask, valid_values)
     };
+    let mut average = crate::ema::WeightAverage::new(config.ema_decay as f32);
     let model = crate::parallel::with_helper(config.batch_size, config.parts, |helper| -> Result<FlowMatching, PolicyError> {
         let mut model = model;
         for step in 0..config.steps {
             let parts = draw_batch(set, &index, &instructions, base, config, &mut rng, &device);
-            let valid_values = parts.iter().map(|part| part.valid_values(action_dim)).sum::<f32>().max(action_dim as f32);
+            let valid_values = (parts.iter().map(|part| part.valid_values(action_dim)).sum::<f32>() * draws as f32).max(action_dim as f32);
             let prepared: Vec<_> = parts.into_iter().map(|part| prepare(part, &mut rng)).collect();
             let (grads, loss) = crate::parallel::step_gradients(helper, &model, prepared, &device, |replica, prepared| {
                 part_loss(replica, prepared, valid_values, &device)
             });
             let learning_rate = schedule.rate(step);
             model = optimizer.step(learning_rate, model, grads);
+            if let Some(average) = average.as_mut() {
+                average.update(&model);
+            }
             last_loss = logged_loss(loss, step, config.steps, last_loss)?;
             progress(TrainProgress { step, loss: last_loss, learning_rate });
         }
@@ -126,7 +152,18 @@ pub fn train_target(
         last_loss,
         started.elapsed().as_secs_f64(),
     );
-    Ok(FlowCheckpoint { meta, model: model.valid() })
+    let last = model.valid();
+    Ok(match average {
+        Some(average) => {
+            let averaged = FlowCheckpoint { meta: meta.clone(), model: average.apply(last.clone()) };
+            let mut last_meta = meta;
+            if let Some(serde_json::Value::Object(settings)) = last_meta.training.settings.as_mut() {
+                settings.insert("ema-decay".into(), serde_json::json!(0.0));
+            }
+            (averaged, Some(FlowCheckpoint { meta: last_meta, model: last }))
+        }
+        None => (FlowCheckpoint { meta, model: last }, None),
+    })
 }
 
 /// A trained target model ready to act: each call integrates fresh noise (drawn from a seeded

@@ -38,6 +38,12 @@ pub struct TrainConfig {
     /// of batch norm seeing each part's statistics.
     #[serde(default = "one")]
     pub parts: usize,
+    /// The decay of an exponential moving average of the weights kept while training (`ema`):
+    /// the checkpoint then holds the average over about the last 1 / (1 - decay) steps instead
+    /// of the last step's weights. 0 (the default, and every checkpoint written before the
+    /// setting existed): no average.
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 fn one() -> usize {
@@ -66,6 +72,9 @@ impl TrainConfig {
         if self.shift_pixels > 64 {
             return bad(format!("shift must be at most 64 pixels, got {}", self.shift_pixels));
         }
+        if !(self.ema_decay.is_finite() && (0.0..1.0).contains(&self.ema_decay)) {
+            return bad(format!("ema-decay must be in [0, 1) (0: no average), got {}", self.ema_decay));
+        }
         if !(1..=self.batch_size.max(1)).contains(&self.parts) || self.parts > 2 {
             return bad(format!("parts must be 1 or 2 (and at most the batch size), got {}", self.parts));
         }
@@ -85,6 +94,7 @@ impl Default for TrainConfig {
             shift_pixels: 4,
             seed: 0,
             parts: 1,
+            ema_decay: 0.0,
         }
     }
 }
@@ -459,6 +469,7 @@ pub fn train(
         let mask = Tensor::<3>::from_data(TensorData::new(part.mask, [part.size, chunk_len, 1]), device);
         ((model.forward(part.input) - targets).abs() * mask).sum().div_scalar(valid_values)
     };
+    let mut average = crate::ema::WeightAverage::new(config.ema_decay as f32);
     let model = crate::parallel::with_helper(config.batch_size, config.parts, |helper| -> Result<SuperTiny, PolicyError> {
         let mut model = model;
         for step in 0..config.steps {
@@ -468,11 +479,18 @@ pub fn train(
                 crate::parallel::step_gradients(helper, &model, parts, &device, |replica, part| part_loss(replica, part, valid_values, &device));
             let learning_rate = schedule.rate(step);
             model = optimizer.step(learning_rate, model, grads);
+            if let Some(average) = average.as_mut() {
+                average.update(&model);
+            }
             last_loss = logged_loss(loss, step, config.steps, last_loss)?;
             progress(TrainProgress { step, loss: last_loss, learning_rate });
         }
         Ok(model)
     })?;
+    let model = match &average {
+        Some(average) => average.apply(model.valid()),
+        None => model.valid(),
+    };
     let meta = checkpoint_meta(
         set,
         crate::PolicyFamily::SuperTiny,
@@ -484,7 +502,7 @@ pub fn train(
         last_loss,
         started.elapsed().as_secs_f64(),
     );
-    Ok(Checkpoint::new(meta, model.valid()))
+    Ok(Checkpoint::new(meta, model))
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use s2s_data::{DatasetFeatures, Image};
 use s2s_policy::flow::{FlowConfig, FlowSettings};
 use s2s_policy::{
     Checkpoint, CollectorPolicy, FlowCheckpoint, NormKind, Policy, PolicyFamily, PolicyInput, SuperTinyConfig, TargetPolicy, TextEncoder,
-    TrainConfig, TrainingEpisode, TrainingSet, load_policy, train, train_target,
+    TrainConfig, TrainingEpisode, TrainingSet, load_policy, train, train_target, train_target_keeping_last,
 };
 
 const SIZE: u32 = 32;
@@ -136,13 +136,59 @@ fn mismatched_dimensions_are_refused() {
 }
 
 fn small_target() -> FlowConfig {
-    FlowConfig { base: small_config(), flow: FlowSettings { context_layers: 1, n_action_steps: 3, euler_steps: 4, noise_scale: 1.0 } }
+    FlowConfig { base: small_config(), flow: FlowSettings { context_layers: 1, n_action_steps: 3, euler_steps: 4, noise_scale: 1.0, noise_draws: 1 } }
 }
 
 fn train_target_once(seed: u64) -> FlowCheckpoint {
+    train_target_with(seed, small_target())
+}
+
+fn train_target_with(seed: u64, model: FlowConfig) -> FlowCheckpoint {
     let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let config = TrainConfig { steps: 4, batch_size: 4, warmup_steps: 1, seed, ..TrainConfig::default() };
-    train_target(&set(), &small_target(), &TextEncoder::Hashed { dim: 16 }, &config, |_| {}).unwrap()
+    train_target(&set(), &model, &TextEncoder::Hashed { dim: 16 }, &config, |_| {}).unwrap()
+}
+
+#[test]
+fn a_weight_average_reads_out_the_same_training_and_keeps_its_last_weights() {
+    let config = |ema_decay| TrainConfig { steps: 6, batch_size: 4, warmup_steps: 1, seed: 5, ema_decay, ..TrainConfig::default() };
+    let encoder = TextEncoder::Hashed { dim: 16 };
+    let (plain, (averaged, last)) = {
+        let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let plain = train_target(&set(), &small_target(), &encoder, &config(0.0), |_| {}).unwrap();
+        (plain, train_target_keeping_last(&set(), &small_target(), &encoder, &config(0.5), |_| {}).unwrap())
+    };
+    let last = last.expect("an average keeps the last step's weights too");
+    // The average only reads the weights out: the training itself (losses, last weights) is the
+    // one without it.
+    assert_eq!(last.meta.training.final_loss, plain.meta.training.final_loss);
+    assert_eq!(averaged.meta.training.final_loss, plain.meta.training.final_loss);
+    let setting = |checkpoint: &FlowCheckpoint| checkpoint.meta.training.settings.as_ref().unwrap()["ema-decay"].as_f64().unwrap();
+    assert_eq!((setting(&averaged), setting(&last), setting(&plain)), (0.5, 0.0, 0.0), "checkpoint.json says which is which");
+    let (plain, averaged, last) =
+        (TargetPolicy::from_checkpoint(plain), TargetPolicy::from_checkpoint(averaged), TargetPolicy::from_checkpoint(last));
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let (plain, averaged, last) = (predict(&plain), predict(&averaged), predict(&last));
+    assert_eq!(last, plain, "the last weights are the unaveraged training's");
+    assert_ne!(averaged, plain, "the average is other weights");
+    assert!(averaged.iter().flatten().all(|v| v.is_finite()));
+    let no_average = train_target_keeping_last(&set(), &small_target(), &encoder, &config(0.0), |_| {}).unwrap();
+    assert!(no_average.1.is_none(), "without an average there is one readout");
+}
+
+#[test]
+fn several_noise_draws_per_sample_train_deterministically_and_differ_from_one() {
+    let mut model = small_target();
+    model.flow.noise_draws = 3;
+    let (a, b) = (train_target_with(9, model.clone()), train_target_with(9, model));
+    let one = train_target_with(9, small_target());
+    assert_eq!(a.meta.flow.as_ref().unwrap().noise_draws, 3, "checkpoint.json records the draws");
+    assert_eq!(a.meta.training.final_loss, b.meta.training.final_loss);
+    assert!(a.meta.training.final_loss.is_finite());
+    assert_ne!(a.meta.training.final_loss, one.meta.training.final_loss);
+    let (a, b) = (TargetPolicy::from_checkpoint(a), TargetPolicy::from_checkpoint(b));
+    let _turn = TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    assert_eq!(predict(&a), predict(&b), "same seed and draws, same weights");
 }
 
 #[test]

@@ -478,19 +478,53 @@ fn nonsense_flags_are_refused_before_any_work() {
         ("flow.noise-scales=1", "--set flow.noise-scales: no such setting"),
         ("model.cameras=1", "the data decides it"),
         ("zz.a=1", "must start with `model.`, `flow.` or `train.`"),
+        ("flow.noise-draws=0", "noise-draws 0 (1-64)"),
+        ("train.ema-decay=1.0", "ema-decay must be in [0, 1) (0: no average), got 1"),
     ] {
         assert_bad_input(&run(&["train", "target", "--data", out_s, "--out", target_s, "--set", set]), needle);
         assert!(!target.exists(), "a refused --set {set} left {target_s} behind");
     }
+    // The last step's weights beside the average: only with an average, never inside --out.
+    let last = dir.path().join("target-last");
+    let last_s = last.to_str().unwrap();
+    assert_bad_input(&run(&["train", "target", "--data", out_s, "--out", target_s, "--last-out", last_s]), "--last-out needs a weight average");
+    let inside = target.join("last");
+    let refused =
+        run(&["train", "target", "--data", out_s, "--out", target_s, "--last-out", inside.to_str().unwrap(), "--set", "train.ema-decay=0.9"]);
+    assert_bad_input(&refused, "would be inside (or contain) the input");
+    assert!(!target.exists() && !last.exists(), "a refused --last-out left a directory behind");
     assert_bad_input(
         &run(&["train", "collector", "--data", out_s, "--out", ckpt_s, "--force", "--set", "flow.euler-steps=2"]),
         "`model.` or `train.`",
     );
     // `--epochs 0.01` on the 4 seeds (a few hundred frames): more than `--steps 2`.
-    let mut args = vec!["train", "target", "--data", out_s, "--out", target_s, "--steps", "2", "--epochs", "0.01", "--batch-size", "2", "--quiet"];
-    for set in
-        ["model.image-size=16", "model.norm=group", "model.coord-channels=true", "flow.euler-steps=3", "model.chunk-len=12", "flow.n-action-steps=4"]
-    {
+    let mut args = vec![
+        "train",
+        "target",
+        "--data",
+        out_s,
+        "--out",
+        target_s,
+        "--steps",
+        "2",
+        "--epochs",
+        "0.01",
+        "--batch-size",
+        "2",
+        "--quiet",
+        "--last-out",
+        last_s,
+    ];
+    for set in [
+        "model.image-size=16",
+        "model.norm=group",
+        "model.coord-channels=true",
+        "flow.euler-steps=3",
+        "model.chunk-len=12",
+        "flow.n-action-steps=4",
+        "flow.noise-draws=2",
+        "train.ema-decay=0.9",
+    ] {
         args.extend(["--set", set]);
     }
     let trained = run(&args);
@@ -498,6 +532,10 @@ fn nonsense_flags_are_refused_before_any_work() {
     let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(target.join("checkpoint.json")).unwrap()).unwrap();
     assert_eq!((&meta["family"], &meta["model"]["norm"], &meta["model"]["coord-channels"]), (&"flow-matching".into(), &"group".into(), &true.into()));
     assert_eq!((&meta["model"]["chunk-len"], &meta["flow"]["euler-steps"], &meta["flow"]["n-action-steps"]), (&12.into(), &3.into(), &4.into()));
+    assert_eq!((&meta["flow"]["noise-draws"], &meta["training"]["settings"]["ema-decay"]), (&2.into(), &0.9.into()));
+    let last_meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(last.join("checkpoint.json")).unwrap()).unwrap();
+    assert_eq!(last_meta["training"]["settings"]["ema-decay"], 0.0, "the last step's weights are not averaged");
+    assert_eq!(last_meta["training"]["steps"], meta["training"]["steps"], "one training, two readouts");
     let frames = meta["training"]["frames"].as_u64().unwrap();
     assert!(frames > 400, "{frames} frames");
     assert_eq!(meta["training"]["steps"].as_u64(), Some((0.01 * frames as f64 / 2.0).ceil() as u64), "{frames} frames");

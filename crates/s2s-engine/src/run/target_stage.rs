@@ -126,6 +126,7 @@ pub(crate) fn train_and_evaluate_target(
             batch_size: settings.batch_size,
             learning_rate: config.learning_rate,
             seed: Rng::derive(&[config.seed, 0x7A26E7]),
+            ema_decay: settings.ema_decay,
             ..TrainConfig::default()
         };
         events(Event::Stage { iteration: config.iterations, stage: &stage, total: steps });

@@ -85,6 +85,7 @@ fn flow_info(args: &InfoArgs) -> anyhow::Result<()> {
                 "n_action_steps": config.flow.n_action_steps,
                 "euler_steps": config.flow.euler_steps,
                 "noise_scale": config.flow.noise_scale,
+                "noise_draws": config.flow.noise_draws,
                 "d_model": base.d_model,
                 "config": config,
             })
@@ -109,6 +110,7 @@ fn flow_info(args: &InfoArgs) -> anyhow::Result<()> {
             config.flow.euler_steps
         );
         println!("noise scale     {} (1 samples as SmolVLA does; 0 is deterministic)", config.flow.noise_scale);
+        println!("noise draws     {} (time, noise) pair(s) per training sample", config.flow.noise_draws);
     }
     Ok(())
 }

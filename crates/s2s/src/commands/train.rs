@@ -3,7 +3,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use s2s_policy::flow::FlowConfig;
-use s2s_policy::{Checkpoint, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train, train_target};
+use s2s_policy::{Checkpoint, SuperTinyConfig, TextEncoder, TrainConfig, TrainingSet, train, train_target_keeping_last};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -24,6 +24,10 @@ pub struct TargetArgs {
     /// Replace a checkpoint already at --out (never anything that is not a checkpoint).
     #[arg(long)]
     force: bool,
+    /// With a weight average (`--set train.ema-decay=D`, D > 0; --out then holds the average),
+    /// also write the last step's weights as a checkpoint here: two readouts of one training.
+    #[arg(long, value_name = "DIR")]
+    last_out: Option<PathBuf>,
     /// Model preset: `cpu` (default) or `gpu`.
     #[arg(long, default_value = "cpu")]
     preset: String,
@@ -51,7 +55,8 @@ pub struct TargetArgs {
     /// Change one setting of the preset, as TOML: `model.KEY=VALUE` for the trunk, text, state
     /// and expert sizes (the collector's keys, `model.norm=group`, `model.coord-channels=true`;
     /// `model.chunk-len` is the horizon H), `flow.KEY=VALUE` for the flow-matching settings
-    /// (`flow.n-action-steps`, `flow.euler-steps`, `flow.context-layers`) or `train.KEY=VALUE`.
+    /// (`flow.n-action-steps`, `flow.euler-steps`, `flow.context-layers`, `flow.noise-draws`) or
+    /// `train.KEY=VALUE`.
     /// Repeatable; checkpoint.json records the resulting model and settings.
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     sets: Vec<String>,
@@ -347,6 +352,15 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
     config.validate()?;
     let invalid_model = invalid_model("the target model", &args.sets);
     model.validate().map_err(&invalid_model)?;
+    if let Some(last_out) = &args.last_out {
+        if config.ema_decay == 0.0 {
+            return Err(super::bad_input("--last-out needs a weight average (--set train.ema-decay=D with D in (0, 1))"));
+        }
+        // Neither checkpoint inside the other, nor inside a dataset.
+        let mut inputs = paths.clone();
+        inputs.push(&args.out);
+        super::guard_output(last_out, &inputs, args.force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+    }
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
     config.steps = s2s_engine::config::steps_with_epochs(config.steps, args.epochs, set.frames(), config.batch_size);
@@ -367,7 +381,12 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
         );
     }
     let mut watch = Watch::new(config.steps, args.quiet);
-    let checkpoint = train_target(&set, &model, &encoder, &config, |progress| watch.step(progress))?;
+    let (checkpoint, last) = train_target_keeping_last(&set, &model, &encoder, &config, |progress| watch.step(progress))?;
+    if let (Some(last_out), Some(last)) = (&args.last_out, last) {
+        super::ensure_writable_dir(last_out)?;
+        last.save(last_out)?;
+        println!("wrote {} (the last step's weights)", last_out.display());
+    }
     checkpoint.save(&args.out)?;
     watch.finish(&args.out, &checkpoint.meta.training, &format!("{} target preset", args.preset))
 }
