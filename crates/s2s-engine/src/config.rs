@@ -489,7 +489,7 @@ impl RunConfig {
         check_epochs("target.epochs", target.epochs).map_err(EngineError::Config)?;
         s2s_policy::flow::check_noise_scale(target.noise_scale).map_err(|error| EngineError::Config(format!("target.{error}")))?;
         if !(target.ema_decay.is_finite() && (0.0..1.0).contains(&target.ema_decay)) {
-            return bad(format!("target.ema-decay must be in [0, 1) (0: no average), got {}", target.ema_decay));
+            return bad(format!("target.ema-decay must be in [0, 1) (0: no average), got {:?}", target.ema_decay));
         }
         self.target_model(1, 1, 1)?;
         self.ensemble().validate(model.chunk_len).map_err(EngineError::Config)?;

@@ -73,7 +73,7 @@ impl TrainConfig {
             return bad(format!("shift must be at most 64 pixels, got {}", self.shift_pixels));
         }
         if !(self.ema_decay.is_finite() && (0.0..1.0).contains(&self.ema_decay)) {
-            return bad(format!("ema-decay must be in [0, 1) (0: no average), got {}", self.ema_decay));
+            return bad(format!("ema-decay must be in [0, 1) (0: no average), got {:?}", self.ema_decay));
         }
         if !(1..=self.batch_size.max(1)).contains(&self.parts) || self.parts > 2 {
             return bad(format!("parts must be 1 or 2 (and at most the batch size), got {}", self.parts));

@@ -275,6 +275,11 @@ impl Sets {
 
 /// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
 /// training data behind a progress bar.
+/// What `--force` may replace at a training's output: a checkpoint, never a dataset.
+fn is_checkpoint_dir(dir: &std::path::Path) -> bool {
+    dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists()
+}
+
 fn guard_and_load(
     out: &std::path::Path,
     paths: &[&std::path::Path],
@@ -282,7 +287,7 @@ fn guard_and_load(
     force: bool,
     quiet: bool,
 ) -> anyhow::Result<TrainingSet> {
-    super::guard_output(out, inputs, force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+    super::guard_output(out, inputs, force, is_checkpoint_dir)?;
     // Every dataset opens (metadata only) before the output directory is created, so a wrong
     // --data leaves nothing behind.
     for path in paths {
@@ -359,7 +364,7 @@ fn target(args: TargetArgs) -> anyhow::Result<()> {
         // Neither checkpoint inside the other, nor inside a dataset.
         let mut inputs = paths.clone();
         inputs.push(&args.out);
-        super::guard_output(last_out, &inputs, args.force, |dir| dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists())?;
+        super::guard_output(last_out, &inputs, args.force, is_checkpoint_dir)?;
     }
     let set = guard_and_load(&args.out, &paths, &paths, args.force, args.quiet)?;
     let features = &set.features;
