@@ -273,13 +273,13 @@ impl Sets {
     }
 }
 
-/// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
-/// training data behind a progress bar.
 /// What `--force` may replace at a training's output: a checkpoint, never a dataset.
 fn is_checkpoint_dir(dir: &std::path::Path) -> bool {
     dir.join("checkpoint.json").is_file() && !dir.join("meta/info.json").exists()
 }
 
+/// Refuses an --out that is an input or holds something other than a checkpoint, then loads the
+/// training data behind a progress bar.
 fn guard_and_load(
     out: &std::path::Path,
     paths: &[&std::path::Path],
