@@ -188,9 +188,10 @@ pub struct TargetSettings {
     #[serde(default = "default_noise_scale")]
     pub noise_scale: f32,
     /// The decay of the exponential moving average of the weights each training keeps; the
-    /// checkpoints hold the average (see `TrainConfig::ema_decay`). 0 (the default, and every run
-    /// saved before the setting existed): the last step's weights.
-    #[serde(default)]
+    /// checkpoints hold the average (see `TrainConfig::ema_decay`). Default 0.999 (since
+    /// 2026-12-24: "The built-in default with the target's weight average" in
+    /// docs/EXPERIMENTS.md); 0 keeps the last step's weights, as every run saved before then.
+    #[serde(default = "default_target_ema_decay")]
     pub ema_decay: f64,
 }
 
@@ -203,7 +204,7 @@ impl Default for TargetSettings {
             epochs: default_target_epochs(),
             batch_size: default_batch_size(),
             noise_scale: default_noise_scale(),
-            ema_decay: 0.0,
+            ema_decay: default_target_ema_decay(),
         }
     }
 }
@@ -220,6 +221,10 @@ fn default_target_steps() -> u64 {
 }
 fn default_target_epochs() -> f64 {
     10.0
+}
+
+fn default_target_ema_decay() -> f64 {
+    0.999
 }
 
 impl TargetSettings {
@@ -334,9 +339,9 @@ impl RunConfig {
 
     /// A run directory's saved config.toml. One written before a setting existed gets the value
     /// that reproduces what that run did: `rollout-starts = "uniform"`, a target `noise-scale`
-    /// of 1 (SmolVLA's sampling) and no target `epochs` (both trainings exactly `steps`), an
-    /// oracle without the slide term and the target's earlier cpu trunk (batch norm, no
-    /// coordinate channels), whatever today's defaults are.
+    /// of 1 (SmolVLA's sampling), no target `epochs` (both trainings exactly `steps`) and no
+    /// weight average (`ema-decay = 0`), an oracle without the slide term and the target's
+    /// earlier cpu trunk (batch norm, no coordinate channels), whatever today's defaults are.
     pub fn from_saved_toml(text: &str, origin: &str) -> Result<RunConfig, EngineError> {
         let Ok(mut table) = text.parse::<toml::Table>() else { return RunConfig::from_toml(text, origin) };
         table.entry("rollout-starts").or_insert_with(|| toml::Value::String("uniform".into()));
@@ -354,6 +359,7 @@ impl RunConfig {
         if let Some(toml::Value::Table(target)) = table.get_mut("target") {
             target.entry("noise-scale").or_insert(toml::Value::Float(1.0));
             target.entry("epochs").or_insert(toml::Value::Float(0.0));
+            target.entry("ema-decay").or_insert(toml::Value::Float(0.0));
         }
         if !table.contains_key("target-model") {
             let mut before = toml::Table::new();
@@ -622,6 +628,7 @@ mod tests {
         legacy.remove("oracle");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("noise-scale");
         legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("epochs");
+        legacy.get_mut("target").and_then(toml::Value::as_table_mut).unwrap().remove("ema-decay");
         legacy.remove("target-model");
         let saved = RunConfig::from_saved_toml(&toml::to_string(&legacy).unwrap(), "config.toml").unwrap();
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
@@ -630,6 +637,7 @@ mod tests {
         assert_eq!((saved.explore_fraction, saved.explore_radius_mm), (0.0, 50.0), "no exploration before 2026-12-21");
         assert_eq!(saved.target.noise_scale, 1.0);
         assert_eq!(saved.target.epochs, 0.0, "both target trainings exactly `steps` before 2026-12-21");
+        assert_eq!(saved.target.ema_decay, 0.0, "the last step's weights before the setting existed");
         assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
         let trunk = saved.target_model(2, 8, 8).unwrap().base;
         assert_eq!((trunk.norm, trunk.coord_channels), (s2s_policy::NormKind::Batch, false), "the target's trunk before 2026-12-21");

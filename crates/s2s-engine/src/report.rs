@@ -266,8 +266,10 @@ impl Report {
         } else {
             format!("{} steps", target.steps)
         };
+        // Which weights the checkpoints hold: the training's moving average, or its last step.
+        let weights = if target.ema_decay > 0.0 { format!("weight average {}", target.ema_decay) } else { "last step's weights".to_string() };
         let mut out = format!(
-            "\n## Table I: the target model ({} preset, {budget}, flow matching, noise scale {})\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
+            "\n## Table I: the target model ({} preset, {budget}, flow matching, noise scale {}, {weights})\n\n| task | trained on the 4 seeds | trained on the curated data |\n|---|---|---|\n",
             target.preset, target.noise_scale
         );
         // The steps each training made, where the report knows them.

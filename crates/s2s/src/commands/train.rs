@@ -36,7 +36,8 @@ pub struct TargetArgs {
     steps: u64,
     /// Passes over the data to make at least: train ceil(epochs x frames / batch-size) steps
     /// where that is more than --steps. 0 (default): exactly --steps. The loop's `[target]
-    /// epochs` is 10 (`--epochs 10` trains as `s2s run` does).
+    /// epochs` is 10 and its `ema-decay` 0.999 (`--epochs 10 --set train.ema-decay=0.999` trains
+    /// as `s2s run` does; without the average the checkpoint holds the last step's weights).
     #[arg(long, default_value_t = 0.0)]
     epochs: f64,
     #[arg(long, default_value_t = 16)]
