@@ -96,7 +96,7 @@ pub struct CollectorArgs {
     #[arg(long)]
     warm_start: Option<PathBuf>,
     /// Change one size of the preset's model or one optimisation setting, as TOML:
-    /// `model.KEY=VALUE` (`model.blocks=[1,1,1]`, `model.dropout=0.0`; keys as in
+    /// `model.KEY=VALUE` (`model.blocks=[2,2,2,2]`, `model.dropout=0.0`; keys as in
     /// `s2s model info --json`) or `train.KEY=VALUE` (`train.shift-pixels=8`,
     /// `train.weight-decay`, `train.warmup-steps`, `train.grad-clip-norm`). Repeatable;
     /// checkpoint.json records the resulting model and settings.
