@@ -54,6 +54,9 @@ pub struct Report {
     /// Every model's success on the held-out starts (empty with `held-out-episodes = 0`).
     #[serde(default)]
     pub held_out: Vec<crate::run::HeldOutRow>,
+    /// The run this one was forked from (`s2s run --fork`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fork: Option<crate::run::ForkOrigin>,
 }
 
 /// The number of grid points a run evaluates a task on (its `eval-episodes`, or the whole grid),
@@ -81,7 +84,7 @@ impl GridSize {
 
 impl Report {
     pub fn new(config: RunConfig) -> Self {
-        Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new(), held_out: Vec::new() }
+        Report { config, iterations: Vec::new(), target: Vec::new(), baseline: Vec::new(), held_out: Vec::new(), fork: None }
     }
 
     /// Rows for report.json's `iterations` (one per iteration and task).
@@ -123,9 +126,12 @@ impl Report {
                 })
             })
             .collect();
-        let json = serde_json::json!({
+        let mut json = serde_json::json!({
             "config": self.config, "iterations": self.rows(), "target": self.target, "baseline": self.baseline, "held_out": held_out,
         });
+        if let Some(fork) = &self.fork {
+            json["fork"] = serde_json::json!(fork);
+        }
         write_atomic(&root.join("report.json"), &serde_json::to_vec_pretty(&json).expect("serialises"))?;
         let plots = root.join("plots");
         std::fs::create_dir_all(&plots).map_err(|e| EngineError::io(&plots, e))?;
@@ -200,6 +206,16 @@ impl Report {
             c.preset,
             c.seed
         );
+        if let Some(fork) = &self.fork {
+            let _ = writeln!(
+                out,
+                "Forked from `{}` at iteration {}: iterations before it and iteration {}'s training and evaluation are that run's (copied); from iteration {}'s rollouts on, everything is this run's.\n",
+                fork.from.display(),
+                fork.at,
+                fork.at,
+                fork.at
+            );
+        }
         out.push_str(&self.table());
         if !self.baseline.is_empty() {
             out.push_str(&self.baseline_table());

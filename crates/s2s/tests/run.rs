@@ -66,6 +66,15 @@ fn json(args: &[&str]) -> serde_json::Value {
 /// What must be identical between runs: the report's figures (not its timings) and every
 /// episode of the curated dataset (via its per-episode trajectory metrics and outcomes).
 fn result_of(run: &Path) -> serde_json::Value {
+    let mut result = loop_result_of(run);
+    // The target models bit for bit (trained beside the loop or after it, resumed or not).
+    let target_weights: Vec<u64> = ["seeds-only", "curated"].iter().map(|v| weights_digest(&run.join("target").join(v).join("checkpoint"))).collect();
+    result["target_weights"] = serde_json::json!(target_weights);
+    result
+}
+
+/// [`result_of`] without the target models' weights (for runs that train none).
+fn loop_result_of(run: &Path) -> serde_json::Value {
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     let rows: Vec<serde_json::Value> = report["iterations"]
         .as_array()
@@ -78,9 +87,7 @@ fn result_of(run: &Path) -> serde_json::Value {
     assert_eq!(check["problems"], serde_json::json!([]), "{check}");
     let metrics = json(&["metrics", dataset.to_str().unwrap(), "--json"]);
     let info = json(&["data", "info", dataset.to_str().unwrap(), "--json"]);
-    // The target models bit for bit (trained beside the loop or after it, resumed or not).
-    let target_weights: Vec<u64> = ["seeds-only", "curated"].iter().map(|v| weights_digest(&run.join("target").join(v).join("checkpoint"))).collect();
-    serde_json::json!({"rows": rows, "target": report["target"], "target_weights": target_weights, "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
+    serde_json::json!({"rows": rows, "target": report["target"], "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
 }
 
 #[test]
@@ -433,4 +440,120 @@ fn a_sweep_runs_each_seed_and_reports_the_spread() {
     let repeated = sweep("3,3");
     assert_eq!(repeated.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&repeated.stderr).contains("the sweep's seeds repeat"));
+}
+
+/// Every file under `root` with its size and modification time (to show a command wrote nothing).
+fn listing(root: &Path) -> Vec<(std::path::PathBuf, u64, std::time::SystemTime)> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let meta = std::fs::symlink_metadata(&path).unwrap();
+            if meta.is_dir() {
+                stack.push(path);
+            } else {
+                out.push((path, meta.len(), meta.modified().unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// `s2s run --fork RUN --fork-at K`: a new run from another's first iterations. With the same
+/// settings it ends where RUN ended, bit for bit, forked at any iteration; with another verifier
+/// it shares iteration 0 and its rollouts and differs in what it admits; a setting that decides
+/// the copied part is refused, a rerun resumes the fork, and RUN is never written.
+#[test]
+fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
+    let dir = tempfile::tempdir().unwrap();
+    let tiny = TINY.replace("compute-matched-baseline = true\n", "") + "enabled = false\n";
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, &tiny).unwrap();
+    let original = dir.path().join("original");
+    run_to_end(&config, &original);
+    let expected = loop_result_of(&original);
+    let untouched = listing(&original);
+    let fork = |config: &Path, at: &str, out: &Path| {
+        s2s()
+            .args(["run", "--quiet", "--config"])
+            .arg(config)
+            .arg("--out")
+            .arg(out)
+            .arg("--fork")
+            .arg(&original)
+            .args(["--fork-at", at])
+            .output()
+            .unwrap()
+    };
+    let ok = |output: std::process::Output| assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
+    for at in ["0", "1"] {
+        let out = dir.path().join(format!("same-{at}"));
+        ok(fork(&config, at, &out));
+        assert_eq!(loop_result_of(&out), expected, "forked at {at} with the same settings");
+        assert_eq!(weights_digest(&out.join("iterations/iter-001/checkpoint")), weights_digest(&original.join("iterations/iter-001/checkpoint")));
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(md.contains(&format!("Forked from `{}` at iteration {at}", original.display())), "{md}");
+    }
+    // Another verifier: the same collector and rollouts at iteration 0, its own verdicts.
+    let oracle = dir.path().join("oracle.toml");
+    std::fs::write(&oracle, tiny.replace("verifier = \"none\"", "verifier = \"oracle\"")).unwrap();
+    let out = dir.path().join("oracle-0");
+    ok(fork(&oracle, "0", &out));
+    let result = loop_result_of(&out);
+    // rows: [iteration, success rate, rollouts, admitted, dataset episodes, rollout successes]
+    let (ours, theirs) = (&result["rows"][0], &expected["rows"][0]);
+    assert_eq!((&ours[1], &ours[2], &ours[5]), (&theirs[1], &theirs[2], &theirs[5]), "{result}\n{expected}");
+    assert_eq!(theirs[3], 4, "the forked run's verifier `none` admitted all 4");
+    assert!(ours[3].as_u64() <= ours[5].as_u64(), "the oracle admits no failure: {result}");
+    assert_eq!(result["origins"]["collector"].as_u64().unwrap_or(0), ours[3].as_u64().unwrap(), "{result}");
+    assert_eq!(result["held_out"][0], expected["held_out"][0], "iteration 0's held-out figures are the forked run's");
+    let verdicts = std::fs::read_to_string(out.join("iterations/iter-000/verdicts.jsonl")).unwrap();
+    assert!(verdicts.lines().count() == 4 && !verdicts.contains("admit all"), "the oracle judged them: {verdicts}");
+
+    // Refused, naming why, with nothing created: a setting of the copied part, an iteration
+    // past either run's end, an output that holds another run or another fork.
+    let never = dir.path().join("never");
+    let other = dir.path().join("other.toml");
+    std::fs::write(&other, tiny.replace("train-steps = 4", "train-steps = 5")).unwrap();
+    for (config, at, out, says) in [
+        (&other, "0", &never, "train-steps"),
+        (&config, "2", &never, "--fork-at 2"),
+        (&config, "1", &out, "not of"),
+        (&oracle, "0", &dir.path().join("same-1"), "at iteration 1, not"),
+    ] {
+        let refused = fork(config, at, out);
+        let stderr = String::from_utf8_lossy(&refused.stderr);
+        assert_eq!(refused.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(says) && stderr.lines().count() == 1, "{says}: {stderr}");
+    }
+    assert!(!never.exists() && !dir.path().join(".never.fork-partial").exists());
+    let into_a_run = s2s()
+        .args(["run", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&original)
+        .arg("--fork")
+        .arg(dir.path().join("same-0"))
+        .output()
+        .unwrap();
+    assert_eq!(into_a_run.status.code(), Some(2), "{}", String::from_utf8_lossy(&into_a_run.stderr));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["fork"], serde_json::json!({"from": original, "at": 0}), "report.json names the forked run");
+    // A rerun of a fork's command resumes it and computes nothing again.
+    let computed = || {
+        let mut files = listing(&out.join("dataset"));
+        files.extend(
+            listing(&out.join("iterations"))
+                .into_iter()
+                .filter(|(p, _, _)| p.to_str().unwrap().contains("/checkpoint/") || p.to_str().unwrap().contains("/rollouts/")),
+        );
+        files
+    };
+    let before = computed();
+    ok(fork(&oracle, "0", &out));
+    assert_eq!(computed(), before, "no checkpoint, rollout or episode written again");
+    assert_eq!(loop_result_of(&out), result);
+    assert_eq!(listing(&original), untouched, "the forked run was written");
 }

@@ -15,6 +15,7 @@ mod background;
 mod baseline_stage;
 mod dir;
 mod eval_stage;
+mod fork;
 mod held_out;
 mod rollouts;
 mod target_stage;
@@ -32,6 +33,7 @@ use background::Background;
 pub use background::{TargetWorker, enable_background_training};
 pub use dir::{RunDir, prepare, saved_config};
 pub(crate) use dir::{read_json, write_json};
+pub use fork::{ForkOrigin, fork, fork_origin};
 pub use rollouts::trim_after_success;
 
 use crate::EngineError;
@@ -142,6 +144,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
 
     let settings = config.ensemble();
     let mut report = Report::new(config.clone());
+    report.fork = fork_origin(&dir.root);
     // Decoded frames of D, kept across iterations (D only grows) and for the target stage.
     let mut cache = EpisodeCache::default();
     for iteration in 0..config.iterations {

@@ -14,8 +14,20 @@ pub struct Args {
     #[arg(long, default_value = "runs/default")]
     out: PathBuf,
     /// Continue the run in this directory with its saved settings.
-    #[arg(long, conflicts_with_all = ["config", "out"])]
+    #[arg(long, conflicts_with_all = ["config", "out", "fork"])]
     resume: Option<PathBuf>,
+    /// Start the new run (--out) from this finished or unfinished run's first iterations: its
+    /// iterations before --fork-at whole (checkpoints, evaluations, rollouts and their verdicts)
+    /// and iteration K's trained collector and evaluations are copied; from iteration K's
+    /// rollouts on, the new run computes with its own settings. They may differ from the
+    /// forked run's only in the verifier and its settings, gamma, iterations, the target model
+    /// and the evaluations after the loop: a verifier or gamma ablation without training
+    /// iteration 0 again. The forked run is only read; rerunning the command resumes the fork.
+    #[arg(long)]
+    fork: Option<PathBuf>,
+    /// The iteration of --fork's run whose rollouts the new run makes again (default 0).
+    #[arg(long, requires = "fork")]
+    fork_at: Option<u32>,
     /// Override `tasks` (comma-separated).
     #[arg(long, value_delimiter = ',')]
     tasks: Option<Vec<String>>,
@@ -111,6 +123,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 config.seed = v;
             }
             config.validate()?;
+            if let Some(from) = &args.fork {
+                let is_fork = |out: &std::path::Path| s2s_engine::run::fork_origin(out).is_some();
+                super::guard_output(&args.out, &[from.as_path()], is_fork(&args.out), is_fork)?;
+                s2s_engine::run::fork(from, args.fork_at.unwrap_or(0), &args.out, &config)?;
+            }
             (args.out.clone(), config)
         }
     };
