@@ -97,8 +97,16 @@ pub fn seed_dir(root: &Path, seed: u64) -> PathBuf {
 
 /// Runs (or resumes, or reuses) `config` under each of `seeds` in `root/seed-S`, then writes
 /// `root/sweep.json` and `root/sweep.md`. `events` gets each run's events after a line naming
-/// its seed.
-pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut events: impl FnMut(u64, Event)) -> Result<SweepReport, EngineError> {
+/// its seed. With `fork` = (another sweep's directory, K), each seed's run starts as a fork of
+/// that sweep's run of the same seed at iteration K ([`run::fork`]).
+pub fn sweep(
+    root: &Path,
+    config: &RunConfig,
+    seeds: &[u64],
+    fork: Option<(&Path, u32)>,
+    threads: usize,
+    mut events: impl FnMut(u64, Event),
+) -> Result<SweepReport, EngineError> {
     if seeds.is_empty() {
         return Err(EngineError::Config("a sweep needs at least one seed".into()));
     }
@@ -113,6 +121,9 @@ pub fn sweep(root: &Path, config: &RunConfig, seeds: &[u64], threads: usize, mut
     let mut reports = Vec::new();
     for &seed in seeds {
         let seeded = RunConfig { seed, ..config.clone() };
+        if let Some((from, at)) = fork {
+            run::fork(&seed_dir(from, seed), at, &seed_dir(root, seed), &seeded)?;
+        }
         reports.push(run(&seed_dir(root, seed), &seeded, threads, |event| events(seed, event))?);
     }
     let report = aggregate(root, config, seeds, &reports);

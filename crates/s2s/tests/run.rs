@@ -440,6 +440,28 @@ fn a_sweep_runs_each_seed_and_reports_the_spread() {
     let repeated = sweep("3,3");
     assert_eq!(repeated.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&repeated.stderr).contains("the sweep's seeds repeat"));
+
+    // A sweep of forks: each seed's run forked from this sweep's run of the same seed at
+    // iteration 0, its rollouts judged by another verifier.
+    let oracle = dir.path().join("oracle.toml");
+    std::fs::write(&oracle, TINY.replace("compute-matched-baseline = true\n", "").replace("verifier = \"none\"", "verifier = \"oracle\"")).unwrap();
+    let forks = dir.path().join("forks");
+    let output = s2s()
+        .args(["sweep", "--quiet", "--json", "--seeds", "3,5", "--config"])
+        .arg(&oracle)
+        .arg("--out")
+        .arg(&forks)
+        .arg("--fork")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
+    let forked = stdout_of(&output);
+    assert_eq!(forked["iterations"][0]["success_rate"]["values"], rows[0]["success_rate"]["values"], "iteration 0 is each forked run's");
+    for run in ["seed-3", "seed-5"] {
+        let origin: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(forks.join(run).join("fork.json")).unwrap()).unwrap();
+        assert_eq!(origin, serde_json::json!({"from": out.join(run), "at": 0}));
+    }
 }
 
 /// Every file under `root` with its size and modification time (to show a command wrote nothing).

@@ -14,6 +14,13 @@ pub struct Args {
     /// The sweep directory.
     #[arg(long, default_value = "runs/sweep")]
     out: PathBuf,
+    /// Start each seed's run as a fork (`s2s run --fork`) of this other sweep's run of the same
+    /// seed, FORK/seed-S: a verifier or gamma ablation over the seeds of a finished sweep.
+    #[arg(long)]
+    fork: Option<PathBuf>,
+    /// The iteration of each forked run whose rollouts are made again (default 0).
+    #[arg(long, requires = "fork")]
+    fork_at: Option<u32>,
     /// No progress bars or stage lines.
     #[arg(long)]
     quiet: bool,
@@ -39,16 +46,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )));
         }
     }
+    if let Some(from) = &args.fork {
+        super::guard_output(&args.out, &[from.as_path()], true, |_| true)?;
+    }
     let quiet = args.quiet || args.json;
     let mut display = super::run::stage_display(quiet);
     let mut current = None;
-    let report = s2s_engine::sweep::sweep(&args.out, &config, &args.seeds, super::default_threads(), |seed, event| {
-        if current != Some(seed) && !quiet {
-            eprintln!("seed {seed}: {}", s2s_engine::sweep::seed_dir(&args.out, seed).display());
-        }
-        current = Some(seed);
-        display(event);
-    })?;
+    let report = s2s_engine::sweep::sweep(
+        &args.out,
+        &config,
+        &args.seeds,
+        args.fork.as_deref().map(|f| (f, args.fork_at.unwrap_or(0))),
+        super::default_threads(),
+        |seed, event| {
+            if current != Some(seed) && !quiet {
+                eprintln!("seed {seed}: {}", s2s_engine::sweep::seed_dir(&args.out, seed).display());
+            }
+            current = Some(seed);
+            display(event);
+        },
+    )?;
     if args.json {
         println!("{}", serde_json::to_string(&report).expect("serialises"));
     } else {
