@@ -118,6 +118,12 @@ pub fn sweep(
     }
     config.validate()?;
     std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;
+    if let Some((from, _)) = fork {
+        // Every seed's run to fork is there before the first fork runs.
+        for &seed in seeds {
+            run::saved_config(&seed_dir(from, seed))?;
+        }
+    }
     let mut reports = Vec::new();
     for &seed in seeds {
         let seeded = RunConfig { seed, ..config.clone() };

@@ -484,13 +484,16 @@ fn listing(root: &Path) -> Vec<(std::path::PathBuf, u64, std::time::SystemTime)>
 }
 
 /// `s2s run --fork RUN --fork-at K`: a new run from another's first iterations. With the same
-/// settings it ends where RUN ended, bit for bit, forked at any iteration; with another verifier
-/// it shares iteration 0 and its rollouts and differs in what it admits; a setting that decides
-/// the copied part is refused, a rerun resumes the fork, and RUN is never written.
+/// settings it ends where RUN ended, bit for bit, forked at any iteration (at 1 of 3 it rebuilds
+/// D(1) from the copied verdicts and trains iteration 2 on it); with another verifier it shares
+/// iteration 0 and its rollouts and differs in what it admits; with fewer iterations its last
+/// collector is RUN's of that iteration; a setting that decides the copied part is refused, a
+/// rerun resumes the fork, and RUN is never written.
 #[test]
 fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
     let dir = tempfile::tempdir().unwrap();
-    let tiny = TINY.replace("compute-matched-baseline = true\n", "") + "enabled = false\n";
+    let tiny = TINY.replace("compute-matched-baseline = true\n", "").replace("iterations = 2\n", "iterations = 3\nheld-out-every-iteration = true\n")
+        + "enabled = false\n";
     let config = dir.path().join("tiny.toml");
     std::fs::write(&config, &tiny).unwrap();
     let original = dir.path().join("original");
@@ -510,14 +513,28 @@ fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
             .unwrap()
     };
     let ok = |output: std::process::Output| assert!(output.status.success(), "{}\n{}", output.status, String::from_utf8_lossy(&output.stderr));
-    for at in ["0", "1"] {
+    let last_weights = |run: &Path| weights_digest(&run.join("iterations/iter-002/checkpoint"));
+    for at in ["0", "1", "2"] {
         let out = dir.path().join(format!("same-{at}"));
         ok(fork(&config, at, &out));
         assert_eq!(loop_result_of(&out), expected, "forked at {at} with the same settings");
-        assert_eq!(weights_digest(&out.join("iterations/iter-001/checkpoint")), weights_digest(&original.join("iterations/iter-001/checkpoint")));
+        assert_eq!(last_weights(&out), last_weights(&original), "forked at {at}");
         let md = std::fs::read_to_string(out.join("report.md")).unwrap();
         assert!(md.contains(&format!("Forked from `{}` at iteration {at}", original.display())), "{md}");
     }
+    // Two iterations of the three: the last collector is the original's iteration 1, under the
+    // name of a final one.
+    let short = dir.path().join("short.toml");
+    std::fs::write(&short, tiny.replace("iterations = 3", "iterations = 2")).unwrap();
+    let out = dir.path().join("short-1");
+    ok(fork(&short, "1", &out));
+    let result = loop_result_of(&out);
+    let row = |result: &serde_json::Value, model: &str| result["held_out"].as_array().unwrap().iter().find(|r| r["model"] == model).cloned();
+    let (ours, theirs) = (row(&result, "collector").unwrap(), row(&expected, "collector iteration 1").unwrap());
+    assert_eq!((&ours["successes"], &ours["episodes"]), (&theirs["successes"], &theirs["episodes"]), "{result}");
+    // Its last iteration makes no rollouts: the grid figures are the original's, D is D(1).
+    assert_eq!((&result["rows"][0], &result["rows"][1][1]), (&expected["rows"][0], &expected["rows"][1][1]), "{result}");
+
     // Another verifier: the same collector and rollouts at iteration 0, its own verdicts.
     let oracle = dir.path().join("oracle.toml");
     std::fs::write(&oracle, tiny.replace("verifier = \"none\"", "verifier = \"oracle\"")).unwrap();
@@ -529,21 +546,26 @@ fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
     assert_eq!((&ours[1], &ours[2], &ours[5]), (&theirs[1], &theirs[2], &theirs[5]), "{result}\n{expected}");
     assert_eq!(theirs[3], 4, "the forked run's verifier `none` admitted all 4");
     assert!(ours[3].as_u64() <= ours[5].as_u64(), "the oracle admits no failure: {result}");
-    assert_eq!(result["origins"]["collector"].as_u64().unwrap_or(0), ours[3].as_u64().unwrap(), "{result}");
-    assert_eq!(result["held_out"][0], expected["held_out"][0], "iteration 0's held-out figures are the forked run's");
+    assert_eq!(row(&result, "collector iteration 0"), row(&expected, "collector iteration 0"), "iteration 0's held-out figures are the forked run's");
     let verdicts = std::fs::read_to_string(out.join("iterations/iter-000/verdicts.jsonl")).unwrap();
     assert!(verdicts.lines().count() == 4 && !verdicts.contains("admit all"), "the oracle judged them: {verdicts}");
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["fork"], serde_json::json!({"from": original.canonicalize().unwrap(), "at": 0}), "report.json names the forked run");
 
     // Refused, naming why, with nothing created: a setting of the copied part, an iteration
-    // past either run's end, an output that holds another run or another fork.
+    // past either run's end, an output that holds another fork or a run that is none.
     let never = dir.path().join("never");
     let other = dir.path().join("other.toml");
     std::fs::write(&other, tiny.replace("train-steps = 4", "train-steps = 5")).unwrap();
+    let held_out = dir.path().join("held-out.toml");
+    std::fs::write(&held_out, tiny.replace("held-out-episodes = 2", "held-out-episodes = 3")).unwrap();
     for (config, at, out, says) in [
-        (&other, "0", &never, "train-steps"),
-        (&config, "2", &never, "--fork-at 2"),
+        (&other, "0", &never, "also changes train-steps"),
+        (&held_out, "0", &never, "also changes held-out-episodes"),
+        (&config, "3", &never, "--fork-at 3 must be an iteration of both runs"),
         (&config, "1", &out, "not of"),
         (&oracle, "0", &dir.path().join("same-1"), "at iteration 1, not"),
+        (&config, "0", &dir.path().join("same-0").join("iterations"), "exists and is not a run directory"),
     ] {
         let refused = fork(config, at, out);
         let stderr = String::from_utf8_lossy(&refused.stderr);
@@ -560,9 +582,9 @@ fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
         .arg(dir.path().join("same-0"))
         .output()
         .unwrap();
-    assert_eq!(into_a_run.status.code(), Some(2), "{}", String::from_utf8_lossy(&into_a_run.stderr));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["fork"], serde_json::json!({"from": original, "at": 0}), "report.json names the forked run");
+    let stderr = String::from_utf8_lossy(&into_a_run.stderr);
+    assert_eq!(into_a_run.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("holds a run that is not a fork"), "{stderr}");
     // A rerun of a fork's command resumes it and computes nothing again.
     let computed = || {
         let mut files = listing(&out.join("dataset"));

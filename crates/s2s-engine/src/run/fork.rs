@@ -22,7 +22,7 @@ use crate::config::RunConfig;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForkOrigin {
-    /// The run it was forked from, as given.
+    /// The run it was forked from (absolute, links resolved).
     pub from: PathBuf,
     /// The iteration whose rollouts the fork made again.
     pub at: u32,
@@ -50,9 +50,13 @@ pub fn fork_origin(root: &Path) -> Option<ForkOrigin> {
 }
 
 /// The top-level keys (or `section.key`) whose values differ between two configs.
-fn differing_keys(a: &RunConfig, b: &RunConfig) -> Vec<String> {
-    let table = |c: &RunConfig| toml::Value::try_from(c).ok().and_then(|v| v.as_table().cloned()).unwrap_or_default();
-    let (a, b) = (table(a), table(b));
+fn differing_keys(a: &RunConfig, b: &RunConfig) -> Result<Vec<String>, EngineError> {
+    let table = |c: &RunConfig| match toml::Value::try_from(c) {
+        Ok(toml::Value::Table(table)) => Ok(table),
+        Ok(_) => Err(EngineError::Config("a run config is not a table".into())),
+        Err(e) => Err(EngineError::Config(format!("a run config cannot be written as TOML: {e}"))),
+    };
+    let (a, b) = (table(a)?, table(b)?);
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort_unstable();
     keys.dedup();
@@ -69,12 +73,13 @@ fn differing_keys(a: &RunConfig, b: &RunConfig) -> Vec<String> {
             _ => {}
         }
     }
-    out
+    Ok(out)
 }
 
 /// Copies a directory tree of plain files and directories (a link or anything else in it is
 /// refused: RUN is untrusted and nothing outside it is followed).
 fn copy_tree(from: &Path, to: &Path) -> Result<(), EngineError> {
+    real_dir(from)?;
     std::fs::create_dir_all(to).map_err(|e| EngineError::io(to, e))?;
     for entry in std::fs::read_dir(from).map_err(|e| EngineError::io(from, e))? {
         let entry = entry.map_err(|e| EngineError::io(from, e))?;
@@ -92,6 +97,24 @@ fn copy_tree(from: &Path, to: &Path) -> Result<(), EngineError> {
     Ok(())
 }
 
+/// Refuses a path of RUN that is not a directory of its own (a link is not followed).
+fn real_dir(path: &Path) -> Result<(), EngineError> {
+    match std::fs::symlink_metadata(path) {
+        Ok(meta) if meta.file_type().is_dir() => Ok(()),
+        Ok(_) => Err(EngineError::BadInput(format!("{} is a link or not a directory; a run to fork holds only files", path.display()))),
+        Err(e) => Err(EngineError::io(path, e)),
+    }
+}
+
+/// A small JSON file of RUN (a plain file of at most 16 MiB), or `None` where there is none.
+fn read_small_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Option<T>, EngineError> {
+    let Ok(meta) = std::fs::symlink_metadata(path) else { return Ok(None) };
+    if !meta.file_type().is_file() || meta.len() > 16 << 20 {
+        return Err(EngineError::BadInput(format!("{} is not a plain JSON file of at most 16 MiB", path.display())));
+    }
+    Ok(read_json(path))
+}
+
 fn copy_file(from: &Path, to: &Path) -> Result<(), EngineError> {
     match std::fs::symlink_metadata(from) {
         Ok(meta) if meta.file_type().is_file() => std::fs::copy(from, to).map(|_| ()).map_err(|e| EngineError::io(from, e)),
@@ -101,12 +124,21 @@ fn copy_file(from: &Path, to: &Path) -> Result<(), EngineError> {
 }
 
 /// Makes `root` a fork of the run `from` at iteration `at` for `config` (see the module's
-/// documentation), or, where `root` is already that fork, leaves it to be resumed.
+/// documentation), or, where `root` is already that fork, leaves it to be resumed. RUN must not
+/// be running meanwhile (its appends repack the files the fork reads).
 pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(), EngineError> {
+    // Everything the run would refuse is refused before anything is written.
     config.validate()?;
+    config.verifier.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), None).map_err(EngineError::Config)?;
+    super::text_encoder(config)?;
+    super::task_models(config)?;
+    let from = from.canonicalize().map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", from.display())))?;
+    if from.to_str().is_none() {
+        return Err(EngineError::BadInput(format!("{} is not a UTF-8 path", from.display())));
+    }
     if root.join("config.toml").is_file() {
         return match fork_origin(root) {
-            Some(origin) if origin.at == at && same_place(&origin.from, from) => Ok(()),
+            Some(origin) if origin.at == at && same_place(&origin.from, &from) => Ok(()),
             Some(origin) => Err(EngineError::BadInput(format!(
                 "{} is a fork of {} at iteration {}, not of {} at {at}; choose a new --out",
                 root.display(),
@@ -120,10 +152,10 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
     if std::fs::read_dir(root).is_ok_and(|mut entries| entries.next().is_some()) {
         return Err(EngineError::BadInput(format!("{} exists and is not a run directory; choose a new or empty --out", root.display())));
     }
-    let source = RunDir { root: from.to_path_buf() };
-    let old = saved_config(from)?;
+    let source = RunDir { root: from.clone() };
+    let old = saved_config(&from)?;
     let differ: Vec<String> =
-        differing_keys(&old, config).into_iter().filter(|k| !MAY_DIFFER.contains(&k.split('.').next().unwrap_or_default())).collect();
+        differing_keys(&old, config)?.into_iter().filter(|k| !MAY_DIFFER.contains(&k.split('.').next().unwrap_or_default())).collect();
     if !differ.is_empty() {
         return Err(EngineError::BadInput(format!(
             "a fork of {} may change only {}; this config also changes {}",
@@ -141,8 +173,10 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
         )));
     }
     // Iteration K trained and evaluated; every one before it rolled out to its end.
+    real_dir(&from.join("iterations"))?;
     for i in 0..=at {
-        let stages: Vec<(String, f64)> = read_json(&source.stage_times(i)).unwrap_or_default();
+        real_dir(&source.iteration(i))?;
+        let stages: Vec<(String, f64)> = read_small_json(&source.stage_times(i))?.unwrap_or_default();
         let done = |name: &str| stages.iter().any(|(n, _)| n == name);
         let trained = source.checkpoint(i).join("checkpoint.json").is_file() && source.eval(i).is_file();
         if !trained || (i < at && !(done("rollouts") && source.rollouts(i).join("meta/info.json").is_file())) {
@@ -155,6 +189,9 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
     }
     let name = root.file_name().and_then(|n| n.to_str()).ok_or_else(|| EngineError::BadInput(format!("{} names no directory", root.display())))?;
     let staging = root.with_file_name(format!(".{name}.fork-partial"));
+    if staging.canonicalize().is_ok_and(|s| from.starts_with(&s)) {
+        return Err(EngineError::BadInput(format!("{} would be replaced by the fork's staging directory; choose another --out", from.display())));
+    }
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| EngineError::io(&staging, e))?;
     }
@@ -164,7 +201,7 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
         std::fs::create_dir_all(new.iteration(i)).map_err(|e| EngineError::io(&new.iteration(i), e))?;
         copy_tree(&source.checkpoint(i), &new.checkpoint(i))?;
         copy_file(&source.eval(i), &new.eval(i))?;
-        let mut stages: Vec<(String, f64)> = read_json(&source.stage_times(i)).unwrap_or_default();
+        let mut stages: Vec<(String, f64)> = read_small_json(&source.stage_times(i))?.unwrap_or_default();
         if i == at {
             stages.retain(|(n, _)| n == "train" || n == "eval");
         } else {
@@ -173,14 +210,18 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
         }
         write_json(&new.stage_times(i), &stages)?;
         // Held-out figures under the names this run gives its collectors (the last is `collector`).
-        if let Some(mut rows) = read_json::<Vec<HeldOutRow>>(&held_out_path(&source.checkpoint(i)))
-            && rows.iter().all(|r| r.episodes == u64::from(config.held_out_episodes))
-        {
+        if let Some(mut rows) = read_small_json::<Vec<HeldOutRow>>(&held_out_path(&source.checkpoint(i)))? {
             rows.iter_mut().for_each(|r| r.model = collector_model(i, last));
             write_json(&held_out_path(&new.checkpoint(i)), &rows)?;
         }
     }
-    // D(0): the run's seed episodes, pictures copied as they are.
+    // A VLM's answers by request hash: what it said of the copied rollouts, and of iteration K's
+    // where the prompt is the same.
+    if std::fs::symlink_metadata(source.verifier_cache()).is_ok() {
+        copy_tree(&source.verifier_cache(), &new.verifier_cache())?;
+    }
+    // D(0): the run's seed episodes, pictures copied as they are (refused where they cannot be).
+    real_dir(&source.dataset())?;
     let old_dataset = LeRobotDataset::open(&source.dataset())?;
     let seeds: Vec<(u64, s2s_data::Episode)> = old_dataset
         .episodes()
@@ -192,8 +233,8 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
         return Err(EngineError::BadInput(format!("{} holds no seed episodes", source.dataset().display())));
     }
     let mut dataset = LeRobotDataset::create(&new.dataset(), old_dataset.features().clone())?;
-    super::rollouts::admit(&old_dataset, &mut dataset, seeds)?;
-    write_json(&staging.join("fork.json"), &ForkOrigin { from: from.to_path_buf(), at })?;
+    dataset.append_copied(&old_dataset, &seeds)?;
+    write_json(&staging.join("fork.json"), &ForkOrigin { from: from.clone(), at })?;
     s2s_data::lerobot::write_atomic(&staging.join("config.toml"), config.to_toml().as_bytes())?;
     // The new run appears whole or not at all.
     if root.is_dir() {
@@ -218,12 +259,12 @@ mod tests {
     fn only_what_judges_rollouts_or_follows_the_loop_may_differ() {
         let base = RunConfig::default();
         let ablation = RunConfig { verifier: s2s_verify::VerifierKind::None, gamma: 3.0, iterations: 2, ..base.clone() };
-        let keys = differing_keys(&base, &ablation);
+        let keys = differing_keys(&base, &ablation).unwrap();
         assert_eq!(keys, ["gamma", "iterations", "verifier"]);
         assert!(keys.iter().all(|k| MAY_DIFFER.contains(&k.as_str())));
         let mut target = base.clone();
         target.target.steps += 1;
         target.train_steps += 1;
-        assert_eq!(differing_keys(&base, &target), ["target.steps", "train-steps"]);
+        assert_eq!(differing_keys(&base, &target).unwrap(), ["target.steps", "train-steps"]);
     }
 }

@@ -192,7 +192,7 @@ pub(super) fn roll_out_task(
 /// Appends admitted rollouts (each with its index in `rollouts`) to D. Their pictures are copied
 /// out of `rollouts` as they are, so a rollout's video is encoded once; a rollouts dataset whose
 /// videos do not allow that (an older build's) has them decoded and encoded again.
-pub(super) fn admit(rollouts: &LeRobotDataset, dataset: &mut LeRobotDataset, admitted: Vec<(u64, Episode)>) -> Result<(), EngineError> {
+fn admit(rollouts: &LeRobotDataset, dataset: &mut LeRobotDataset, admitted: Vec<(u64, Episode)>) -> Result<(), EngineError> {
     if dataset.try_append_copied(rollouts, &admitted)?.is_some() {
         return Ok(());
     }

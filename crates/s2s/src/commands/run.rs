@@ -124,8 +124,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             config.validate()?;
             if let Some(from) = &args.fork {
-                let is_fork = |out: &std::path::Path| s2s_engine::run::fork_origin(out).is_some();
-                super::guard_output(&args.out, &[from.as_path()], is_fork(&args.out), is_fork)?;
+                // Nesting is refused here; an existing --out, by the fork (resumed where it is one).
+                super::guard_output(&args.out, &[from.as_path()], true, |_| true)?;
                 s2s_engine::run::fork(from, args.fork_at.unwrap_or(0), &args.out, &config)?;
             }
             (args.out.clone(), config)
