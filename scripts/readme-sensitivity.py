@@ -4,7 +4,10 @@ their verifier (never edit the block by hand): per run, the verifier and its err
 the loop admitted and how much of it truly succeeded (the simulator's outcome), and the final
 collector's success on the grid and on the held-out starts with Wilson 95 % intervals.
 
-Usage: scripts/readme-sensitivity.py RUN_DIR [RUN_DIR...]
+Usage: scripts/readme-sensitivity.py [--pooled] RUN_DIR [RUN_DIR...]
+
+With --pooled, runs of the same verifier (several run seeds) make one row: counts summed,
+intervals on the pooled episodes, each run's D listed.
 """
 import json
 import math
@@ -28,8 +31,11 @@ def rate(successes, n):
     return f"{successes}/{n} = {100 * successes / n:.1f} % [{100 * low:.1f}, {100 * high:.1f}]"
 
 
-rows = []
-for run in sys.argv[1:]:
+args = sys.argv[1:]
+pooled = "--pooled" in args
+runs = [a for a in args if a != "--pooled"]
+results = []
+for run in runs:
     report = json.load(open(os.path.join(run, "report.json")))
     config = report["config"]
     verifier = config["verifier"]
@@ -37,8 +43,6 @@ for run in sys.argv[1:]:
         noisy = config.get("noisy-oracle", {})
         verifier = f"noisy-oracle (FP {noisy.get('false-positive-rate', 0)}, FN {noisy.get('false-negative-rate', 0)})"
     iterations = report["iterations"]
-    admitted = sum(r["admitted"] for r in iterations)
-    rollouts = sum(r["rollouts"] for r in iterations)
     # Admitted rollouts that truly succeeded: the oracle admits exactly the successes; for the
     # others the report's precision per iteration says which fraction of the admitted did.
     true_admitted = 0.0
@@ -47,16 +51,43 @@ for run in sys.argv[1:]:
         true_admitted += r["admitted"] * (precision if precision is not None else 1.0)
     last = iterations[-1]
     grid_n = config.get("eval-episodes") or 40
-    grid = rate(round(last["success_rate"] * grid_n), grid_n)
     held = {h["model"]: h for h in report.get("held_out", [])}
-    final = held.get("collector")
-    first = held.get("collector iteration 0")
-    held_text = rate(final["successes"], final["episodes"]) if final else "-"
-    first_text = rate(first["successes"], first["episodes"]) if first else "-"
-    precision = f"{100 * true_admitted / admitted:.0f} %" if admitted else "-"
+    count = lambda h: (h["successes"], h["episodes"]) if h else None
+    results.append({
+        "run": os.path.basename(os.path.normpath(run)),
+        "verifier": verifier,
+        "admitted": sum(r["admitted"] for r in iterations),
+        "rollouts": sum(r["rollouts"] for r in iterations),
+        "true": round(true_admitted),
+        "d": last["dataset_episodes"],
+        "grid": (round(last["success_rate"] * grid_n), grid_n),
+        "first": count(held.get("collector iteration 0")),
+        "final": count(held.get("collector")),
+    })
+
+groups = []
+for r in results:
+    key = r["verifier"] if pooled else r["run"]
+    if not groups or groups[-1][0] != key:
+        groups.append((key, []))
+    groups[-1][1].append(r)
+
+
+def total(rs, field):
+    if any(r[field] is None for r in rs):
+        return "-"
+    return rate(sum(r[field][0] for r in rs), sum(r[field][1] for r in rs))
+
+
+rows = []
+for _, rs in groups:
+    admitted = sum(r["admitted"] for r in rs)
+    precision = f"{100 * sum(r['true'] for r in rs) / admitted:.0f} %" if admitted else "-"
+    name = f"{len(rs)} run seeds" if pooled else f"`{rs[0]['run']}`"
+    d = ", ".join(str(r["d"]) for r in rs)
     rows.append(
-        f"| `{os.path.basename(os.path.normpath(run))}` | {verifier} | {admitted} of {rollouts} | {precision} | "
-        f"{last['dataset_episodes']} | {grid} | {first_text} | {held_text} |"
+        f"| {name} | {rs[0]['verifier']} | {admitted} of {sum(r['rollouts'] for r in rs)} | {precision} | "
+        f"{d} | {total(rs, 'grid')} | {total(rs, 'first')} | {total(rs, 'final')} |"
     )
 
 block = "\n".join(
@@ -71,4 +102,4 @@ block = "\n".join(
     ]
 )
 replace_block("sensitivity", block, "VERIFIER_SENSITIVITY")
-print(f"README sensitivity block regenerated from {len(rows)} runs")
+print(f"README sensitivity block regenerated from {len(results)} runs in {len(rows)} rows")
