@@ -117,13 +117,13 @@ pub fn sweep(
         return Err(EngineError::Config(format!("the sweep's seeds repeat: {seeds:?}")));
     }
     config.validate()?;
-    std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;
     if let Some((from, _)) = fork {
-        // Every seed's run to fork is there before the first fork runs.
+        // Every seed's run to fork is there before anything is written or run.
         for &seed in seeds {
             run::saved_config(&seed_dir(from, seed))?;
         }
     }
+    std::fs::create_dir_all(root).map_err(|e| EngineError::io(root, e))?;
     let mut reports = Vec::new();
     for &seed in seeds {
         let seeded = RunConfig { seed, ..config.clone() };
