@@ -6,7 +6,7 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use s2s_data::{DatasetFeatures, Episode, Frame, Image, LeRobotDataset, Origin, Provenance};
 use s2s_policy::Policy;
-use s2s_sim::{ACTION_DIM, Cameras, Env, EnvPool, PoolConfig, SimModel, Task};
+use s2s_sim::{ACTION_DIM, Cameras, Env, EnvPool, Isolation, PoolConfig, SimModel, Task};
 
 #[derive(Parser)]
 struct Cli {
@@ -171,6 +171,8 @@ fn at_least_one<T: std::str::FromStr + PartialOrd + From<u8>>(text: &str) -> Res
 }
 
 fn main() -> std::process::ExitCode {
+    // First: in an environment process of a pool this serves the pool and exits.
+    s2s_sim::serve_env_worker_if_asked();
     s2s_sim::render::rasterise_on_the_calling_thread();
     s2s_policy::train::one_kernel_thread_unless_told();
     let cli = Cli::parse();
@@ -234,22 +236,26 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
         env.step(&sweep_action(&home, step))?;
     }
     let physics_only = f64::from(steps) / start.elapsed().as_secs_f64();
-    // The pool on every core.
+    // The pool on every core, in worker threads and in worker processes.
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let envs = threads * 4;
-    let mut pool = EnvPool::new(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) })?;
-    pool.reset((0..envs).map(|e| (e, [0.5, -0.1])).collect())?;
-    let start = Instant::now();
-    for step in 0..steps / 4 {
-        pool.step((0..envs).map(|e| (e, sweep_action(&home, step))).collect())?;
+    let mut pooled = serde_json::Map::new();
+    for isolation in [Isolation::Threads, Isolation::Processes] {
+        let mut pool = EnvPool::with_isolation(sim.clone(), PoolConfig { envs, threads, image_size: Some((size, size)) }, isolation)?;
+        pool.reset((0..envs).map(|e| (e, [0.5, -0.1])).collect())?;
+        let start = Instant::now();
+        for step in 0..steps / 4 {
+            pool.step((0..envs).map(|e| (e, sweep_action(&home, step))).collect())?;
+        }
+        let rate = (envs as f64 * f64::from(steps / 4)) / start.elapsed().as_secs_f64();
+        pooled.insert(format!("{isolation:?}").to_lowercase(), rate.into());
     }
-    let pooled = (envs as f64 * f64::from(steps / 4)) / start.elapsed().as_secs_f64();
     println!(
         "{}",
         serde_json::json!({
             "bench": "env", "task": task, "image_size": size, "substeps_per_step": sim.substeps,
             "single_env_steps_per_s": single, "single_env_physics_only_steps_per_s": physics_only,
-            "pool_envs": envs, "pool_threads": threads, "pool_steps_per_s": pooled,
+            "pool_envs": envs, "pool_workers": threads, "pool_steps_per_s": pooled,
         })
     );
     Ok(())
@@ -510,7 +516,8 @@ fn bench_rollouts(task: &str, envs: usize, steps: u32, query_every: &[u32]) -> a
         println!(
             "{}",
             serde_json::json!({
-                "bench": "rollouts", "task": task, "envs": envs, "threads": threads, "query_every": every,
+                "bench": "rollouts", "task": task, "envs": envs, "workers": threads, "query_every": every,
+                "isolation": format!("{:?}", pool.isolation()).to_lowercase(),
                 "env_steps": env_steps, "rollout_steps_per_s": rate, "pool_steps_per_s": pool_rate,
                 "fraction_of_pool": rate / pool_rate,
             })

@@ -29,4 +29,6 @@ pub enum SimError {
     BadState(String),
     #[error("an environment thread stopped unexpectedly ({0}); this is a bug in seed2scale, please report it")]
     WorkerStopped(String),
+    #[error("an environment process failed: {0}")]
+    Process(String),
 }

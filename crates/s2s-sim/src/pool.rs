@@ -1,5 +1,6 @@
-//! N environments stepped in parallel over worker threads; each thread owns the MjData of its
-//! environments and one renderer, and the model is shared.
+//! N environments stepped in parallel over workers; each worker owns the MjData of its
+//! environments and one renderer. Workers are threads sharing the model, or processes of this
+//! program (each loads the task itself, checked against the parent's model).
 
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
@@ -19,7 +20,8 @@ pub struct PoolConfig {
     pub image_size: Option<(u32, u32)>,
 }
 
-enum Job {
+#[derive(Debug)]
+pub(crate) enum Job {
     Reset(Vec<(usize, [f64; 2])>),
     Step(Vec<(usize, Vec<f32>)>),
     Restore(Vec<(usize, InitialState)>),
@@ -27,16 +29,72 @@ enum Job {
     Outcomes(Vec<usize>),
 }
 
-enum Reply {
+#[derive(Debug)]
+pub(crate) enum Reply {
     Observations(Vec<(usize, Observation)>),
     Outcomes(Vec<(usize, Outcome)>),
     States(Vec<(usize, InitialState)>),
 }
 
-struct Worker {
+/// Where a pool's environments run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isolation {
+    /// Worker threads of this process. Their frames are drawn one at a time (every draw is
+    /// under one process-wide lock, see `render.rs`), so the pool's rate is capped by drawing.
+    Threads,
+    /// Worker processes of this program (see [`crate::serve_env_worker_if_asked`]), one per
+    /// worker, each with its own llvmpipe screen, so frames are drawn in parallel without
+    /// sharing one Mesa between threads. The same observations, bit for bit.
+    Processes,
+}
+
+/// Whether [`EnvPool::new`] uses processes: where the program can serve them, where frames are
+/// rendered (without them threads draw nothing under the lock) and where there is more than one
+/// worker, unless `S2S_ENV_PROCESSES=0`.
+fn default_isolation(config: &PoolConfig) -> Isolation {
+    let allowed = std::env::var("S2S_ENV_PROCESSES").map_or(true, |value| value != "0");
+    let threads = config.threads.clamp(1, config.envs.max(1));
+    if allowed && config.image_size.is_some() && threads > 1 && crate::process::worker_program().is_some() {
+        Isolation::Processes
+    } else {
+        Isolation::Threads
+    }
+}
+
+struct ThreadWorker {
     jobs: Option<SyncSender<Job>>,
     replies: Receiver<Result<Reply, SimError>>,
     join: Option<JoinHandle<()>>,
+}
+
+enum Worker {
+    Thread(ThreadWorker),
+    Process(crate::process::ProcessWorker),
+}
+
+impl Worker {
+    fn send(&mut self, job: Job) -> Result<(), SimError> {
+        match self {
+            Worker::Thread(worker) => {
+                if worker.jobs.as_ref().is_some_and(|jobs| jobs.send(job).is_ok()) {
+                    Ok(())
+                } else {
+                    Err(SimError::WorkerStopped(stop_reason(worker)))
+                }
+            }
+            Worker::Process(worker) => worker.send(&job),
+        }
+    }
+
+    fn recv(&mut self) -> Result<Reply, SimError> {
+        match self {
+            Worker::Thread(worker) => match worker.replies.recv() {
+                Ok(reply) => reply,
+                Err(_) => Err(SimError::WorkerStopped(stop_reason(worker))),
+            },
+            Worker::Process(worker) => worker.recv(),
+        }
+    }
 }
 
 /// A pool of environments of one task.
@@ -44,35 +102,56 @@ pub struct EnvPool {
     sim: Arc<SimModel>,
     workers: Vec<Worker>,
     envs: usize,
+    isolation: Isolation,
 }
 
 impl EnvPool {
+    /// A pool in worker processes where that is possible and pays (see [`Isolation`]), else in
+    /// worker threads.
     pub fn new(sim: Arc<SimModel>, config: PoolConfig) -> Result<EnvPool, SimError> {
+        let isolation = default_isolation(&config);
+        EnvPool::with_isolation(sim, config, isolation)
+    }
+
+    /// A pool whose environments run where `isolation` says.
+    pub fn with_isolation(sim: Arc<SimModel>, config: PoolConfig, isolation: Isolation) -> Result<EnvPool, SimError> {
         let envs = config.envs.max(1);
         let threads = config.threads.clamp(1, envs);
-        let mut workers = Vec::with_capacity(threads);
-        for worker_index in 0..threads {
-            let (job_tx, job_rx) = sync_channel::<Job>(1);
-            let (reply_tx, reply_rx) = sync_channel::<Result<Reply, SimError>>(1);
-            let env_ids: Vec<usize> = (worker_index..envs).step_by(threads).collect();
-            let sim = sim.clone();
-            let image_size = config.image_size;
-            let join = std::thread::Builder::new()
-                .name(format!("s2s-env-{worker_index}"))
-                .spawn(move || worker_main(sim, env_ids, image_size, job_rx, reply_tx))
-                .map_err(|error| SimError::Renderer(format!("cannot start an environment thread: {error}")))?;
-            workers.push(Worker { jobs: Some(job_tx), replies: reply_rx, join: Some(join) });
-        }
-        let mut pool = EnvPool { sim, workers, envs };
-        // Each worker answers once when its environments and renderer exist (or failed to).
-        for worker in &mut pool.workers {
-            match worker.replies.recv() {
-                Ok(Ok(_)) => {}
-                Ok(Err(error)) => return Err(error),
-                Err(_) => return Err(SimError::WorkerStopped(stop_reason(worker))),
+        let env_ids = |worker_index: usize| -> Vec<usize> { (worker_index..envs).step_by(threads).collect() };
+        let mut pool = EnvPool { sim: sim.clone(), workers: Vec::with_capacity(threads), envs, isolation };
+        match isolation {
+            Isolation::Threads => {
+                for worker_index in 0..threads {
+                    let (job_tx, job_rx) = sync_channel::<Job>(1);
+                    let (reply_tx, reply_rx) = sync_channel::<Result<Reply, SimError>>(1);
+                    let ids = env_ids(worker_index);
+                    let sim = sim.clone();
+                    let image_size = config.image_size;
+                    let join = std::thread::Builder::new()
+                        .name(format!("s2s-env-{worker_index}"))
+                        .spawn(move || worker_main(sim, ids, image_size, job_rx, reply_tx))
+                        .map_err(|error| SimError::Renderer(format!("cannot start an environment thread: {error}")))?;
+                    pool.workers.push(Worker::Thread(ThreadWorker { jobs: Some(job_tx), replies: reply_rx, join: Some(join) }));
+                }
+            }
+            Isolation::Processes => {
+                let fingerprint = crate::process::fingerprint(&sim)?;
+                for worker_index in 0..threads {
+                    let worker = crate::process::ProcessWorker::spawn(&sim, fingerprint, &env_ids(worker_index), config.image_size)?;
+                    pool.workers.push(Worker::Process(worker));
+                }
             }
         }
+        // Each worker answers once when its environments and renderer exist (or failed to).
+        for worker in &mut pool.workers {
+            worker.recv()?;
+        }
         Ok(pool)
+    }
+
+    /// Where its environments run.
+    pub fn isolation(&self) -> Isolation {
+        self.isolation
     }
 
     pub fn len(&self) -> usize {
@@ -104,22 +183,10 @@ impl EnvPool {
             if items.is_empty() {
                 continue;
             }
-            let sent = self.workers[index].jobs.as_ref().is_some_and(|jobs| jobs.send(make(items)).is_ok());
-            if !sent {
-                return Err(SimError::WorkerStopped(stop_reason(&mut self.workers[index])));
-            }
+            self.workers[index].send(make(items))?;
             busy.push(index);
         }
-        let mut replies = Vec::with_capacity(busy.len());
-        for index in busy {
-            let worker = &mut self.workers[index];
-            let reply = match worker.replies.recv() {
-                Ok(reply) => reply?,
-                Err(_) => return Err(SimError::WorkerStopped(stop_reason(worker))),
-            };
-            replies.push(reply);
-        }
-        Ok(replies)
+        busy.into_iter().map(|index| self.workers[index].recv()).collect()
     }
 
     fn observations(replies: Vec<Reply>) -> Vec<(usize, Observation)> {
@@ -192,13 +259,86 @@ impl EnvPool {
 
 impl Drop for EnvPool {
     fn drop(&mut self) {
+        // Closing every channel first lets all workers end at once.
         for worker in &mut self.workers {
-            worker.jobs.take();
+            match worker {
+                Worker::Thread(worker) => drop(worker.jobs.take()),
+                Worker::Process(worker) => worker.close(),
+            }
         }
         for worker in &mut self.workers {
-            if let Some(join) = worker.join.take() {
-                let _ = join.join();
+            match worker {
+                Worker::Thread(worker) => {
+                    if let Some(join) = worker.join.take() {
+                        let _ = join.join();
+                    }
+                }
+                Worker::Process(worker) => worker.wait(),
             }
+        }
+    }
+}
+
+/// One worker's environments and renderer, wherever the worker runs.
+pub(crate) struct WorkerEnvs {
+    envs: Vec<Env>,
+    cameras: Option<Cameras>,
+    first: usize,
+    stride: usize,
+}
+
+impl WorkerEnvs {
+    /// The environments `env_ids` (an arithmetic sequence, as [`EnvPool`] deals them out).
+    pub(crate) fn new(sim: &Arc<SimModel>, env_ids: &[usize], image_size: Option<(u32, u32)>) -> Result<WorkerEnvs, SimError> {
+        let cameras = image_size.map(|(width, height)| Cameras::new(sim, width, height)).transpose()?;
+        let stride = env_ids.get(1).map_or(1, |second| second - env_ids[0]).max(1);
+        let first = env_ids.first().copied().unwrap_or(0);
+        Ok(WorkerEnvs { envs: env_ids.iter().map(|_| Env::new(sim.clone())).collect(), cameras, first, stride })
+    }
+
+    fn env(&mut self, env: usize) -> Result<&mut Env, SimError> {
+        let local = env.checked_sub(self.first).filter(|offset| offset % self.stride == 0).map(|offset| offset / self.stride);
+        match local {
+            Some(local) if local < self.envs.len() => Ok(&mut self.envs[local]),
+            _ => Err(SimError::Controller(format!("environment {env} is not one of this worker's"))),
+        }
+    }
+
+    fn observe(&mut self, env: usize) -> Result<(usize, Observation), SimError> {
+        let mut cameras = self.cameras.take();
+        let observation = self.env(env).and_then(|target| target.observe(cameras.as_mut()));
+        self.cameras = cameras;
+        observation.map(|observation| (env, observation))
+    }
+
+    pub(crate) fn run(&mut self, job: Job) -> Result<Reply, SimError> {
+        match job {
+            Job::Reset(starts) => starts
+                .into_iter()
+                .map(|(env, start)| {
+                    self.env(env)?.reset(start);
+                    self.observe(env)
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(Reply::Observations),
+            Job::Step(actions) => actions
+                .into_iter()
+                .map(|(env, action)| {
+                    self.env(env)?.step(&action)?;
+                    self.observe(env)
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(Reply::Observations),
+            Job::Restore(states) => states
+                .into_iter()
+                .map(|(env, state)| {
+                    self.env(env)?.restore(&state)?;
+                    self.observe(env)
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(Reply::Observations),
+            Job::States(ids) => ids.into_iter().map(|env| Ok((env, self.env(env)?.save_state()))).collect::<Result<_, _>>().map(Reply::States),
+            Job::Outcomes(ids) => ids.into_iter().map(|env| Ok((env, self.env(env)?.outcome()))).collect::<Result<_, _>>().map(Reply::Outcomes),
         }
     }
 }
@@ -210,60 +350,25 @@ fn worker_main(
     jobs: Receiver<Job>,
     replies: SyncSender<Result<Reply, SimError>>,
 ) {
-    let mut cameras = match image_size.map(|(width, height)| Cameras::new(&sim, width, height)).transpose() {
-        Ok(cameras) => cameras,
+    let mut envs = match WorkerEnvs::new(&sim, &env_ids, image_size) {
+        Ok(envs) => envs,
         Err(error) => {
             let _ = replies.send(Err(error));
             return;
         }
     };
-    let threads = env_ids.get(1).map_or(1, |second| second - env_ids[0]).max(1);
-    let first = env_ids.first().copied().unwrap_or(0);
-    let mut envs: Vec<Env> = env_ids.iter().map(|_| Env::new(sim.clone())).collect();
-    let local = |env: usize| (env - first) / threads;
     if replies.send(Ok(Reply::Observations(Vec::new()))).is_err() {
         return;
     }
     while let Ok(job) = jobs.recv() {
-        let reply = match job {
-            Job::Reset(starts) => starts
-                .into_iter()
-                .map(|(env, start)| {
-                    let target = &mut envs[local(env)];
-                    target.reset(start);
-                    target.observe(cameras.as_mut()).map(|observation| (env, observation))
-                })
-                .collect::<Result<Vec<_>, _>>()
-                .map(Reply::Observations),
-            Job::Step(actions) => actions
-                .into_iter()
-                .map(|(env, action)| {
-                    let target = &mut envs[local(env)];
-                    target.step(&action)?;
-                    target.observe(cameras.as_mut()).map(|observation| (env, observation))
-                })
-                .collect::<Result<Vec<_>, _>>()
-                .map(Reply::Observations),
-            Job::Restore(states) => states
-                .into_iter()
-                .map(|(env, state)| {
-                    let target = &mut envs[local(env)];
-                    target.restore(&state)?;
-                    target.observe(cameras.as_mut()).map(|observation| (env, observation))
-                })
-                .collect::<Result<Vec<_>, _>>()
-                .map(Reply::Observations),
-            Job::States(ids) => Ok(Reply::States(ids.into_iter().map(|env| (env, envs[local(env)].save_state())).collect())),
-            Job::Outcomes(ids) => Ok(Reply::Outcomes(ids.into_iter().map(|env| (env, envs[local(env)].outcome())).collect())),
-        };
-        if replies.send(reply).is_err() {
+        if replies.send(envs.run(job)).is_err() {
             return;
         }
     }
 }
 
 /// Why a worker thread is gone: its panic message when it panicked.
-fn stop_reason(worker: &mut Worker) -> String {
+fn stop_reason(worker: &mut ThreadWorker) -> String {
     worker.jobs.take();
     match worker.join.take().map(JoinHandle::join) {
         Some(Err(payload)) => {

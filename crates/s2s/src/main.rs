@@ -70,6 +70,8 @@ pub const EXIT_FAILURE: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 
 fn main() -> ExitCode {
+    // First: in an environment process of a pool this serves the pool and exits.
+    s2s_sim::serve_env_worker_if_asked();
     s2s_sim::render::rasterise_on_the_calling_thread();
     s2s_policy::train::one_kernel_thread_unless_told();
     let cli = Cli::parse();

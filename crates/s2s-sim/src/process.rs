@@ -1,0 +1,509 @@
+//! Environment workers in processes of their own (see [`crate::pool::Isolation`]).
+//!
+//! llvmpipe gives every context of a process one screen, and this crate draws every frame of a
+//! process under one lock (`render.rs`: the `swrast_dri.so` segfault), so threads cannot draw
+//! at the same time. A worker process has its own Mesa: its frames are drawn beside the other
+//! workers'. The parent starts this very program with `S2S_ENV_WORKER=1`; its `main` calls
+//! [`serve_env_worker_if_asked`] first, which then serves the pool over a Unix socket on the
+//! child's standard input and exits. The child loads the task itself (from its built-in name or
+//! its file) and refuses to serve unless its model and spec match the parent's
+//! ([`fingerprint`]), so a scene edited on disk meanwhile cannot make a worker simulate another
+//! scene. The child's standard output goes to the parent's standard error (MuJoCo prints its
+//! warnings to standard output).
+
+use std::io::{Read, Write};
+use std::os::fd::{AsFd, OwnedFd};
+use std::os::unix::net::UnixStream;
+use std::os::unix::process::ExitStatusExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, OnceLock};
+
+use s2s_data::{Image, InitialState, Outcome};
+
+use crate::SimError;
+use crate::env::{ARM_JOINTS, Observation, Privileged, SimModel};
+use crate::pool::{Job, Reply, WorkerEnvs};
+use crate::task::{Task, TaskSource};
+use crate::wire::{Dec, Enc, Garbled, read_message, write_message};
+
+/// Set to `1` in a worker process's environment.
+const WORKER_ENV: &str = "S2S_ENV_WORKER";
+/// The first bytes of the parent's first message.
+const MAGIC: &[u8] = b"s2s-env-worker 1";
+
+static WORKER_PROGRAM: OnceLock<PathBuf> = OnceLock::new();
+
+/// The program that serves worker processes, once [`serve_env_worker_if_asked`] ran in `main`.
+pub(crate) fn worker_program() -> Option<&'static PathBuf> {
+    WORKER_PROGRAM.get()
+}
+
+/// Call first in `main` of a program that runs [`crate::EnvPool`]s. In a worker process (one
+/// this function's program started for a pool) it serves the pool and exits; elsewhere it
+/// records that this program can serve workers, so pools that render use processes (unless
+/// `S2S_ENV_PROCESSES=0`).
+pub fn serve_env_worker_if_asked() {
+    if std::env::var_os(WORKER_ENV).is_some_and(|value| value == "1") {
+        let code = match serve() {
+            Ok(()) => 0,
+            Err(message) => {
+                eprintln!("error: environment process {}: {message}", std::process::id());
+                2
+            }
+        };
+        std::process::exit(code);
+    }
+    // This very program even if its file is replaced meanwhile (a rebuild during a run).
+    let this = std::path::Path::new("/proc/self/exe");
+    let program = if this.exists() { Some(this.to_path_buf()) } else { std::env::current_exe().ok() };
+    if let Some(program) = program {
+        let _ = WORKER_PROGRAM.set(program);
+    }
+}
+
+/// A hash of the compiled model (MuJoCo's binary format) and of the task's spec: what a worker
+/// must share with its pool.
+pub(crate) fn fingerprint(sim: &SimModel) -> Result<u64, SimError> {
+    let mut buffer = vec![0u8; sim.model.size()];
+    sim.model.save_to_buffer(&mut buffer).map_err(|error| SimError::Process(format!("cannot serialise the model: {error:?}")))?;
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for byte in buffer.iter().chain(format!("{:?}", sim.task.spec).as_bytes()) {
+        hash = (hash ^ u64::from(*byte)).wrapping_mul(0x0100_0000_01b3);
+    }
+    Ok(hash)
+}
+
+/// The parent's side of one worker process.
+pub(crate) struct ProcessWorker {
+    child: Child,
+    stream: Option<UnixStream>,
+    stopped: bool,
+}
+
+impl ProcessWorker {
+    /// Starts a worker for `env_ids` and sends it what to load; its first reply says it is ready.
+    pub(crate) fn spawn(sim: &SimModel, fingerprint: u64, env_ids: &[usize], image_size: Option<(u32, u32)>) -> Result<ProcessWorker, SimError> {
+        let program = worker_program().ok_or_else(|| {
+            SimError::Process("this program cannot start environment processes (its main does not call serve_env_worker_if_asked)".into())
+        })?;
+        let cannot = |error: std::io::Error| SimError::Process(format!("cannot start {}: {error}", program.display()));
+        let (ours, theirs) = UnixStream::pair().map_err(cannot)?;
+        let output = std::io::stderr().as_fd().try_clone_to_owned().map_err(cannot)?;
+        let child = Command::new(program)
+            .env(WORKER_ENV, "1")
+            .stdin(Stdio::from(OwnedFd::from(theirs)))
+            .stdout(Stdio::from(output))
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(cannot)?;
+        let mut worker = ProcessWorker { child, stream: Some(ours), stopped: false };
+        let mut hello = Enc::default();
+        hello.0.extend_from_slice(MAGIC);
+        match &sim.task.source {
+            TaskSource::Builtin(name) => {
+                hello.u8(0);
+                hello.str(name);
+            }
+            TaskSource::File(path) => {
+                let path = path.to_str().ok_or_else(|| SimError::Process(format!("the task path {} is not UTF-8", path.display())))?;
+                hello.u8(1);
+                hello.str(path);
+            }
+        }
+        hello.u64(fingerprint);
+        hello.index(env_ids.len());
+        for &env in env_ids {
+            hello.index(env);
+        }
+        match image_size {
+            Some((width, height)) => {
+                hello.u8(1);
+                hello.u32(width);
+                hello.u32(height);
+            }
+            None => hello.u8(0),
+        }
+        worker.write(&hello)?;
+        Ok(worker)
+    }
+
+    fn write(&mut self, message: &Enc) -> Result<(), SimError> {
+        let written = match &mut self.stream {
+            Some(stream) => write_message(stream, message),
+            None => Err(std::io::ErrorKind::BrokenPipe.into()),
+        };
+        written.map_err(|_| self.failed(None))
+    }
+
+    pub(crate) fn send(&mut self, job: &Job) -> Result<(), SimError> {
+        self.write(&encode_job(job))
+    }
+
+    pub(crate) fn recv(&mut self) -> Result<Reply, SimError> {
+        let message = match &mut self.stream {
+            Some(stream) => read_message(stream),
+            None => Err(std::io::ErrorKind::BrokenPipe.into()),
+        };
+        match message {
+            Ok(Some(message)) => decode_reply(&message).map_err(|garbled| self.failed(Some(garbled)))?,
+            Ok(None) | Err(_) => Err(self.failed(None)),
+        }
+    }
+
+    /// The error for a worker that stopped answering, or answered `garbled`: it is stopped
+    /// (killed if needed) and its exit named.
+    fn failed(&mut self, garbled: Option<Garbled>) -> SimError {
+        self.stream = None;
+        if garbled.is_some() {
+            let _ = self.child.kill();
+        }
+        self.stopped = true;
+        let status = match self.child.wait() {
+            Ok(status) => match (status.code(), status.signal()) {
+                (Some(code), _) => format!("it exited with status {code}"),
+                (None, Some(signal)) => format!("it was killed by signal {signal}"),
+                (None, None) => format!("it ended ({status})"),
+            },
+            Err(error) => format!("cannot wait for it: {error}"),
+        };
+        match garbled {
+            Some(garbled) => SimError::Process(format!("process {} sent a garbled message ({garbled}); {status}", self.child.id())),
+            None => SimError::Process(format!("process {} stopped answering: {status}", self.child.id())),
+        }
+    }
+
+    /// Closes the socket, which ends the worker.
+    pub(crate) fn close(&mut self) {
+        self.stream = None;
+    }
+
+    pub(crate) fn wait(&mut self) {
+        self.stream = None;
+        if !self.stopped {
+            self.stopped = true;
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A worker process's life: the parent's first message, then one reply per job until the
+/// parent closes the socket.
+fn serve() -> Result<(), String> {
+    let descriptor = std::io::stdin().as_fd().try_clone_to_owned().map_err(|error| format!("no standard input: {error}"))?;
+    let mut stream = UnixStream::from(descriptor);
+    let hello = read_message(&mut stream).map_err(|error| format!("reading the pool's first message: {error}"))?.ok_or("the pool sent nothing")?;
+    let (mut envs, ready) = match start(&hello) {
+        Ok(envs) => (Some(envs), Ok(Reply::Observations(Vec::new()))),
+        Err(error) => (None, Err(error)),
+    };
+    reply(&mut stream, &ready)?;
+    let Some(envs) = envs.as_mut() else {
+        return Ok(());
+    };
+    while let Some(message) = read_message(&mut stream).map_err(|error| format!("reading a job: {error}"))? {
+        let job = decode_job(&message).map_err(|garbled| format!("a garbled job: {garbled}"))?;
+        reply(&mut stream, &envs.run(job))?;
+    }
+    Ok(())
+}
+
+/// Sends a reply. A pool that has gone (dropped after another worker's error) is no error: the
+/// worker just ends.
+fn reply(stream: &mut (impl Read + Write), reply: &Result<Reply, SimError>) -> Result<(), String> {
+    match write_message(stream, &encode_reply(reply)) {
+        Err(error) if !matches!(error.kind(), std::io::ErrorKind::BrokenPipe | std::io::ErrorKind::ConnectionReset) => {
+            Err(format!("answering the pool: {error}"))
+        }
+        _ => Ok(()),
+    }
+}
+
+fn start(hello: &[u8]) -> Result<WorkerEnvs, SimError> {
+    let garbled = |garbled: Garbled| SimError::Process(format!("a garbled first message: {garbled}"));
+    if !hello.starts_with(MAGIC) {
+        return Err(SimError::Process("the first message is not from a seed2scale pool of this version".into()));
+    }
+    let mut dec = Dec::new(&hello[MAGIC.len()..]);
+    let kind = dec.u8().map_err(garbled)?;
+    let source = dec.string().map_err(garbled)?;
+    let fingerprint_wanted = dec.u64().map_err(garbled)?;
+    let n = dec.count(4).map_err(garbled)?;
+    let env_ids = (0..n).map(|_| dec.index()).collect::<Result<Vec<_>, _>>().map_err(garbled)?;
+    let image_size = match dec.u8().map_err(garbled)? {
+        0 => None,
+        _ => Some((dec.u32().map_err(garbled)?, dec.u32().map_err(garbled)?)),
+    };
+    dec.finish().map_err(garbled)?;
+    let task = if kind == 0 { Task::builtin(&source)? } else { Task::load(&source)? };
+    let sim: Arc<SimModel> = SimModel::load(task)?;
+    if fingerprint(&sim)? != fingerprint_wanted {
+        return Err(SimError::Process(format!("the task '{source}' loads differently here than in the pool (were its files changed?)")));
+    }
+    WorkerEnvs::new(&sim, &env_ids, image_size)
+}
+
+fn encode_job(job: &Job) -> Enc {
+    let mut enc = Enc::default();
+    match job {
+        Job::Reset(starts) => {
+            enc.u8(0);
+            enc.index(starts.len());
+            for (env, start) in starts {
+                enc.index(*env);
+                enc.f64s(start);
+            }
+        }
+        Job::Step(actions) => {
+            enc.u8(1);
+            enc.index(actions.len());
+            for (env, action) in actions {
+                enc.index(*env);
+                enc.f32s(action);
+            }
+        }
+        Job::Restore(states) => {
+            enc.u8(2);
+            enc.index(states.len());
+            for (env, state) in states {
+                enc.index(*env);
+                encode_state(&mut enc, state);
+            }
+        }
+        Job::States(ids) | Job::Outcomes(ids) => {
+            enc.u8(if matches!(job, Job::States(_)) { 3 } else { 4 });
+            enc.index(ids.len());
+            for env in ids {
+                enc.index(*env);
+            }
+        }
+    }
+    enc
+}
+
+fn decode_job(message: &[u8]) -> Result<Job, Garbled> {
+    let mut dec = Dec::new(message);
+    let tag = dec.u8()?;
+    // Every item has at least its environment's 4 bytes.
+    let n = dec.count(4)?;
+    let job = match tag {
+        0 => Job::Reset((0..n).map(|_| Ok((dec.index()?, dec.f64_array::<2>()?))).collect::<Result<_, Garbled>>()?),
+        1 => Job::Step((0..n).map(|_| Ok((dec.index()?, dec.f32s()?))).collect::<Result<_, Garbled>>()?),
+        2 => Job::Restore((0..n).map(|_| Ok((dec.index()?, decode_state(&mut dec)?))).collect::<Result<_, Garbled>>()?),
+        3 => Job::States((0..n).map(|_| dec.index()).collect::<Result<_, _>>()?),
+        4 => Job::Outcomes((0..n).map(|_| dec.index()).collect::<Result<_, _>>()?),
+        other => return Err(format!("unknown job {other}")),
+    };
+    dec.finish()?;
+    Ok(job)
+}
+
+fn encode_state(enc: &mut Enc, state: &InitialState) {
+    enc.f64s(&state.qpos);
+    enc.f64s(&state.qvel);
+}
+
+fn decode_state(dec: &mut Dec) -> Result<InitialState, Garbled> {
+    Ok(InitialState { qpos: dec.f64s()?, qvel: dec.f64s()? })
+}
+
+fn encode_reply(reply: &Result<Reply, SimError>) -> Enc {
+    let mut enc = Enc::default();
+    match reply {
+        Ok(Reply::Observations(observations)) => {
+            enc.u8(0);
+            enc.index(observations.len());
+            for (env, observation) in observations {
+                enc.index(*env);
+                enc.u32(observation.step);
+                enc.index(observation.images.len());
+                for image in &observation.images {
+                    enc.u32(image.width);
+                    enc.u32(image.height);
+                    enc.bytes(&image.rgb);
+                }
+                enc.f32s(&observation.state);
+                let p = &observation.privileged;
+                for values in [&p.object_pos_m[..], &p.object_quat, &p.target_pos_m, &p.tcp_pos_m, &p.tcp_quat, &p.arm_qpos] {
+                    enc.f64s(values);
+                }
+            }
+        }
+        Ok(Reply::Outcomes(outcomes)) => {
+            enc.u8(1);
+            enc.index(outcomes.len());
+            for (env, outcome) in outcomes {
+                enc.index(*env);
+                enc.u8(u8::from(outcome.success));
+                enc.f64s(&outcome.final_object_pos_m);
+                enc.f64s(&outcome.target_pos_m);
+                enc.u8(u8::from(outcome.dropped));
+                enc.u32(outcome.table_contact_steps);
+                match outcome.success_step {
+                    Some(step) => {
+                        enc.u8(1);
+                        enc.u32(step);
+                    }
+                    None => enc.u8(0),
+                }
+            }
+        }
+        Ok(Reply::States(states)) => {
+            enc.u8(2);
+            enc.index(states.len());
+            for (env, state) in states {
+                enc.index(*env);
+                encode_state(&mut enc, state);
+            }
+        }
+        Err(error) => {
+            enc.u8(3);
+            let (kind, message) = match error {
+                SimError::BadAction(message) => (1, message.clone()),
+                SimError::BadState(message) => (2, message.clone()),
+                SimError::Renderer(message) => (3, message.clone()),
+                SimError::Controller(message) => (4, message.clone()),
+                other => (0, other.to_string()),
+            };
+            enc.u8(kind);
+            enc.str(&message);
+        }
+    }
+    enc
+}
+
+/// A worker's reply; `Ok(Err(..))` is the worker's own error, passed on as the pool's.
+fn decode_reply(message: &[u8]) -> Result<Result<Reply, SimError>, Garbled> {
+    let mut dec = Dec::new(message);
+    let tag = dec.u8()?;
+    let reply = match tag {
+        0 => {
+            let n = dec.count(4)?;
+            let mut observations = Vec::with_capacity(n);
+            for _ in 0..n {
+                let env = dec.index()?;
+                let step = dec.u32()?;
+                let cameras = dec.count(12)?;
+                let mut images = Vec::with_capacity(cameras);
+                for _ in 0..cameras {
+                    let (width, height) = (dec.u32()?, dec.u32()?);
+                    let rgb = dec.bytes()?;
+                    if rgb.len() as u64 != u64::from(width) * u64::from(height) * 3 {
+                        return Err(format!("an image of {width}x{height} has {} bytes", rgb.len()));
+                    }
+                    images.push(Image::new(width, height, rgb));
+                }
+                let state = dec.f32s()?;
+                let privileged = Privileged {
+                    object_pos_m: dec.f64_array::<3>()?,
+                    object_quat: dec.f64_array::<4>()?,
+                    target_pos_m: dec.f64_array::<3>()?,
+                    tcp_pos_m: dec.f64_array::<3>()?,
+                    tcp_quat: dec.f64_array::<4>()?,
+                    arm_qpos: dec.f64_array::<ARM_JOINTS>()?,
+                };
+                observations.push((env, Observation { step, images, state, privileged }));
+            }
+            Ok(Reply::Observations(observations))
+        }
+        1 => {
+            let n = dec.count(4)?;
+            let mut outcomes = Vec::with_capacity(n);
+            for _ in 0..n {
+                let env = dec.index()?;
+                let success = dec.u8()? != 0;
+                let final_object_pos_m = dec.f64_array::<3>()?;
+                let target_pos_m = dec.f64_array::<3>()?;
+                let dropped = dec.u8()? != 0;
+                let table_contact_steps = dec.u32()?;
+                let success_step = if dec.u8()? != 0 { Some(dec.u32()?) } else { None };
+                outcomes.push((env, Outcome { success, final_object_pos_m, target_pos_m, dropped, table_contact_steps, success_step }));
+            }
+            Ok(Reply::Outcomes(outcomes))
+        }
+        2 => {
+            let n = dec.count(4)?;
+            Ok(Reply::States((0..n).map(|_| Ok((dec.index()?, decode_state(&mut dec)?))).collect::<Result<_, Garbled>>()?))
+        }
+        3 => {
+            let kind = dec.u8()?;
+            let message = dec.string()?;
+            Err(match kind {
+                1 => SimError::BadAction(message),
+                2 => SimError::BadState(message),
+                3 => SimError::Renderer(message),
+                4 => SimError::Controller(message),
+                _ => SimError::Process(message),
+            })
+        }
+        other => return Err(format!("unknown reply {other}")),
+    };
+    dec.finish()?;
+    Ok(reply)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jobs_and_replies_round_trip() {
+        let state = InitialState { qpos: vec![0.5, -1.25], qvel: vec![3.0] };
+        let jobs = [
+            Job::Reset(vec![(0, [0.5, -0.1]), (2, [0.45, 0.05])]),
+            Job::Step(vec![(1, vec![0.1; 8])]),
+            Job::Restore(vec![(3, state.clone())]),
+            Job::States(vec![0, 2]),
+            Job::Outcomes(vec![1]),
+        ];
+        for job in &jobs {
+            let back = decode_job(&encode_job(job).0).unwrap();
+            assert_eq!(format!("{job:?}"), format!("{back:?}"));
+        }
+        let observation = Observation {
+            step: 9,
+            images: vec![Image::new(2, 1, vec![1, 2, 3, 4, 5, 6]), Image::black(2, 2)],
+            state: vec![0.25; 8],
+            privileged: Privileged {
+                object_pos_m: [1.0, 2.0, 3.0],
+                object_quat: [1.0, 0.0, 0.0, 0.0],
+                target_pos_m: [0.1, 0.2, 0.3],
+                tcp_pos_m: [0.4, 0.5, 0.6],
+                tcp_quat: [0.0, 1.0, 0.0, 0.0],
+                arm_qpos: [0.7; ARM_JOINTS],
+            },
+        };
+        let outcome = Outcome {
+            success: true,
+            final_object_pos_m: [0.5, 0.0, 0.8],
+            target_pos_m: [0.5, 0.1, 0.8],
+            dropped: false,
+            table_contact_steps: 4,
+            success_step: Some(120),
+        };
+        match decode_reply(&encode_reply(&Ok(Reply::Observations(vec![(5, observation.clone())]))).0).unwrap().unwrap() {
+            Reply::Observations(back) => {
+                assert_eq!(back[0].0, 5);
+                assert_eq!(back[0].1.images, observation.images);
+                assert_eq!((back[0].1.step, &back[0].1.state, back[0].1.privileged), (9, &observation.state, observation.privileged));
+            }
+            _ => panic!("not observations"),
+        }
+        match decode_reply(&encode_reply(&Ok(Reply::Outcomes(vec![(1, outcome.clone())]))).0).unwrap().unwrap() {
+            Reply::Outcomes(back) => assert_eq!(back, vec![(1, outcome)]),
+            _ => panic!("not outcomes"),
+        }
+        match decode_reply(&encode_reply(&Ok(Reply::States(vec![(3, state.clone())]))).0).unwrap().unwrap() {
+            Reply::States(back) => assert_eq!(back, vec![(3, state)]),
+            _ => panic!("not states"),
+        }
+        let error = decode_reply(&encode_reply(&Err(SimError::BadState("two qpos".into()))).0).unwrap().err().unwrap();
+        assert!(matches!(error, SimError::BadState(message) if message == "two qpos"));
+        // An image whose bytes do not match its size, and an unknown tag, are garbled.
+        let mut bad = encode_reply(&Ok(Reply::Observations(vec![(0, observation)]))).0;
+        bad[17] = 9; // the first image's width: tag, count, environment, step, cameras, then it
+        assert!(decode_reply(&bad).unwrap_err().contains("has 6 bytes"));
+        assert!(decode_reply(&[7]).unwrap_err().contains("unknown reply"));
+        assert!(decode_job(&[9, 0, 0, 0, 0]).unwrap_err().contains("unknown job"));
+    }
+}
