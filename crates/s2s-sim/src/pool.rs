@@ -135,6 +135,10 @@ impl EnvPool {
                 }
             }
             Isolation::Processes => {
+                // Checked here, so a bad size is the same error as in threads, before any process starts.
+                if let Some((width, height)) = config.image_size {
+                    sim.check_image_size(width, height)?;
+                }
                 let fingerprint = crate::process::fingerprint(&sim)?;
                 for worker_index in 0..threads {
                     let worker = crate::process::ProcessWorker::spawn(&sim, fingerprint, &env_ids(worker_index), config.image_size)?;
@@ -178,15 +182,24 @@ impl EnvPool {
             }
             per_worker[self.worker_of(env)].push((env, item));
         }
+        // Every worker that was sent a job has its reply taken, also after another worker's
+        // error (in sending or answering), so that none is left queued to answer the next job.
         let mut busy = Vec::new();
+        let mut failed = None;
         for (index, items) in per_worker.into_iter().enumerate() {
-            if items.is_empty() {
+            if items.is_empty() || failed.is_some() {
                 continue;
             }
-            self.workers[index].send(make(items))?;
-            busy.push(index);
+            match self.workers[index].send(make(items)) {
+                Ok(()) => busy.push(index),
+                Err(error) => failed = Some(error),
+            }
         }
-        busy.into_iter().map(|index| self.workers[index].recv()).collect()
+        let replies: Vec<Result<Reply, SimError>> = busy.into_iter().map(|index| self.workers[index].recv()).collect();
+        match failed {
+            Some(error) => Err(error),
+            None => replies.into_iter().collect(),
+        }
     }
 
     fn observations(replies: Vec<Reply>) -> Vec<(usize, Observation)> {
@@ -269,6 +282,8 @@ impl Drop for EnvPool {
         for worker in &mut self.workers {
             match worker {
                 Worker::Thread(worker) => {
+                    // A reply nobody took would keep the thread waiting to hand it over.
+                    while worker.replies.recv().is_ok() {}
                     if let Some(join) = worker.join.take() {
                         let _ = join.join();
                     }

@@ -14,7 +14,7 @@
 use std::io::{Read, Write};
 use std::os::fd::{AsFd, OwnedFd};
 use std::os::unix::net::UnixStream;
-use std::os::unix::process::ExitStatusExt;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, OnceLock};
@@ -22,13 +22,17 @@ use std::sync::{Arc, OnceLock};
 use s2s_data::{Image, InitialState, Outcome};
 
 use crate::SimError;
-use crate::env::{ARM_JOINTS, Observation, Privileged, SimModel};
+use crate::env::{ARM_JOINTS, CAMERAS, Observation, Privileged, STATE_DIM, SimModel};
 use crate::pool::{Job, Reply, WorkerEnvs};
 use crate::task::{Task, TaskSource};
-use crate::wire::{Dec, Enc, Garbled, read_message, write_message};
+use crate::wire::{Dec, Enc, Garbled, MAX_MESSAGE, read_message, write_message};
 
 /// Set to `1` in a worker process's environment.
 const WORKER_ENV: &str = "S2S_ENV_WORKER";
+/// Set in a worker's environment to its pool's process id (to find a pool's workers).
+const WORKER_OF_ENV: &str = "S2S_ENV_WORKER_OF";
+/// The most environments one worker is asked to hold.
+const MAX_WORKER_ENVS: usize = 4096;
 /// The first bytes of the parent's first message.
 const MAGIC: &[u8] = b"s2s-env-worker 1";
 
@@ -68,7 +72,8 @@ pub(crate) fn fingerprint(sim: &SimModel) -> Result<u64, SimError> {
     let mut buffer = vec![0u8; sim.model.size()];
     sim.model.save_to_buffer(&mut buffer).map_err(|error| SimError::Process(format!("cannot serialise the model: {error:?}")))?;
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
-    for byte in buffer.iter().chain(format!("{:?}", sim.task.spec).as_bytes()) {
+    let derived = format!("{:?} {:?} {:?}", sim.task.spec, sim.home_qpos, sim.substeps);
+    for byte in buffer.iter().chain(derived.as_bytes()) {
         hash = (hash ^ u64::from(*byte)).wrapping_mul(0x0100_0000_01b3);
     }
     Ok(hash)
@@ -79,25 +84,20 @@ pub(crate) struct ProcessWorker {
     child: Child,
     stream: Option<UnixStream>,
     stopped: bool,
+    /// What every observation must look like: no images, or both cameras at this size.
+    image_size: Option<(u32, u32)>,
+    /// The environments of the job sent last, in order, which its reply must list.
+    pending: Vec<usize>,
 }
 
 impl ProcessWorker {
-    /// Starts a worker for `env_ids` and sends it what to load; its first reply says it is ready.
+    /// Starts a worker for `env_ids` (an arithmetic sequence) and sends it what to load; its
+    /// first reply says it is ready.
     pub(crate) fn spawn(sim: &SimModel, fingerprint: u64, env_ids: &[usize], image_size: Option<(u32, u32)>) -> Result<ProcessWorker, SimError> {
         let program = worker_program().ok_or_else(|| {
             SimError::Process("this program cannot start environment processes (its main does not call serve_env_worker_if_asked)".into())
         })?;
-        let cannot = |error: std::io::Error| SimError::Process(format!("cannot start {}: {error}", program.display()));
-        let (ours, theirs) = UnixStream::pair().map_err(cannot)?;
-        let output = std::io::stderr().as_fd().try_clone_to_owned().map_err(cannot)?;
-        let child = Command::new(program)
-            .env(WORKER_ENV, "1")
-            .stdin(Stdio::from(OwnedFd::from(theirs)))
-            .stdout(Stdio::from(output))
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(cannot)?;
-        let mut worker = ProcessWorker { child, stream: Some(ours), stopped: false };
+        // Everything that can fail without a process comes first.
         let mut hello = Enc::default();
         hello.0.extend_from_slice(MAGIC);
         match &sim.task.source {
@@ -112,10 +112,10 @@ impl ProcessWorker {
             }
         }
         hello.u64(fingerprint);
+        let (first, stride) = (env_ids.first().copied().unwrap_or(0), env_ids.get(1).map_or(1, |second| second - env_ids[0]));
+        hello.index(first);
+        hello.index(stride);
         hello.index(env_ids.len());
-        for &env in env_ids {
-            hello.index(env);
-        }
         match image_size {
             Some((width, height)) => {
                 hello.u8(1);
@@ -124,6 +124,22 @@ impl ProcessWorker {
             }
             None => hello.u8(0),
         }
+        let name = std::env::current_exe().map_or_else(|_| program.display().to_string(), |exe| exe.display().to_string());
+        let cannot = |error: std::io::Error| {
+            SimError::Process(format!("cannot start {name} as an environment worker: {error} (S2S_ENV_PROCESSES=0 runs the pool in threads)"))
+        };
+        let (ours, theirs) = UnixStream::pair().map_err(cannot)?;
+        let output = std::io::stderr().as_fd().try_clone_to_owned().map_err(cannot)?;
+        let child = Command::new(program)
+            .arg0("s2s-env-worker")
+            .env(WORKER_ENV, "1")
+            .env(WORKER_OF_ENV, std::process::id().to_string())
+            .stdin(Stdio::from(OwnedFd::from(theirs)))
+            .stdout(Stdio::from(output))
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(cannot)?;
+        let mut worker = ProcessWorker { child, stream: Some(ours), stopped: false, image_size, pending: Vec::new() };
         worker.write(&hello)?;
         Ok(worker)
     }
@@ -137,6 +153,12 @@ impl ProcessWorker {
     }
 
     pub(crate) fn send(&mut self, job: &Job) -> Result<(), SimError> {
+        self.pending = match job {
+            Job::Reset(items) => items.iter().map(|(env, _)| *env).collect(),
+            Job::Step(items) => items.iter().map(|(env, _)| *env).collect(),
+            Job::Restore(items) => items.iter().map(|(env, _)| *env).collect(),
+            Job::States(ids) | Job::Outcomes(ids) => ids.clone(),
+        };
         self.write(&encode_job(job))
     }
 
@@ -145,10 +167,41 @@ impl ProcessWorker {
             Some(stream) => read_message(stream),
             None => Err(std::io::ErrorKind::BrokenPipe.into()),
         };
-        match message {
-            Ok(Some(message)) => decode_reply(&message).map_err(|garbled| self.failed(Some(garbled)))?,
-            Ok(None) | Err(_) => Err(self.failed(None)),
+        let reply = match message {
+            Ok(Some(message)) => decode_reply(&message).and_then(|reply| self.check(reply)),
+            Err(error) if error.kind() == std::io::ErrorKind::InvalidData => Err(error.to_string()),
+            Ok(None) | Err(_) => return Err(self.failed(None)),
+        };
+        // Taken by this reply: the next one answers the next job.
+        self.pending.clear();
+        reply.map_err(|garbled| self.failed(Some(garbled)))?
+    }
+
+    /// A reply must answer the job sent: its environments in order, observations of the
+    /// pool's shape.
+    fn check(&self, reply: Result<Reply, SimError>) -> Result<Result<Reply, SimError>, Garbled> {
+        let envs: Vec<usize> = match &reply {
+            Ok(Reply::Observations(items)) => {
+                for (env, observation) in items {
+                    let sizes: Vec<(u32, u32)> = observation.images.iter().map(|image| (image.width, image.height)).collect();
+                    let wanted: Vec<(u32, u32)> = self.image_size.map(|size| vec![size; CAMERAS.len()]).unwrap_or_default();
+                    if sizes != wanted || observation.state.len() != STATE_DIM {
+                        return Err(format!(
+                            "environment {env}'s observation has images {sizes:?} and {} state values; the pool wants {wanted:?} and {STATE_DIM}",
+                            observation.state.len()
+                        ));
+                    }
+                }
+                items.iter().map(|(env, _)| *env).collect()
+            }
+            Ok(Reply::Outcomes(items)) => items.iter().map(|(env, _)| *env).collect(),
+            Ok(Reply::States(items)) => items.iter().map(|(env, _)| *env).collect(),
+            Err(_) => return Ok(reply),
+        };
+        if envs != self.pending {
+            return Err(format!("it answered for environments {envs:?}, not {:?}", self.pending));
         }
+        Ok(reply)
     }
 
     /// The error for a worker that stopped answering, or answered `garbled`: it is stopped
@@ -161,7 +214,9 @@ impl ProcessWorker {
         self.stopped = true;
         let status = match self.child.wait() {
             Ok(status) => match (status.code(), status.signal()) {
+                (Some(101), _) => "it panicked (its message is above)".to_string(),
                 (Some(code), _) => format!("it exited with status {code}"),
+                (None, Some(9)) => "it was killed by signal 9 (SIGKILL: out of memory, or killed by hand)".to_string(),
                 (None, Some(signal)) => format!("it was killed by signal {signal}"),
                 (None, None) => format!("it ended ({status})"),
             },
@@ -187,11 +242,22 @@ impl ProcessWorker {
     }
 }
 
+impl Drop for ProcessWorker {
+    /// A worker ends when its socket closes; it is reaped here (also one whose start failed half-way).
+    fn drop(&mut self) {
+        self.wait();
+    }
+}
+
 /// A worker process's life: the parent's first message, then one reply per job until the
 /// parent closes the socket.
 fn serve() -> Result<(), String> {
+    crate::render::rasterise_on_the_calling_thread();
     let descriptor = std::io::stdin().as_fd().try_clone_to_owned().map_err(|error| format!("no standard input: {error}"))?;
     let mut stream = UnixStream::from(descriptor);
+    if stream.local_addr().is_err() {
+        return Err(format!("standard input is not a pool's socket ({WORKER_ENV}=1 is for the workers a pool starts)"));
+    }
     let hello = read_message(&mut stream).map_err(|error| format!("reading the pool's first message: {error}"))?.ok_or("the pool sent nothing")?;
     let (mut envs, ready) = match start(&hello) {
         Ok(envs) => (Some(envs), Ok(Reply::Observations(Vec::new()))),
@@ -201,17 +267,30 @@ fn serve() -> Result<(), String> {
     let Some(envs) = envs.as_mut() else {
         return Ok(());
     };
-    while let Some(message) = read_message(&mut stream).map_err(|error| format!("reading a job: {error}"))? {
+    loop {
+        let message = match read_message(&mut stream) {
+            Ok(Some(message)) => message,
+            // The pool is gone (closed with a reply unread, or killed): the worker just ends.
+            Ok(None) => return Ok(()),
+            Err(error) if matches!(error.kind(), std::io::ErrorKind::ConnectionReset | std::io::ErrorKind::BrokenPipe) => return Ok(()),
+            Err(error) => return Err(format!("reading a job: {error}")),
+        };
         let job = decode_job(&message).map_err(|garbled| format!("a garbled job: {garbled}"))?;
         reply(&mut stream, &envs.run(job))?;
     }
-    Ok(())
 }
 
 /// Sends a reply. A pool that has gone (dropped after another worker's error) is no error: the
 /// worker just ends.
 fn reply(stream: &mut (impl Read + Write), reply: &Result<Reply, SimError>) -> Result<(), String> {
-    match write_message(stream, &encode_reply(reply)) {
+    let mut message = encode_reply(reply);
+    if message.0.len() > MAX_MESSAGE {
+        let size = message.0.len();
+        message = encode_reply(&Err(SimError::Process(format!(
+            "one worker's reply would be {size} bytes, over the limit of {MAX_MESSAGE}: use more workers or smaller images"
+        ))));
+    }
+    match write_message(stream, &message) {
         Err(error) if !matches!(error.kind(), std::io::ErrorKind::BrokenPipe | std::io::ErrorKind::ConnectionReset) => {
             Err(format!("answering the pool: {error}"))
         }
@@ -228,8 +307,11 @@ fn start(hello: &[u8]) -> Result<WorkerEnvs, SimError> {
     let kind = dec.u8().map_err(garbled)?;
     let source = dec.string().map_err(garbled)?;
     let fingerprint_wanted = dec.u64().map_err(garbled)?;
-    let n = dec.count(4).map_err(garbled)?;
-    let env_ids = (0..n).map(|_| dec.index()).collect::<Result<Vec<_>, _>>().map_err(garbled)?;
+    let (first, stride, n) = (dec.index().map_err(garbled)?, dec.index().map_err(garbled)?, dec.index().map_err(garbled)?);
+    if stride == 0 || n > MAX_WORKER_ENVS || first.checked_add(stride.saturating_mul(n)).is_none() {
+        return Err(garbled(format!("{n} environments from {first} every {stride}")));
+    }
+    let env_ids: Vec<usize> = (0..n).map(|i| first + i * stride).collect();
     let image_size = match dec.u8().map_err(garbled)? {
         0 => None,
         _ => Some((dec.u32().map_err(garbled)?, dec.u32().map_err(garbled)?)),
@@ -284,14 +366,26 @@ fn encode_job(job: &Job) -> Enc {
 fn decode_job(message: &[u8]) -> Result<Job, Garbled> {
     let mut dec = Dec::new(message);
     let tag = dec.u8()?;
-    // Every item has at least its environment's 4 bytes.
-    let n = dec.count(4)?;
+    // Each count is checked against the smallest encoding of one item, so that what a count
+    // reserves is at most a few times the message's own size.
     let job = match tag {
-        0 => Job::Reset((0..n).map(|_| Ok((dec.index()?, dec.f64_array::<2>()?))).collect::<Result<_, Garbled>>()?),
-        1 => Job::Step((0..n).map(|_| Ok((dec.index()?, dec.f32s()?))).collect::<Result<_, Garbled>>()?),
-        2 => Job::Restore((0..n).map(|_| Ok((dec.index()?, decode_state(&mut dec)?))).collect::<Result<_, Garbled>>()?),
-        3 => Job::States((0..n).map(|_| dec.index()).collect::<Result<_, _>>()?),
-        4 => Job::Outcomes((0..n).map(|_| dec.index()).collect::<Result<_, _>>()?),
+        0 => {
+            let n = dec.count(4 + 4 + 16)?;
+            Job::Reset((0..n).map(|_| Ok((dec.index()?, dec.f64_array::<2>()?))).collect::<Result<_, Garbled>>()?)
+        }
+        1 => {
+            let n = dec.count(4 + 4)?;
+            Job::Step((0..n).map(|_| Ok((dec.index()?, dec.f32s()?))).collect::<Result<_, Garbled>>()?)
+        }
+        2 => {
+            let n = dec.count(4 + 8)?;
+            Job::Restore((0..n).map(|_| Ok((dec.index()?, decode_state(&mut dec)?))).collect::<Result<_, Garbled>>()?)
+        }
+        3 | 4 => {
+            let n = dec.count(4)?;
+            let ids = (0..n).map(|_| dec.index()).collect::<Result<_, _>>()?;
+            if tag == 3 { Job::States(ids) } else { Job::Outcomes(ids) }
+        }
         other => return Err(format!("unknown job {other}")),
     };
     dec.finish()?;
@@ -378,7 +472,9 @@ fn decode_reply(message: &[u8]) -> Result<Result<Reply, SimError>, Garbled> {
     let tag = dec.u8()?;
     let reply = match tag {
         0 => {
-            let n = dec.count(4)?;
+            // An observation's smallest encoding: environment, step, camera count, the state's
+            // count and six arrays of the world state (23 values).
+            let n = dec.count(4 + 4 + 4 + 4 + 6 * 4 + 23 * 8)?;
             let mut observations = Vec::with_capacity(n);
             for _ in 0..n {
                 let env = dec.index()?;
@@ -407,7 +503,7 @@ fn decode_reply(message: &[u8]) -> Result<Result<Reply, SimError>, Garbled> {
             Ok(Reply::Observations(observations))
         }
         1 => {
-            let n = dec.count(4)?;
+            let n = dec.count(4 + 1 + 2 * (4 + 24) + 1 + 4 + 1)?;
             let mut outcomes = Vec::with_capacity(n);
             for _ in 0..n {
                 let env = dec.index()?;
@@ -422,7 +518,7 @@ fn decode_reply(message: &[u8]) -> Result<Result<Reply, SimError>, Garbled> {
             Ok(Reply::Outcomes(outcomes))
         }
         2 => {
-            let n = dec.count(4)?;
+            let n = dec.count(4 + 8)?;
             Ok(Reply::States((0..n).map(|_| Ok((dec.index()?, decode_state(&mut dec)?))).collect::<Result<_, Garbled>>()?))
         }
         3 => {

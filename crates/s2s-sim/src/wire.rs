@@ -6,7 +6,7 @@ use std::io::{Read, Write};
 
 /// The most bytes one message may have (an observation of 64 environments at 640x480 is
 /// about 120 MB).
-const MAX_MESSAGE: usize = 1 << 30;
+pub(crate) const MAX_MESSAGE: usize = 1 << 30;
 
 #[derive(Default)]
 pub(crate) struct Enc(pub(crate) Vec<u8>);
@@ -143,10 +143,12 @@ pub(crate) fn read_message(input: &mut impl Read) -> std::io::Result<Option<Vec<
     let mut length = [0u8; 4];
     let mut filled = 0;
     while filled < 4 {
-        match input.read(&mut length[filled..])? {
-            0 if filled == 0 => return Ok(None),
-            0 => return Err(std::io::ErrorKind::UnexpectedEof.into()),
-            n => filled += n,
+        match input.read(&mut length[filled..]) {
+            Ok(0) if filled == 0 => return Ok(None),
+            Ok(0) => return Err(std::io::ErrorKind::UnexpectedEof.into()),
+            Ok(n) => filled += n,
+            Err(error) if error.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(error) => return Err(error),
         }
     }
     let length = u32::from_le_bytes(length) as usize;

@@ -6,25 +6,94 @@
 //! workers, so `main` must serve them first (as `s2s` and `s2s-bench` do).
 #![allow(clippy::unwrap_used, clippy::print_stdout, reason = "a test: a failure is the test failing")]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use s2s_sim::{EnvPool, Isolation, Observation, PoolConfig, SimError, SimModel, Task};
 
 const NAME: &str = "env_processes";
 
+/// Set for the copy of this binary that holds a pool until it is killed.
+const HOLD: &str = "S2S_TEST_HOLD_A_POOL";
+
 fn main() {
     s2s_sim::serve_env_worker_if_asked();
-    // `cargo test -- FILTER` passes its filter to every test binary.
-    let filters: Vec<String> = std::env::args().skip(1).filter(|arg| !arg.starts_with('-')).collect();
-    if !filters.is_empty() && !filters.iter().any(|filter| NAME.contains(filter.as_str())) {
+    if std::env::var_os(HOLD).is_some() {
+        hold_a_pool();
+        return;
+    }
+    // `cargo test` passes its own arguments to every test binary: filters, `--skip F`, `--list`.
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|arg| arg == "--list") {
+        println!("{NAME}: test");
+        return;
+    }
+    let skipped = args.windows(2).any(|pair| pair[0] == "--skip" && NAME.contains(pair[1].as_str()));
+    let filters: Vec<&String> =
+        args.iter().enumerate().filter(|(i, arg)| !arg.starts_with('-') && (*i == 0 || args[i - 1] != "--skip")).map(|(_, arg)| arg).collect();
+    if skipped || (!filters.is_empty() && !filters.iter().any(|filter| NAME.contains(filter.as_str()))) {
         println!("{NAME}: filtered out");
         return;
     }
     processes_give_the_threads_observations();
     a_dead_worker_is_named_and_errors_pass_through();
     a_task_changed_on_disk_is_refused();
-    println!("{NAME}: 3 checks passed");
+    workers_end_with_a_killed_pool();
+    println!("{NAME}: 4 checks passed");
+}
+
+/// In the copy started by [`workers_end_with_a_killed_pool`]: a pool in processes, then wait
+/// for standard input to end (it never does: the copy is killed).
+fn hold_a_pool() {
+    let mut pool =
+        EnvPool::with_isolation(sim("cylinder-to-box"), PoolConfig { envs: 2, threads: 2, image_size: Some((32, 32)) }, Isolation::Processes)
+            .unwrap();
+    pool.reset(vec![(0, [0.5, -0.1]), (1, [0.45, -0.2])]).unwrap();
+    println!("ready");
+    let mut rest = String::new();
+    let _ = std::io::Read::read_to_string(&mut std::io::stdin(), &mut rest);
+}
+
+fn workers_end_with_a_killed_pool() {
+    use std::io::BufRead;
+    let mut holder = std::process::Command::new(std::env::current_exe().unwrap())
+        .env(HOLD, "1")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(holder.stdout.take().unwrap()).lines();
+    assert_eq!(lines.next().unwrap().unwrap(), "ready");
+    let workers = workers_of(holder.id());
+    assert_eq!(workers.len(), 2, "the holder's two workers: {workers:?}");
+    assert!(std::process::Command::new("kill").args(["-9", &holder.id().to_string()]).status().unwrap().success());
+    holder.wait().unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while !workers_of(holder.id()).is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert_eq!(workers_of(holder.id()), Vec::<u32>::new(), "workers outlived their killed pool");
+}
+
+/// The live processes that are environment workers of process `pool` (named `s2s-env-worker`,
+/// with `S2S_ENV_WORKER_OF=pool`).
+fn workers_of(pool: u32) -> Vec<u32> {
+    let marker = format!("S2S_ENV_WORKER_OF={pool}");
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    entries
+        .filter_map(|entry| {
+            let path = entry.ok()?.path();
+            let pid: u32 = path.file_name()?.to_str()?.parse().ok()?;
+            let status = std::fs::read_to_string(path.join("status")).ok()?;
+            // A zombie is dead already, only not yet reaped by its new parent.
+            if status.lines().any(|line| line.starts_with("State:") && line.contains('Z')) {
+                return None;
+            }
+            let environ = std::fs::read(path.join("environ")).ok()?;
+            let cmdline = std::fs::read(path.join("cmdline")).ok()?;
+            (cmdline.starts_with(b"s2s-env-worker") && environ.split(|b| *b == 0).any(|var| var == marker.as_bytes())).then_some(pid)
+        })
+        .collect()
 }
 
 fn sim(task: &str) -> Arc<SimModel> {
@@ -74,6 +143,20 @@ fn processes_give_the_threads_observations() {
     // A state put back (environment 3's into environment 0) looks the same both ways.
     let restore = vec![(0, saved[3].1.clone()), (4, saved[1].1.clone())];
     same(&threads.restore(restore.clone()).unwrap(), &processes.restore(restore).unwrap(), "restore");
+    // One worker's error while the other succeeds: the error is returned, and no reply is left
+    // queued to answer the next job.
+    let bad = s2s_sim::InitialState { qpos: vec![0.0; 3], qvel: vec![0.0; 2] };
+    let mixed = vec![(0, bad), (1, saved[2].1.clone())];
+    assert!(matches!(threads.restore(mixed.clone()), Err(SimError::BadState(_))));
+    assert!(matches!(processes.restore(mixed), Err(SimError::BadState(_))));
+    let actions: Vec<(usize, Vec<f32>)> = (0..5).map(|e| (e, action(&home, 41, e))).collect();
+    let (a, b) = (threads.step(actions.clone()).unwrap(), processes.step(actions).unwrap());
+    same(&a, &b, "after an error");
+    assert_eq!(
+        a.iter().map(|(_, o)| o.step).collect::<Vec<_>>(),
+        [1, 1, 33, 33, 1],
+        "restored environments start again at 0; the others took 32 of the 40 steps"
+    );
     // Without images the pool in processes works too.
     let mut blind = EnvPool::with_isolation(sim.clone(), PoolConfig { envs: 2, threads: 2, image_size: None }, Isolation::Processes).unwrap();
     assert!(blind.reset(vec![(1, [0.5, -0.1])]).unwrap()[0].1.images.is_empty());
@@ -81,7 +164,7 @@ fn processes_give_the_threads_observations() {
 
 fn a_dead_worker_is_named_and_errors_pass_through() {
     let sim = sim("chip-to-basket");
-    let before = children();
+    let before = workers_of(std::process::id());
     let mut pool =
         EnvPool::with_isolation(sim.clone(), PoolConfig { envs: 2, threads: 2, image_size: Some((32, 32)) }, Isolation::Processes).unwrap();
     let firsts = pool.reset(vec![(0, [0.5, -0.1]), (1, [0.45, -0.2])]).unwrap();
@@ -94,7 +177,7 @@ fn a_dead_worker_is_named_and_errors_pass_through() {
     let hold = firsts[0].1.state.clone();
     pool.step(vec![(0, hold.clone()), (1, hold.clone())]).unwrap();
     // Kill one worker: the next step names it and how it ended.
-    let workers: Vec<u32> = children().into_iter().filter(|pid| !before.contains(pid)).collect();
+    let workers: Vec<u32> = workers_of(std::process::id()).into_iter().filter(|pid| !before.contains(pid)).collect();
     assert_eq!(workers.len(), 2, "two worker processes: {workers:?}");
     let status = std::process::Command::new("kill").args(["-9", &workers[1].to_string()]).status().unwrap();
     assert!(status.success());
@@ -104,14 +187,17 @@ fn a_dead_worker_is_named_and_errors_pass_through() {
     assert!(message.contains(&workers[1].to_string()) && message.contains("killed by signal 9"), "{message}");
     drop(pool);
     // Dropping the pool ended (and reaped) its workers.
-    let left: Vec<u32> = children().into_iter().filter(|pid| workers.contains(pid)).collect();
+    let left: Vec<u32> = workers_of(std::process::id()).into_iter().filter(|pid| workers.contains(pid)).collect();
     assert!(left.is_empty(), "workers still alive: {left:?}");
 }
 
 fn a_task_changed_on_disk_is_refused() {
     let dir = std::env::temp_dir().join(format!("s2s-env-processes-{}", std::process::id()));
+    // A leftover of an earlier run with this process id would nest the copy.
+    let _ = std::fs::remove_dir_all(&dir);
     let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets");
-    copy_dir(&assets, &dir);
+    let copied = std::process::Command::new("cp").arg("-r").arg(&assets).arg(&dir).status().unwrap();
+    assert!(copied.success(), "copying {}", assets.display());
     let task_dir = dir.join("tasks/cylinder-to-box");
     let sim = SimModel::load(Task::load(task_dir.to_str().unwrap()).unwrap()).unwrap();
     let config = PoolConfig { envs: 2, threads: 2, image_size: Some((32, 32)) };
@@ -126,24 +212,4 @@ fn a_task_changed_on_disk_is_refused() {
     let error = EnvPool::with_isolation(sim, config, Isolation::Processes).err().expect("a changed scene is refused");
     assert!(error.to_string().contains("loads differently"), "{error}");
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// The running children of this process.
-fn children() -> Vec<u32> {
-    let id = std::process::id();
-    let text = std::fs::read_to_string(format!("/proc/{id}/task/{id}/children")).unwrap_or_default();
-    text.split_whitespace().map(|pid| pid.parse().unwrap()).collect()
-}
-
-fn copy_dir(from: &Path, to: &PathBuf) {
-    std::fs::create_dir_all(to).unwrap();
-    for entry in std::fs::read_dir(from).unwrap() {
-        let entry = entry.unwrap();
-        let target = to.join(entry.file_name());
-        if entry.file_type().unwrap().is_dir() {
-            copy_dir(&entry.path(), &target);
-        } else {
-            std::fs::copy(entry.path(), target).unwrap();
-        }
-    }
 }

@@ -310,6 +310,10 @@ fn bad_input_gets_a_clear_error_and_exit_code_2() {
     let dir = tempfile::tempdir().unwrap();
     let unknown = run(&["expert", "--task", "fold-laundry"]);
     assert_eq!(unknown.status.code(), Some(2));
+    // The variable a pool sets for its worker processes, set by hand: not a pool's socket.
+    let worker = s2s().args(["tasks"]).env("S2S_ENV_WORKER", "1").stdin(Stdio::null()).output().unwrap();
+    assert_eq!(worker.status.code(), Some(2));
+    assert!(stderr(&worker).contains("not a pool's socket") && stderr(&worker).lines().count() == 1, "{}", stderr(&worker));
     assert!(stderr(&unknown).contains("unknown task 'fold-laundry'"), "{}", stderr(&unknown));
     assert!(!stderr(&unknown).contains("panicked"));
 
