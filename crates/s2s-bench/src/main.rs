@@ -248,7 +248,7 @@ fn bench_env(task: &str, size: u32, steps: u32) -> anyhow::Result<()> {
             pool.step((0..envs).map(|e| (e, sweep_action(&home, step))).collect())?;
         }
         let rate = (envs as f64 * f64::from(steps / 4)) / start.elapsed().as_secs_f64();
-        pooled.insert(format!("{isolation:?}").to_lowercase(), rate.into());
+        pooled.insert(isolation.name().into(), rate.into());
     }
     println!(
         "{}",
@@ -517,7 +517,7 @@ fn bench_rollouts(task: &str, envs: usize, steps: u32, query_every: &[u32]) -> a
             "{}",
             serde_json::json!({
                 "bench": "rollouts", "task": task, "envs": envs, "workers": threads, "query_every": every,
-                "isolation": format!("{:?}", pool.isolation()).to_lowercase(),
+                "isolation": pool.isolation().name(),
                 "env_steps": env_steps, "rollout_steps_per_s": rate, "pool_steps_per_s": pool_rate,
                 "fraction_of_pool": rate / pool_rate,
             })

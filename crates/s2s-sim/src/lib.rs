@@ -22,7 +22,7 @@ pub use error::SimError;
 pub use expert::GraspOffset;
 pub use explore::{ExploreSettings, ExploringController};
 pub use pool::{EnvPool, Isolation, PoolConfig};
-pub use process::serve_env_worker_if_asked;
+pub use process::{serve_env_worker_if_asked, this_program};
 pub use render::RenderTimes;
 pub use rollout::{BatchController, EpisodeRequest, ExpertController, for_each_episode, run_episodes};
 pub use s2s_data::Rng;

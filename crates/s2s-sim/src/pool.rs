@@ -48,6 +48,16 @@ pub enum Isolation {
     Processes,
 }
 
+impl Isolation {
+    /// `threads` or `processes`, as benchmarks print it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isolation::Threads => "threads",
+            Isolation::Processes => "processes",
+        }
+    }
+}
+
 /// Whether [`EnvPool::new`] uses processes: where the program can serve them, where frames are
 /// rendered (without them threads draw nothing under the lock) and where there is more than one
 /// worker, unless `S2S_ENV_PROCESSES=0`.

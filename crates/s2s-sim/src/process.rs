@@ -58,12 +58,16 @@ pub fn serve_env_worker_if_asked() {
         };
         std::process::exit(code);
     }
-    // This very program even if its file is replaced meanwhile (a rebuild during a run).
-    let this = std::path::Path::new("/proc/self/exe");
-    let program = if this.exists() { Some(this.to_path_buf()) } else { std::env::current_exe().ok() };
-    if let Some(program) = program {
+    if let Some(program) = this_program() {
         let _ = WORKER_PROGRAM.set(program);
     }
+}
+
+/// The path that starts this very program again, even if its file is replaced meanwhile (a
+/// rebuild during a run): `/proc/self/exe` where it exists.
+pub fn this_program() -> Option<PathBuf> {
+    let this = std::path::Path::new("/proc/self/exe");
+    if this.exists() { Some(this.to_path_buf()) } else { std::env::current_exe().ok() }
 }
 
 /// A hash of the compiled model (MuJoCo's binary format) and of the task's spec: what a worker
@@ -182,13 +186,16 @@ impl ProcessWorker {
     fn check(&self, reply: Result<Reply, SimError>) -> Result<Result<Reply, SimError>, Garbled> {
         let envs: Vec<usize> = match &reply {
             Ok(Reply::Observations(items)) => {
+                let cameras = if self.image_size.is_some() { CAMERAS.len() } else { 0 };
                 for (env, observation) in items {
-                    let sizes: Vec<(u32, u32)> = observation.images.iter().map(|image| (image.width, image.height)).collect();
-                    let wanted: Vec<(u32, u32)> = self.image_size.map(|size| vec![size; CAMERAS.len()]).unwrap_or_default();
-                    if sizes != wanted || observation.state.len() != STATE_DIM {
+                    let images = &observation.images;
+                    let shaped = images.len() == cameras && images.iter().all(|image| Some((image.width, image.height)) == self.image_size);
+                    if !shaped || observation.state.len() != STATE_DIM {
+                        let sizes: Vec<(u32, u32)> = images.iter().map(|image| (image.width, image.height)).collect();
                         return Err(format!(
-                            "environment {env}'s observation has images {sizes:?} and {} state values; the pool wants {wanted:?} and {STATE_DIM}",
-                            observation.state.len()
+                            "environment {env}'s observation has images {sizes:?} and {} state values; the pool wants {cameras} of {:?} and {STATE_DIM}",
+                            observation.state.len(),
+                            self.image_size
                         ));
                     }
                 }
@@ -259,14 +266,15 @@ fn serve() -> Result<(), String> {
         return Err(format!("standard input is not a pool's socket ({WORKER_ENV}=1 is for the workers a pool starts)"));
     }
     let hello = read_message(&mut stream).map_err(|error| format!("reading the pool's first message: {error}"))?.ok_or("the pool sent nothing")?;
-    let (mut envs, ready) = match start(&hello) {
-        Ok(envs) => (Some(envs), Ok(Reply::Observations(Vec::new()))),
-        Err(error) => (None, Err(error)),
+    let mut envs = match start(&hello) {
+        Ok(envs) => envs,
+        Err(error) => {
+            // The pool names the error; the worker only ends with a failure status.
+            reply(&mut stream, &Err(error))?;
+            std::process::exit(2);
+        }
     };
-    reply(&mut stream, &ready)?;
-    let Some(envs) = envs.as_mut() else {
-        return Ok(());
-    };
+    reply(&mut stream, &Ok(Reply::Observations(Vec::new())))?;
     loop {
         let message = match read_message(&mut stream) {
             Ok(Some(message)) => message,

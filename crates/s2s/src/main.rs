@@ -77,13 +77,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // Runs train their target models in child processes of this binary, beside the collector
     // loop (the same results; S2S_BACKGROUND_TRAINING=0 trains them after the loop instead).
-    if std::env::var_os("S2S_BACKGROUND_TRAINING").is_none_or(|v| v != "0") {
-        // This very program even if its file is replaced meanwhile (a rebuild during a run).
-        let this = std::path::Path::new("/proc/self/exe");
-        let executable = if this.exists() { Some(this.to_path_buf()) } else { std::env::current_exe().ok() };
-        if let Some(executable) = executable {
-            s2s_engine::run::enable_background_training(executable);
-        }
+    if std::env::var_os("S2S_BACKGROUND_TRAINING").is_none_or(|v| v != "0")
+        && let Some(executable) = s2s_sim::this_program()
+    {
+        s2s_engine::run::enable_background_training(executable);
     }
     let result = match cli.command {
         Command::Run(args) => commands::run::run(args),
