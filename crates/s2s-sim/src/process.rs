@@ -465,6 +465,8 @@ fn encode_reply(reply: &Result<Reply, SimError>) -> Enc {
                 SimError::BadState(message) => (2, message.clone()),
                 SimError::Renderer(message) => (3, message.clone()),
                 SimError::Controller(message) => (4, message.clone()),
+                // Decoded as `Process` again: its own words, without the variant's prefix.
+                SimError::Process(message) => (0, message.clone()),
                 other => (0, other.to_string()),
             };
             enc.u8(kind);
@@ -603,6 +605,8 @@ mod tests {
         }
         let error = decode_reply(&encode_reply(&Err(SimError::BadState("two qpos".into()))).0).unwrap().err().unwrap();
         assert!(matches!(error, SimError::BadState(message) if message == "two qpos"));
+        let error = decode_reply(&encode_reply(&Err(SimError::Process("no such task".into()))).0).unwrap().err().unwrap();
+        assert_eq!(error.to_string(), "an environment process failed: no such task");
         // An image whose bytes do not match its size, and an unknown tag, are garbled.
         let mut bad = encode_reply(&Ok(Reply::Observations(vec![(0, observation)]))).0;
         bad[17] = 9; // the first image's width: tag, count, environment, step, cameras, then it
