@@ -604,6 +604,12 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
             Box::new(move |x| conv.forward(x))
         })
     };
+    let conv_im2col = move |cin: usize, cout: usize, k: usize, stride: usize| -> OpBuilder {
+        Box::new(move |device| {
+            let weight = burn::module::Param::from_tensor(Tensor::<4>::random([cout, cin, k, k], Distribution::Normal(0.0, 0.05), device));
+            Box::new(move |x| s2s_policy::model::conv2d_im2col(x, weight.val(), [stride, stride], [k / 2, k / 2]))
+        })
+    };
     let side = config.image_size;
     let mut res = side.div_ceil(config.stem_stride);
     let (k, stride, w0) = (config.stem_kernel, config.stem_stride, config.widths[0]);
@@ -625,6 +631,12 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
             [images, 3, side, side],
             serde_json::json!({"kind": "conv", "cin": 3, "cout": w0 + 1, "kernel": k, "stride": stride}),
             conv(3, w0 + 1, k, stride),
+        ),
+        (
+            format!("stem conv {k}x{k}/{stride} 5->{w0} (im2col + matmul)"),
+            [images, 5, side, side],
+            serde_json::json!({"kind": "conv", "cin": 5, "cout": w0, "kernel": k, "stride": stride}),
+            conv_im2col(5, w0, k, stride),
         ),
     ];
     let (name, spec, build) = norm_op(w0);
@@ -652,8 +664,20 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
             spec(channels, stride),
             conv(channels, out, 3, stride),
         ));
+        ops.push((
+            format!("stage {} conv 3x3/{stride} {channels}->{out} (im2col + matmul)", stage + 1),
+            [images, channels, res, res],
+            spec(channels, stride),
+            conv_im2col(channels, out, 3, stride),
+        ));
         res = res.div_ceil(stride);
         ops.push((format!("stage {} conv 3x3/1 {out}->{out}", stage + 1), [images, out, res, res], spec(out, 1), conv(out, out, 3, 1)));
+        ops.push((
+            format!("stage {} conv 3x3/1 {out}->{out} (im2col + matmul)", stage + 1),
+            [images, out, res, res],
+            spec(out, 1),
+            conv_im2col(out, out, 3, 1),
+        ));
         let (name, spec, build) = norm_op(out);
         ops.push((format!("stage {} {name}", stage + 1), [images, out, res, res], spec, build));
         channels = out;

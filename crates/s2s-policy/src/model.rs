@@ -329,8 +329,8 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let out = relu(normalise((&self.bn1, &self.gn1), self.conv1.forward(x.clone())));
-        let out = normalise((&self.bn2, &self.gn2), self.conv2.forward(out));
+        let out = relu(normalise((&self.bn1, &self.gn1), conv_forward(&self.conv1, x.clone())));
+        let out = normalise((&self.bn2, &self.gn2), conv_forward(&self.conv2, out));
         let shortcut = match &self.downsample {
             Some((conv, batch)) => normalise((batch, &self.downsample_gn), conv.forward(x)),
             None => x,
@@ -463,6 +463,61 @@ fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     burn::tensor::module::conv2d(x, widened, None, options).narrow(1, 0, out_channels)
 }
 
+/// Output channels from which [`conv_forward`] runs a trunk convolution as [`conv2d_im2col`] at
+/// inference on Flex: ResNet-18's last stage (the paper preset), where burn-flex re-lays the
+/// whole weight (2.4M values at 512 channels) on one thread at every call and then runs one
+/// narrow matrix product per image. `s2s-bench ops` (BENCHMARKS.md, "The last stage's
+/// convolutions as one matrix product"): 0.4-0.7 of Flex's forward time at batch 1, 96 and 224
+/// px. Narrower convolutions, where the two paths trade places with the shape, keep burn's.
+pub const IM2COL_MIN_OUT_CHANNELS: usize = 512;
+
+/// A trunk convolution: burn's, but at inference on Flex (no autodiff, the Flex build) a 3x3
+/// convolution with at least [`IM2COL_MIN_OUT_CHANNELS`] outputs goes through
+/// [`conv2d_im2col`]. The same function up to rounding; training (autodiff) is always burn's,
+/// whose backward is the faster one.
+fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let [out_channels, _, kh, kw] = conv.weight.val().dims();
+    let flex = crate::train::backend_name() == "flex";
+    let symmetric = match conv.padding {
+        PaddingConfig2d::Explicit(top, left, bottom, right) => (top == bottom && left == right).then_some([top, left]),
+        _ => None,
+    };
+    match symmetric {
+        Some(padding)
+            if flex
+                && !x.is_autodiff()
+                && out_channels >= IM2COL_MIN_OUT_CHANNELS
+                && [kh, kw] == [3, 3]
+                && conv.bias.is_none()
+                && conv.groups == 1
+                && conv.dilation == [1, 1] =>
+        {
+            conv2d_im2col(x, conv.weight.val(), conv.stride, padding)
+        }
+        _ => conv.forward(x),
+    }
+}
+
+/// A convolution (no bias, no dilation, one group) as an explicit im2col and one matrix product
+/// over the whole batch: `x` `[B, C, H, W]`, `weight` `[O, C, kh, kw]`, `padding` zeros on both
+/// sides of height and width. The columns are laid out `[C * kh * kw, B * Ho * Wo]`, rows in the
+/// weight's own order, so the weight is used as it lies.
+pub fn conv2d_im2col(x: Tensor<4>, weight: Tensor<4>, stride: [usize; 2], padding: [usize; 2]) -> Tensor<4> {
+    let [batch, channels, _, _] = x.dims();
+    let [out_channels, _, kh, kw] = weight.dims();
+    let x = if padding == [0, 0] {
+        x
+    } else {
+        x.pad([(0, 0), (0, 0), (padding[0], padding[0]), (padding[1], padding[1])], burn::tensor::ops::PadMode::Constant(0.0))
+    };
+    // [B, C, Ho, W', kh] then [B, C, Ho, Wo, kh, kw]
+    let windows: Tensor<6> = x.unfold::<5, _>(2, kh, stride[0]).unfold(3, kw, stride[1]);
+    let [_, _, out_h, out_w, _, _] = windows.dims();
+    let columns = windows.permute([1, 4, 5, 0, 2, 3]).reshape([channels * kh * kw, batch * out_h * out_w]);
+    let product = weight.reshape([out_channels, channels * kh * kw]).matmul(columns);
+    product.reshape([out_channels, batch, out_h, out_w]).swap_dims(0, 1)
+}
+
 /// The SuperTiny collector network.
 #[derive(Module, Debug)]
 pub struct SuperTiny {
@@ -510,14 +565,12 @@ impl SuperTiny {
     /// The decoder's memory, `[B, tokens, d_model]`: image tokens of every camera, the
     /// instruction's tokens and one state token; and its padding mask `[B, tokens]`.
     pub(crate) fn memory(&self, input: SuperTinyInput) -> (Tensor<3>, Tensor<2, Bool>) {
-        let [batch, cameras, channels, height, width] = input.images.dims();
+        let [batch, cameras, _, _, _] = input.images.dims();
         let d = self.image_position.val().dims()[1];
         let mut memory = Vec::with_capacity(cameras + 2);
-        for camera in 0..cameras {
-            let images = input.images.clone().narrow(1, camera, 1).reshape([batch, channels, height, width]);
-            let backbone = &self.backbones[camera.min(self.backbones.len() - 1)];
-            let (features, tapped) = backbone.forward(images, self.keypoint_conv.is_some());
-            let features = self.projection.forward(features);
+        let one_batch = self.backbones.len() == 1 && !input.images.is_autodiff();
+        let per_camera = self.camera_features(input.images, one_batch);
+        for (camera, (features, tapped)) in per_camera.into_iter().enumerate() {
             let [_, _, fh, fw] = features.dims();
             let tokens = features.reshape([batch, d, fh * fw]).swap_dims(1, 2);
             let camera_code = self.camera_embedding.val().narrow(0, camera, 1).unsqueeze_dim::<3>(0);
@@ -544,6 +597,34 @@ impl SuperTiny {
             1,
         );
         (memory, pad)
+    }
+
+    /// Every camera's projected feature map `[B, d_model, h, w]` of `images` `[B, cameras, 3, H,
+    /// W]`, and the tapped map for its keypoint token when there is one. `one_batch` (only for a
+    /// shared trunk at inference) runs all cameras' images through the trunk as one batch, camera
+    /// by camera: burn-flex spreads a convolution over the images of its batch, so at batch 1 two
+    /// cameras use both cores where two passes of one image each used one. No layer of the trunk
+    /// mixes images at inference (batch norm uses its running statistics), so each image's
+    /// values are those of a pass of its own: bit for bit where burn-flex's kernels run (the
+    /// cpu preset, tested), up to rounding where [`conv2d_im2col`]'s one matrix product over the
+    /// batch does (the paper preset's last stage).
+    fn camera_features(&self, images: Tensor<5>, one_batch: bool) -> Vec<(Tensor<4>, Option<Tensor<4>>)> {
+        let [batch, cameras, channels, height, width] = images.dims();
+        let tap = self.keypoint_conv.is_some();
+        if one_batch {
+            let images = images.swap_dims(0, 1).reshape([cameras * batch, channels, height, width]);
+            let (features, tapped) = self.backbones[0].forward(images, tap);
+            let features = self.projection.forward(features);
+            let camera = |map: &Tensor<4>, camera: usize| map.clone().narrow(0, camera * batch, batch);
+            return (0..cameras).map(|c| (camera(&features, c), tapped.as_ref().map(|map| camera(map, c)))).collect();
+        }
+        (0..cameras)
+            .map(|camera| {
+                let images = images.clone().narrow(1, camera, 1).reshape([batch, channels, height, width]);
+                let (features, tapped) = self.backbones[camera.min(self.backbones.len() - 1)].forward(images, tap);
+                (self.projection.forward(features), tapped)
+            })
+            .collect()
     }
 
     /// The keypoint token `[B, 1, d_model]` of one camera's feature map `[B, C, H, W]`.
@@ -659,8 +740,83 @@ mod tests {
         assert!(plain_grad.iter().any(|g| g.abs() > 1e-3), "the gradient is not trivially zero");
     }
 
+    #[test]
+    fn im2col_convolution_is_burns_convolution() {
+        let device = crate::train::device();
+        device.seed(5);
+        // (input [B, C, H, W], output channels, kernel, stride, padding): odd and even sides,
+        // both strides, no padding, a batch of one and of three.
+        for (shape, out, k, stride, pad) in
+            [([3, 6, 9, 7], 5, 3, 1, 1), ([1, 4, 8, 8], 7, 3, 2, 1), ([2, 3, 10, 11], 4, 5, 2, 2), ([2, 5, 6, 6], 3, 3, 1, 0)]
+        {
+            let conv = Conv2dConfig::new([shape[1], out], [k, k])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_bias(false)
+                .init(&device);
+            let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &device);
+            let plain = conv.forward(x.clone());
+            let im2col = conv2d_im2col(x, conv.weight.val(), [stride, stride], [pad, pad]);
+            assert_eq!(plain.dims(), im2col.dims(), "{shape:?} k{k}/{stride} pad {pad}");
+            let difference = max_difference(&values(plain), &values(im2col));
+            assert!(difference < 1e-4, "{shape:?} k{k}/{stride} pad {pad}: outputs differ by {difference}");
+        }
+    }
+
+    #[test]
+    fn wide_convolutions_take_im2col_only_at_inference() {
+        let build = |device: &Device| {
+            device.seed(6);
+            Conv2dConfig::new([8, IM2COL_MIN_OUT_CHANNELS], [3, 3]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).with_bias(false).init(device)
+        };
+        // Training: burn's own convolution, bit for bit.
+        let autodiff = crate::train::device().autodiff();
+        let conv = build(&autodiff);
+        let x = Tensor::<4>::random([2, 8, 3, 3], Distribution::Normal(0.0, 1.0), &autodiff);
+        assert_eq!(values(conv_forward(&conv, x.clone())), values(conv.forward(x)));
+        // Inference: on Flex the im2col product, which equals burn's up to rounding.
+        let plain = crate::train::device();
+        let conv = build(&plain);
+        let x = Tensor::<4>::random([2, 8, 3, 3], Distribution::Normal(0.0, 1.0), &plain);
+        let (ours, burns) = (values(conv_forward(&conv, x.clone())), values(conv.forward(x.clone())));
+        assert!(max_difference(&ours, &burns) < 1e-4);
+        if crate::train::backend_name() == "flex" {
+            assert_eq!(ours, values(conv2d_im2col(x, conv.weight.val(), [1, 1], [1, 1])));
+        }
+        // Narrower: burn's at inference too.
+        let narrow = Conv2dConfig::new([8, IM2COL_MIN_OUT_CHANNELS - 1], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .with_bias(false)
+            .init(&plain);
+        let x = Tensor::<4>::random([1, 8, 4, 4], Distribution::Normal(0.0, 1.0), &plain);
+        assert_eq!(values(conv_forward(&narrow, x.clone())), values(narrow.forward(x)));
+    }
+
     fn small(config: SuperTinyConfig) -> SuperTinyConfig {
         SuperTinyConfig { image_size: 32, d_model: 16, heads: 2, d_ff: 16, chunk_len: 4, text_dim: 8, max_text_tokens: 3, ..config }
+    }
+
+    #[test]
+    fn one_trunk_pass_for_all_cameras_gives_each_image_its_own_values() {
+        let device = crate::train::device();
+        for preset in [Preset::Cpu, Preset::Paper] {
+            device.seed(8);
+            let config = small(preset.config(2, 4, 3));
+            let model = config.init(&device);
+            let images = input(&config, 3, &device).images;
+            let together = model.camera_features(images.clone(), true);
+            let apart = model.camera_features(images, false);
+            for (camera, ((a, _), (b, _))) in together.into_iter().zip(apart).enumerate() {
+                assert_eq!(a.dims(), b.dims());
+                let (a, b) = (values(a), values(b));
+                if preset == Preset::Cpu && crate::train::backend_name() == "flex" {
+                    // Narrower than IM2COL_MIN_OUT_CHANNELS: burn-flex's kernels, image by image.
+                    assert!(a == b, "{preset:?} camera {camera}: not bit for bit");
+                }
+                let difference = max_difference(&a, &b);
+                assert!(difference < 1e-4, "{preset:?} camera {camera}: differ by {difference}");
+            }
+        }
     }
 
     fn input(config: &SuperTinyConfig, batch: usize, device: &Device) -> SuperTinyInput {
