@@ -568,7 +568,10 @@ impl SuperTiny {
         let [batch, cameras, _, _, _] = input.images.dims();
         let d = self.image_position.val().dims()[1];
         let mut memory = Vec::with_capacity(cameras + 2);
-        let one_batch = self.backbones.len() == 1 && !input.images.is_autodiff();
+        // One pass for a single sample's cameras (see `camera_features`); a batch of samples
+        // already spreads over the cores, and for the cpu preset at batch 8 one pass of 16
+        // images was slower than two of 8 (10.6 against 8.6 ms per sample, BENCHMARKS.md).
+        let one_batch = batch == 1 && self.backbones.len() == 1 && !input.images.is_autodiff();
         let per_camera = self.camera_features(input.images, one_batch);
         for (camera, (features, tapped)) in per_camera.into_iter().enumerate() {
             let [_, _, fh, fw] = features.dims();
@@ -602,8 +605,8 @@ impl SuperTiny {
     /// Every camera's projected feature map `[B, d_model, h, w]` of `images` `[B, cameras, 3, H,
     /// W]`, and the tapped map for its keypoint token when there is one. `one_batch` (only for a
     /// shared trunk at inference) runs all cameras' images through the trunk as one batch, camera
-    /// by camera: burn-flex spreads a convolution over the images of its batch, so at batch 1 two
-    /// cameras use both cores where two passes of one image each used one. No layer of the trunk
+    /// by camera: burn-flex spreads a convolution over the images of its batch, so for a single
+    /// sample two cameras use both cores where two passes of one image each used one. No layer of the trunk
     /// mixes images at inference (batch norm uses its running statistics), so each image's
     /// values are those of a pass of its own: bit for bit where burn-flex's kernels run (the
     /// cpu preset, tested), up to rounding where [`conv2d_im2col`]'s one matrix product over the
