@@ -686,16 +686,19 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    for (name, shape, spec, build) in ops {
+    for (index, (name, shape, spec, build)) in ops.into_iter().enumerate() {
         let plain = s2s_policy::train::device();
         let op = build(&plain);
         let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &plain);
         let mut forward = Vec::new();
-        for repeat in 0..repeats + 2 {
+        // The first op of the process also warms the thread pool and the allocator: timed
+        // after 2 runs it read about twice its time as a later row (2026-12-24).
+        let warmup = if index == 0 { 10 } else { 2 };
+        for repeat in 0..repeats + warmup {
             let start = Instant::now();
             let y = op(x.clone());
             let _ = y.sum().into_scalar::<f32>();
-            if repeat >= 2 {
+            if repeat >= warmup {
                 forward.push(start.elapsed().as_secs_f64() * 1e3);
             }
         }
@@ -703,11 +706,11 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
         let op = build(&autodiff);
         let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &autodiff).require_grad();
         let mut both = Vec::new();
-        for repeat in 0..repeats + 2 {
+        for repeat in 0..repeats + warmup {
             let start = Instant::now();
             let grads = op(x.clone()).sum().backward();
             drop(grads);
-            if repeat >= 2 {
+            if repeat >= warmup {
                 both.push(start.elapsed().as_secs_f64() * 1e3);
             }
         }
