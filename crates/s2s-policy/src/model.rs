@@ -467,8 +467,9 @@ fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// inference on Flex: ResNet-18's last stage (the paper preset), where burn-flex re-lays the
 /// whole weight (2.4M values at 512 channels) on one thread at every call and then runs one
 /// narrow matrix product per image. `s2s-bench ops` (BENCHMARKS.md, "The last stage's
-/// convolutions as one matrix product"): 0.4-0.7 of Flex's forward time at batch 1, 96 and 224
-/// px. Narrower convolutions, where the two paths trade places with the shape, keep burn's.
+/// convolutions as one matrix product"): 0.53-0.75 of Flex's forward time at 96 and 224 px,
+/// batch 1 and 8. Narrower convolutions, where the two paths trade places with the shape, keep
+/// burn's.
 pub const IM2COL_MIN_OUT_CHANNELS: usize = 512;
 
 /// A trunk convolution: burn's, but at inference on Flex (no autodiff, the Flex build) a 3x3
