@@ -220,7 +220,8 @@ impl LeRobotDataset {
         }
 
         let journal_dir = self.root.join(crate::journal::JOURNAL_DIR);
-        for (camera, path) in video_paths.iter().enumerate() {
+        // One camera's video file: its new episodes encoded (or copied), joined to the tail's.
+        let write_camera = |camera: usize, path: &PathBuf| -> Result<(), DataError> {
             create_parent(path)?;
             // Packing: the new episodes are encoded on their own, then joined to the tail's
             // video by stream copy (nothing already encoded is encoded again).
@@ -273,8 +274,12 @@ impl LeRobotDataset {
                 let parts: Vec<(&std::path::Path, u64)> = parts.iter().map(|(p, n)| (p.as_path(), *n)).collect();
                 crate::video::concat_copy(&parts, self.info.fps, path, &list)?;
             }
-            sync_file(path)?;
-        }
+            sync_file(path)
+        };
+        // The cameras' files at the same time: each is its own ffmpeg processes (one encoder
+        // keeps about one core busy at these frame sizes), and each file's bytes are what a
+        // camera written alone gives.
+        for_each_camera(&video_paths, write_camera)?;
         create_parent(&data_path)?;
         table::write_parquet(&data_path, &batches)?;
         create_parent(&meta_path)?;
@@ -366,7 +371,9 @@ impl LeRobotDataset {
             let path = self.video_path(key, *chunk, *file);
             crate::video::holds_frames_in_place(&path, frames, self.info.fps).unwrap_or(false)
         };
-        if !self.features.camera_keys().iter().zip(&videos).all(holds_tail) {
+        let keys = self.features.camera_keys();
+        let pairs: Vec<(&String, &(u64, u64))> = keys.iter().zip(&videos).collect();
+        if for_each_camera(&pairs, |_, pair| if holds_tail(*pair) { Ok(()) } else { Err(()) }).is_err() {
             return None;
         }
         // Where each tail video ends: the new episodes start there.
@@ -408,6 +415,21 @@ struct Copies<'a> {
     episodes: Vec<EpisodeMeta>,
     /// The packets of every source video, read once.
     packets: BTreeMap<PathBuf, PacketIndex>,
+}
+
+/// `work` for every camera's item at once, a thread each (cameras are few); the first camera's
+/// error in camera order when any fails.
+fn for_each_camera<T: Sync, E: Send>(items: &[T], work: impl Fn(usize, &T) -> Result<(), E> + Sync) -> Result<(), E> {
+    if items.len() <= 1 {
+        return items.iter().enumerate().try_for_each(|(camera, item)| work(camera, item));
+    }
+    let work = &work;
+    std::thread::scope(|scope| {
+        let running: Vec<_> = items.iter().enumerate().map(|(camera, item)| scope.spawn(move || work(camera, item))).collect();
+        let results: Vec<Result<(), E>> =
+            running.into_iter().map(|thread| thread.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect();
+        results.into_iter().collect()
+    })
 }
 
 /// The index of the frame at `secs` into a video at `fps`.
