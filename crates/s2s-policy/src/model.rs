@@ -572,7 +572,9 @@ impl SuperTiny {
         // One pass for a single sample's cameras (see `camera_features`); a batch of samples
         // already spreads over the cores, and for the cpu preset at batch 8 one pass of 16
         // images was slower than two of 8 (10.6 against 8.6 ms per sample, BENCHMARKS.md).
-        let one_batch = batch == 1 && self.backbones.len() == 1 && !input.images.is_autodiff();
+        // Measured on Flex only; other backends keep their passes as they were.
+        let flex = crate::train::backend_name() == "flex";
+        let one_batch = flex && batch == 1 && self.backbones.len() == 1 && !input.images.is_autodiff();
         let per_camera = self.camera_features(input.images, one_batch);
         for (camera, (features, tapped)) in per_camera.into_iter().enumerate() {
             let [_, _, fh, fw] = features.dims();
@@ -605,7 +607,7 @@ impl SuperTiny {
 
     /// Every camera's projected feature map `[B, d_model, h, w]` of `images` `[B, cameras, 3, H,
     /// W]`, and the tapped map for its keypoint token when there is one. `one_batch` (only for a
-    /// shared trunk at inference) runs all cameras' images through the trunk as one batch, camera
+    /// shared trunk at inference on Flex) runs all cameras' images through the trunk as one batch, camera
     /// by camera: burn-flex spreads a convolution over the images of its batch, so for a single
     /// sample two cameras use both cores where two passes of one image each used one. No layer of the trunk
     /// mixes images at inference (batch norm uses its running statistics), so each image's
@@ -803,22 +805,27 @@ mod tests {
     #[test]
     fn one_trunk_pass_for_all_cameras_gives_each_image_its_own_values() {
         let device = crate::train::device();
-        for preset in [Preset::Cpu, Preset::Paper] {
+        // Both presets, and the cpu preset with keypoint tokens (the tapped maps split too).
+        for (preset, keypoints) in [(Preset::Cpu, 0), (Preset::Paper, 0), (Preset::Cpu, 2)] {
             device.seed(8);
-            let config = small(preset.config(2, 4, 3));
+            let config = SuperTinyConfig { keypoints, ..small(preset.config(2, 4, 3)) };
             let model = config.init(&device);
             let images = input(&config, 3, &device).images;
             let together = model.camera_features(images.clone(), true);
             let apart = model.camera_features(images, false);
-            for (camera, ((a, _), (b, _))) in together.into_iter().zip(apart).enumerate() {
-                assert_eq!(a.dims(), b.dims());
-                let (a, b) = (values(a), values(b));
-                if preset == Preset::Cpu && crate::train::backend_name() == "flex" {
-                    // Narrower than IM2COL_MIN_OUT_CHANNELS: burn-flex's kernels, image by image.
-                    assert!(a == b, "{preset:?} camera {camera}: not bit for bit");
+            for (camera, ((a, a_tap), (b, b_tap))) in together.into_iter().zip(apart).enumerate() {
+                assert_eq!(a_tap.is_some(), keypoints > 0);
+                let maps = [(a, b)].into_iter().chain(a_tap.zip(b_tap));
+                for (a, b) in maps {
+                    assert_eq!(a.dims(), b.dims());
+                    let (a, b) = (values(a), values(b));
+                    if preset == Preset::Cpu && crate::train::backend_name() == "flex" {
+                        // Narrower than IM2COL_MIN_OUT_CHANNELS: burn-flex's kernels, image by image.
+                        assert!(a == b, "{preset:?} camera {camera}: not bit for bit");
+                    }
+                    let difference = max_difference(&a, &b);
+                    assert!(difference < 1e-4, "{preset:?} camera {camera}: differ by {difference}");
                 }
-                let difference = max_difference(&a, &b);
-                assert!(difference < 1e-4, "{preset:?} camera {camera}: differ by {difference}");
             }
         }
     }
