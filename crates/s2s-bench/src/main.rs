@@ -543,6 +543,9 @@ fn rollout_bench_set(size: u32) -> anyhow::Result<s2s_policy::TrainingSet> {
     Ok(s2s_policy::TrainingSet::from_episodes(set.features.clone(), set.episodes.iter().map(|e| (**e).clone()).collect())?)
 }
 
+/// The end of an `ops` row's name whose op runs at inference only (no forward+backward time).
+const INFERENCE_ONLY: &str = " (inference kernel, burn-flex's values)";
+
 /// One op of a trunk: its name, input shape and how to build it on a device.
 type OpBuilder = Box<dyn Fn(&burn::tensor::Device) -> Box<dyn Fn(burn::tensor::Tensor<4>) -> burn::tensor::Tensor<4>>>;
 
@@ -651,6 +654,12 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
                 Box::new(move |x| pool.forward(x))
             }),
         ));
+        ops.push((
+            format!("max pool 3x3/2{INFERENCE_ONLY}"),
+            [images, w0, res, res],
+            serde_json::json!({"kind": "max_pool"}),
+            Box::new(|_| Box::new(|x| s2s_policy::flex_kernels::max_pool2d(x, [3, 3], [2, 2], [1, 1]))),
+        ));
         res = res.div_ceil(2);
     }
     let mut channels = w0;
@@ -702,23 +711,25 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
                 forward.push(start.elapsed().as_secs_f64() * 1e3);
             }
         }
-        let autodiff = plain.clone().autodiff();
-        let op = build(&autodiff);
-        let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &autodiff).require_grad();
         let mut both = Vec::new();
-        for repeat in 0..repeats + warmup {
-            let start = Instant::now();
-            let grads = op(x.clone()).sum().backward();
-            drop(grads);
-            if repeat >= warmup {
-                both.push(start.elapsed().as_secs_f64() * 1e3);
+        if !name.ends_with(INFERENCE_ONLY) {
+            let autodiff = plain.clone().autodiff();
+            let op = build(&autodiff);
+            let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &autodiff).require_grad();
+            for repeat in 0..repeats + warmup {
+                let start = Instant::now();
+                let grads = op(x.clone()).sum().backward();
+                drop(grads);
+                if repeat >= warmup {
+                    both.push(start.elapsed().as_secs_f64() * 1e3);
+                }
             }
         }
         println!(
             "{}",
             serde_json::json!({
                 "bench": "ops", "backend": s2s_policy::train::backend_name(), "kernel_threads": s2s_policy::train::kernel_threads(), "preset": preset, "op": name, "input": shape, "spec": spec,
-                "forward_ms": median(forward), "forward_backward_ms": median(both),
+                "forward_ms": median(forward), "forward_backward_ms": (!both.is_empty()).then(|| median(both)),
                 "threads": std::thread::available_parallelism().map_or(1, |n| n.get()),
             })
         );

@@ -9,6 +9,7 @@ pub mod checkpoint;
 mod ema;
 pub mod ensemble;
 mod error;
+pub mod flex_kernels;
 pub mod flow;
 pub mod model;
 mod parallel;

@@ -421,7 +421,7 @@ impl ResNet {
         let x = if self.coord_channels { with_coordinates(x) } else { x };
         let mut x = relu(normalise((&self.stem_bn, &self.stem_gn), stem_forward(&self.stem, x)));
         if let Some(pool) = &self.pool {
-            x = pool.forward(x);
+            x = max_pool_forward(pool, x);
         }
         let tap_stage = self.stages.len().saturating_sub(2);
         let mut tapped = None;
@@ -461,6 +461,22 @@ fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let zero = Tensor::<4>::zeros([1, in_channels, kh, kw], &weight.device());
     let widened = Tensor::cat(vec![weight, zero], 0);
     burn::tensor::module::conv2d(x, widened, None, options).narrow(1, 0, out_channels)
+}
+
+/// The stem's max pool: burn's, but at inference on Flex [`crate::flex_kernels::max_pool2d`],
+/// the same values bit for bit in a third of the time (burn-flex's also builds the indices its
+/// backward needs).
+fn max_pool_forward(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
+    let padding = match pool.padding {
+        PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => Some([top, left]),
+        _ => None,
+    };
+    match padding {
+        Some(padding) if crate::train::backend_name() == "flex" && !x.is_autodiff() && pool.dilation == [1, 1] && !pool.ceil_mode => {
+            crate::flex_kernels::max_pool2d(x, pool.kernel_size, pool.stride, padding)
+        }
+        _ => pool.forward(x),
+    }
 }
 
 /// Output channels from which [`conv_forward`] runs a trunk convolution as [`conv2d_im2col`] at
@@ -796,6 +812,18 @@ mod tests {
             .init(&plain);
         let x = Tensor::<4>::random([1, 8, 4, 4], Distribution::Normal(0.0, 1.0), &plain);
         assert_eq!(values(conv_forward(&narrow, x.clone())), values(narrow.forward(x)));
+    }
+
+    #[test]
+    fn the_stem_pool_gives_burns_values_at_inference_and_in_training() {
+        let pool = MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init();
+        for device in [crate::train::device(), crate::train::device().autodiff()] {
+            device.seed(9);
+            let x = Tensor::<4>::random([3, 4, 11, 10], Distribution::Normal(0.0, 1.0), &device);
+            let ours = max_pool_forward(&pool, x.clone());
+            assert_eq!(ours.dims(), [3, 4, 6, 5]);
+            assert_eq!(values(ours), values(pool.forward(x)));
+        }
     }
 
     fn small(config: SuperTinyConfig) -> SuperTinyConfig {
