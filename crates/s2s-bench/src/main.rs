@@ -654,12 +654,15 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
                 Box::new(move |x| pool.forward(x))
             }),
         ));
-        ops.push((
-            format!("max pool 3x3/2{INFERENCE_ONLY}"),
-            [images, w0, res, res],
-            serde_json::json!({"kind": "max_pool"}),
-            Box::new(|_| Box::new(|x| s2s_policy::flex_kernels::max_pool2d(x, [3, 3], [2, 2], [1, 1]))),
-        ));
+        // The model runs it on Flex only.
+        if s2s_policy::train::backend_name() == "flex" {
+            ops.push((
+                format!("max pool 3x3/2{INFERENCE_ONLY}"),
+                [images, w0, res, res],
+                serde_json::json!({"kind": "max_pool"}),
+                Box::new(|_| Box::new(|x| s2s_policy::flex_kernels::max_pool2d(x, [3, 3], [2, 2], [1, 1]))),
+            ));
+        }
         res = res.div_ceil(2);
     }
     let mut channels = w0;

@@ -464,15 +464,21 @@ fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 }
 
 /// The stem's max pool: burn's, but at inference on Flex [`crate::flex_kernels::max_pool2d`],
-/// the same values bit for bit in a third of the time (burn-flex's also builds the indices its
-/// backward needs).
+/// the same values bit for bit in 0.26-0.58 of the time (burn-flex's also builds the indices its
+/// backward needs). Training keeps burn's op, whose backward routes the gradient.
 fn max_pool_forward(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
     let padding = match pool.padding {
         PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => Some([top, left]),
         _ => None,
     };
     match padding {
-        Some(padding) if crate::train::backend_name() == "flex" && !x.is_autodiff() && pool.dilation == [1, 1] && !pool.ceil_mode => {
+        Some(padding)
+            if crate::train::backend_name() == "flex"
+                && !x.is_autodiff()
+                && pool.dilation == [1, 1]
+                && !pool.ceil_mode
+                && crate::flex_kernels::max_pool2d_takes(&x, pool.kernel_size, pool.stride, padding) =>
+        {
             crate::flex_kernels::max_pool2d(x, pool.kernel_size, pool.stride, padding)
         }
         _ => pool.forward(x),
@@ -817,13 +823,20 @@ mod tests {
     #[test]
     fn the_stem_pool_gives_burns_values_at_inference_and_in_training() {
         let pool = MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init();
-        for device in [crate::train::device(), crate::train::device().autodiff()] {
-            device.seed(9);
-            let x = Tensor::<4>::random([3, 4, 11, 10], Distribution::Normal(0.0, 1.0), &device);
-            let ours = max_pool_forward(&pool, x.clone());
-            assert_eq!(ours.dims(), [3, 4, 6, 5]);
-            assert_eq!(values(ours), values(pool.forward(x)));
-        }
+        let device = crate::train::device();
+        device.seed(9);
+        let x = Tensor::<4>::random([3, 4, 11, 10], Distribution::Normal(0.0, 1.0), &device);
+        let ours = max_pool_forward(&pool, x.clone());
+        assert_eq!(ours.dims(), [3, 4, 6, 5]);
+        assert_eq!(values(ours), values(pool.forward(x.clone())));
+        // In training the gradient reaches the input, one per window's maximum, as through burn's.
+        let autodiff = device.autodiff();
+        let x = Tensor::<4>::from_data(x.into_data(), &autodiff).require_grad();
+        let weights = Tensor::<4>::random([3, 4, 6, 5], Distribution::Normal(0.0, 1.0), &autodiff);
+        let grad = |out: Tensor<4>| values(x.grad(&(out * weights.clone()).sum().backward()).expect("the input has a gradient"));
+        let (ours, burns) = (grad(max_pool_forward(&pool, x.clone())), grad(pool.forward(x.clone())));
+        assert_eq!(ours, burns);
+        assert!(ours.iter().filter(|g| **g != 0.0).count() >= 6 * 5, "a gradient for every window");
     }
 
     fn small(config: SuperTinyConfig) -> SuperTinyConfig {
