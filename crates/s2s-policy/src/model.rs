@@ -463,18 +463,27 @@ fn stem_forward(stem: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     burn::tensor::module::conv2d(x, widened, None, options).narrow(1, 0, out_channels)
 }
 
+/// Whether `x` goes through one of the Flex build's inference-only paths: the Flex build, and
+/// no autodiff (training always runs burn's ops).
+fn on_flex_at_inference(x: &Tensor<4>) -> bool {
+    crate::train::backend_name() == "flex" && !x.is_autodiff()
+}
+
+/// `[height, width]` padding of an explicit padding that is the same on both sides of each axis.
+fn symmetric_padding(padding: &PaddingConfig2d) -> Option<[usize; 2]> {
+    match *padding {
+        PaddingConfig2d::Explicit(top, left, bottom, right) => (top == bottom && left == right).then_some([top, left]),
+        _ => None,
+    }
+}
+
 /// The stem's max pool: burn's, but at inference on Flex [`crate::flex_kernels::max_pool2d`],
 /// the same values bit for bit in 0.26-0.58 of the time (burn-flex's also builds the indices its
 /// backward needs). Training keeps burn's op, whose backward routes the gradient.
 fn max_pool_forward(pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
-    let padding = match pool.padding {
-        PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => Some([top, left]),
-        _ => None,
-    };
-    match padding {
+    match symmetric_padding(&pool.padding) {
         Some(padding)
-            if crate::train::backend_name() == "flex"
-                && !x.is_autodiff()
+            if on_flex_at_inference(&x)
                 && pool.dilation == [1, 1]
                 && !pool.ceil_mode
                 && crate::flex_kernels::max_pool2d_takes(&x, pool.kernel_size, pool.stride, padding) =>
@@ -500,15 +509,9 @@ pub const IM2COL_MIN_OUT_CHANNELS: usize = 512;
 /// whose backward is the faster one.
 fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let [out_channels, _, kh, kw] = conv.weight.val().dims();
-    let flex = crate::train::backend_name() == "flex";
-    let symmetric = match conv.padding {
-        PaddingConfig2d::Explicit(top, left, bottom, right) => (top == bottom && left == right).then_some([top, left]),
-        _ => None,
-    };
-    match symmetric {
+    match symmetric_padding(&conv.padding) {
         Some(padding)
-            if flex
-                && !x.is_autodiff()
+            if on_flex_at_inference(&x)
                 && out_channels >= IM2COL_MIN_OUT_CHANNELS
                 && [kh, kw] == [3, 3]
                 && conv.bias.is_none()

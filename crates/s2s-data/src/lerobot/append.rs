@@ -367,13 +367,12 @@ impl LeRobotDataset {
         // frames, each at its timestamp (a file with more, an unreadable one, or one whose frames
         // an older build's joins moved off their timestamps, is not packed into).
         let frames: u64 = tail.iter().map(|e| e.length).sum();
-        let holds_tail = |(key, (chunk, file)): (&String, &(u64, u64))| {
-            let path = self.video_path(key, *chunk, *file);
-            crate::video::holds_frames_in_place(&path, frames, self.info.fps).unwrap_or(false)
-        };
         let keys = self.features.camera_keys();
-        let pairs: Vec<(&String, &(u64, u64))> = keys.iter().zip(&videos).collect();
-        if for_each_camera(&pairs, |_, pair| if holds_tail(*pair) { Ok(()) } else { Err(()) }).is_err() {
+        let holds_tail = |camera: usize, &(chunk, file): &(u64, u64)| {
+            let path = self.video_path(keys.get(camera).ok_or(())?, chunk, file);
+            crate::video::holds_frames_in_place(&path, frames, self.info.fps).unwrap_or(false).then_some(()).ok_or(())
+        };
+        if for_each_camera(&videos, holds_tail).is_err() {
             return None;
         }
         // Where each tail video ends: the new episodes start there.
