@@ -157,6 +157,9 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
                             features.image_height
                         ));
                     }
+                    if let Err(error) = crate::video::check_decodes(&path) {
+                        problems.push(error.to_string());
+                    }
                 }
                 Err(error) => problems.push(error.to_string()),
             }
@@ -179,6 +182,13 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
                         Some(count) => problems.push(format!("stats.json: {name} count {count}, dataset has {} frames", dataset.total_frames())),
                         None => problems.push(format!("stats.json: no stats for {name}")),
                     }
+                    let dims = match name.as_str() {
+                        "observation.state" => Some(dataset.features().state_names.len()),
+                        "action" => Some(dataset.features().action_names.len()),
+                        n if n == crate::lerobot::ENVIRONMENT_STATE => Some(dataset.features().environment_state_names.len()),
+                        _ => None,
+                    };
+                    problems.extend(stats_problems(&name, &stats[&name], dims));
                 }
             }
         }
@@ -187,4 +197,45 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
     }
 
     Ok(CheckReport { episodes: episodes.len() as u64, frames: dataset.total_frames(), data_files, video_files, problems })
+}
+
+/// What is wrong with one feature's entry of stats.json: `mean`, `std`, `min` and `max` of
+/// `dims` values each (when the feature is a vector of known width), finite, `std` never
+/// negative, and zero only where the feature does not vary (`min == max`).
+fn stats_problems(name: &str, entry: &serde_json::Value, dims: Option<usize>) -> Vec<String> {
+    fn flat(value: &serde_json::Value, out: &mut Vec<Option<f64>>) {
+        match value {
+            serde_json::Value::Array(items) => items.iter().for_each(|item| flat(item, out)),
+            other => out.push(other.as_f64()),
+        }
+    }
+    let mut problems = Vec::new();
+    let mut columns = Vec::new();
+    for key in ["mean", "std", "min", "max"] {
+        let mut values = Vec::new();
+        flat(&entry[key], &mut values);
+        if values.iter().any(|v| !v.is_some_and(f64::is_finite)) || values.is_empty() {
+            problems.push(format!("stats.json: {name} {key} is missing or holds a value that is not a finite number"));
+            return problems;
+        }
+        if let Some(dims) = dims
+            && values.len() != dims
+        {
+            problems.push(format!("stats.json: {name} {key} has {} values, the feature {dims}", values.len()));
+            return problems;
+        }
+        columns.push(values.into_iter().flatten().collect::<Vec<f64>>());
+    }
+    let [_, std, min, max] = [&columns[0], &columns[1], &columns[2], &columns[3]];
+    if std.len() != min.len() || min.len() != max.len() {
+        problems.push(format!("stats.json: {name} mean, std, min and max differ in length"));
+        return problems;
+    }
+    for (i, ((&std, &min), &max)) in std.iter().zip(min).zip(max).enumerate() {
+        if std < 0.0 || (std == 0.0 && max > min) || min > max {
+            problems.push(format!("stats.json: {name} value {i}: std {std} with min {min} and max {max} is impossible"));
+            break;
+        }
+    }
+    problems
 }

@@ -23,6 +23,49 @@ pub(crate) fn collect_files(dir: &Path, extension: &str, out: &mut Vec<PathBuf>)
     Ok(())
 }
 
+/// Most entries a dataset's tree may hold before [`refuse_links_below`] gives up on it.
+const MAX_DATASET_ENTRIES: usize = 1_000_000;
+
+/// Refuses a dataset at `root` with a symbolic link anywhere below its root, at any depth (a
+/// directory such as `meta` or `videos/<camera>` as much as a file): every path a reader or
+/// writer builds below the root then stays inside it. Also refuses pipes and devices. The root
+/// itself may be a link (the user's choice of where the dataset lives).
+pub fn refuse_links_below(root: &Path) -> Result<(), DataError> {
+    let mut pending = vec![root.to_path_buf()];
+    let mut seen = 0usize;
+    while let Some(dir) = pending.pop() {
+        let entries = match std::fs::read_dir(&dir) {
+            Ok(entries) => entries,
+            Err(error) if error.kind() == std::io::ErrorKind::NotFound && dir == root => return Ok(()),
+            Err(error) => return Err(DataError::io(&dir)(error)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(DataError::io(&dir))?;
+            seen += 1;
+            if seen > MAX_DATASET_ENTRIES {
+                return Err(DataError::Corrupt {
+                    path: root.to_path_buf(),
+                    message: format!("more than {MAX_DATASET_ENTRIES} files and directories"),
+                });
+            }
+            let path = entry.path();
+            let kind = entry.file_type().map_err(DataError::io(&path))?;
+            if kind.is_symlink() {
+                return Err(DataError::Corrupt {
+                    path,
+                    message: "a symbolic link inside the dataset; its files are read and written only within its own directory (copy it with `cp -rL` to resolve links)".into(),
+                });
+            }
+            if kind.is_dir() {
+                pending.push(path);
+            } else if !kind.is_file() {
+                return Err(DataError::Corrupt { path, message: "not a plain file (a pipe, socket or device) inside the dataset".into() });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// All files of `extension` under `dir`, sorted.
 pub fn list_files(dir: &Path, extension: &str) -> Result<Vec<PathBuf>, DataError> {
     let mut files = Vec::new();
@@ -56,7 +99,14 @@ pub(crate) fn rename_synced(from: &Path, to: &Path) -> Result<(), DataError> {
 /// the dataset's directory), a pipe (which would block a reader) or a device (`/dev/zero` never
 /// ends). Every file of a dataset is read through this check.
 pub fn check_plain_file(path: &Path) -> Result<std::fs::Metadata, DataError> {
-    let meta = std::fs::symlink_metadata(path).map_err(DataError::io(path))?;
+    let meta = match std::fs::symlink_metadata(path) {
+        Ok(meta) => meta,
+        // A file the dataset's metadata names and that is not there: the dataset is damaged.
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+            return Err(DataError::Corrupt { path: path.to_path_buf(), message: "missing; the dataset's metadata names it".into() });
+        }
+        Err(error) => return Err(DataError::io(path)(error)),
+    };
     let kind = meta.file_type();
     if kind.is_symlink() {
         return Err(DataError::Corrupt {
@@ -100,6 +150,33 @@ pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>, DataError
         });
     }
     std::fs::read(path).map_err(DataError::io(path))
+}
+
+/// Reads a file the user named (a config, a prompt, a task file): links are followed (it is the
+/// user's own path), but it must be a regular file of at most `limit` bytes. `/dev/zero`, a pipe
+/// or a directory is refused before it is opened, and a file that grows past `limit` while it is
+/// read is refused too, so nothing reads without end or blocks.
+pub fn read_regular_file(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(ErrorKind::InvalidInput, "not a regular file (a directory, pipe or device)"));
+    }
+    let too_large = || Error::new(ErrorKind::InvalidInput, format!("larger than the {limit} bytes such a file may have"));
+    if meta.len() > limit {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path)?.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large());
+    }
+    Ok(bytes)
+}
+
+/// [`read_regular_file`] as UTF-8 text.
+pub fn read_regular_text(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_regular_file(path, limit)?).map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "not UTF-8 text"))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file, fsync, rename, fsync the directory.

@@ -124,6 +124,7 @@ impl LeRobotDataset {
         if !pending(root) {
             return Ok(Recovery::Clean);
         }
+        crate::fsutil::refuse_links_below(root)?;
         let dir = root.join(JOURNAL_DIR);
         let journal_path = dir.join(JOURNAL_FILE);
         let Some(journal) = read(root)? else {

@@ -96,6 +96,14 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
                 if probed.frames != frames {
                     return Err(DataError::Corrupt { path: from, message: format!("{} frames, its episodes need {frames}", probed.frames) });
                 }
+                let (width, height) = (source.features.image_width, source.features.image_height);
+                if (probed.width, probed.height) != (width, height) {
+                    return Err(DataError::Corrupt {
+                        path: from,
+                        message: format!("{}x{} pictures, info.json says {width}x{height}", probed.width, probed.height),
+                    });
+                }
+                crate::video::check_decodes(&from)?;
                 std::fs::copy(&from, &to).map_err(DataError::io(&from))?;
                 video_map[camera].insert(key, (chunk, file));
             }

@@ -94,13 +94,14 @@ pub fn write_parquet(path: &Path, batches: &[RecordBatch]) -> Result<(), DataErr
     let schema = batches.first().map(|batch| batch.schema()).ok_or_else(|| DataError::Invalid("nothing to write".into()))?;
     let file = crate::fsutil::create_fresh(path)?;
     let props = WriterProperties::builder().set_compression(Compression::SNAPPY).build();
-    let corrupt = |error: parquet::errors::ParquetError| DataError::Corrupt { path: path.to_path_buf(), message: error.to_string() };
-    let mut writer = ArrowWriter::try_new(file.try_clone().map_err(DataError::io(path))?, schema, Some(props)).map_err(corrupt)?;
+    // A failed write (a full disk) is a failure of this machine, not damage to the input.
+    let failed = |error: parquet::errors::ParquetError| DataError::Io { path: path.to_path_buf(), source: std::io::Error::other(error.to_string()) };
+    let mut writer = ArrowWriter::try_new(file.try_clone().map_err(DataError::io(path))?, schema, Some(props)).map_err(failed)?;
     for batch in batches {
-        writer.write(batch).map_err(corrupt)?;
-        writer.flush().map_err(corrupt)?;
+        writer.write(batch).map_err(failed)?;
+        writer.flush().map_err(failed)?;
     }
-    writer.close().map_err(corrupt)?;
+    writer.close().map_err(failed)?;
     file.sync_all().map_err(DataError::io(path))?;
     Ok(())
 }

@@ -450,22 +450,40 @@ pub fn probe(path: &Path) -> Result<VideoProbe, DataError> {
     })
 }
 
+/// Decodes every frame of `path` and discards them: an error names the first damage the decoder
+/// met (a probe reads only the container, not the pictures).
+pub fn check_decodes(path: &Path) -> Result<(), DataError> {
+    check_video_file(path)?;
+    let output = Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-xerror", "-f", "mp4", "-i"])
+        .arg(path)
+        .args(["-map", "0:v:0", "-f", "null", "-"])
+        .output()
+        .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
+    if !output.status.success() || !output.stderr.is_empty() {
+        return Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("the video cannot be decoded: {}", first_line(&output.stderr)) });
+    }
+    Ok(())
+}
+
 /// Decodes `frames` RGB frames of `width` x `height` starting at `from_secs`.
 pub fn decode_frames(path: &Path, from_secs: f64, frames: u64, width: u32, height: u32) -> Result<Vec<Image>, DataError> {
     check_video_file(path)?;
     let output = Command::new("ffmpeg")
-        .args(["-hide_banner", "-loglevel", "error", "-ss", &format!("{from_secs:.6}"), "-f", "mp4", "-i"])
+        .args(["-hide_banner", "-loglevel", "error", "-xerror", "-ss", &format!("{from_secs:.6}"), "-f", "mp4", "-i"])
         .arg(path)
         .args(["-frames:v", &frames.to_string(), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
         .output()
         .map_err(|error| DataError::Video { path: path.to_path_buf(), message: format!("cannot run ffmpeg: {error}") })?;
-    if !output.status.success() {
-        return Err(DataError::Video { path: path.to_path_buf(), message: first_line(&output.stderr) });
+    // A decoder error (damaged H.264 data) is an error even where ffmpeg goes on and conceals it.
+    // The dataset's file is damaged (not this machine's fault): bad input.
+    if !output.status.success() || !output.stderr.is_empty() {
+        return Err(DataError::Corrupt { path: path.to_path_buf(), message: format!("the video cannot be decoded: {}", first_line(&output.stderr)) });
     }
     let frame_bytes = (width * height * 3) as usize;
     let decoded = output.stdout.len() / frame_bytes;
     if decoded as u64 != frames {
-        return Err(DataError::Video {
+        return Err(DataError::Corrupt {
             path: path.to_path_buf(),
             message: format!("expected {frames} frames from {from_secs:.3} s, decoded {decoded}"),
         });

@@ -233,10 +233,10 @@ proptest! {
         let work = tempfile::tempdir().unwrap();
         let root = fresh(work.path());
         let outside = work.path().join("victim.txt");
-        // An uncommitted append's own file, and a link pointing out of the dataset.
+        // An uncommitted append's own file (a dataset with a link anywhere in it is refused before
+        // its journal is read: `links_at_any_depth_are_refused_by_readers_and_writers`).
         let own = root.join("data/chunk-000/file-002.parquet");
         std::fs::write(&own, b"uncommitted").unwrap();
-        std::os::unix::fs::symlink(&outside, root.join("data/chunk-000/file-003.parquet")).unwrap();
         std::fs::create_dir_all(root.join("videos/observation.images.front/chunk-009")).unwrap();
         let pool = [
             "../victim.txt".to_string(),
@@ -373,24 +373,29 @@ const DATA_FILE: &str = "data/chunk-000/file-000.parquet";
 const VIDEO_FILE: &str = "videos/observation.images.front/chunk-000/file-000.mp4";
 
 #[test]
-fn links_planted_at_the_names_an_append_writes_are_replaced_not_written_through() {
+fn links_planted_at_the_names_an_append_writes_are_refused_not_written_through() {
     let work = tempfile::tempdir().unwrap();
     let root = fresh(work.path());
     let victim = work.path().join("victim.txt");
-    // A link at a file name the next append creates (it packs into file-001): refused, as any
-    // file there that no episode refers to.
-    let new_file = root.join("data/chunk-000/file-001.parquet");
-    std::os::unix::fs::symlink(&victim, &new_file).unwrap();
-    let error = LeRobotDataset::open(&root).unwrap().append(&[episode(4, 6, "pick")]).unwrap_err().to_string();
-    assert!(error.contains("file-001.parquet") && error.contains("no episode refers to it"), "{error}");
-    std::fs::remove_file(&new_file).unwrap();
-    // The temporary names its metadata goes through: replaced, not followed.
-    for name in ["meta/stats.json.tmp", "meta/info.json.tmp", "meta/tasks.parquet.tmp"] {
-        std::os::unix::fs::symlink(&victim, root.join(name)).unwrap();
+    // A link at a file name the next append creates (it packs into file-001), or at a temporary
+    // name its metadata goes through: the dataset is refused, and nothing is written through.
+    for name in ["data/chunk-000/file-001.parquet", "meta/stats.json.tmp", "meta/info.json.tmp", "meta/tasks.parquet.tmp"] {
+        let planted = root.join(name);
+        std::os::unix::fs::symlink(&victim, &planted).unwrap();
+        let error = LeRobotDataset::open_for_append(&root).unwrap_err().to_string();
+        assert!(error.contains(name) && error.contains("symbolic link"), "{error}");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"outside the dataset", "an append wrote through a planted link");
+        std::fs::remove_file(&planted).unwrap();
     }
+    // One planted after the dataset was opened: the append checks again before it writes.
+    let mut dataset = LeRobotDataset::open(&root).unwrap();
+    std::os::unix::fs::symlink(&victim, root.join("meta/info.json.tmp")).unwrap();
+    let error = dataset.append(&[episode(4, 6, "pick")]).unwrap_err().to_string();
+    assert!(error.contains("info.json.tmp") && error.contains("symbolic link"), "{error}");
+    assert_eq!(std::fs::read(&victim).unwrap(), b"outside the dataset");
+    std::fs::remove_file(root.join("meta/info.json.tmp")).unwrap();
     let mut dataset = LeRobotDataset::open(&root).unwrap();
     dataset.append(&[episode(4, 6, "pick")]).unwrap();
-    assert_eq!(std::fs::read(&victim).unwrap(), b"outside the dataset", "an append wrote through a planted link");
     for name in ["meta/stats.json", "meta/info.json", "meta/tasks.parquet"] {
         assert!(std::fs::symlink_metadata(root.join(name)).unwrap().is_file(), "{name} is not a plain file");
     }
@@ -408,20 +413,22 @@ fn links_pipes_devices_and_playlists_in_a_dataset_are_refused_naming_the_file() 
     std::os::unix::fs::symlink(&outside, root.join(DATA_FILE)).unwrap();
     let error = read_everything(&root).unwrap_err();
     assert!(error.contains("symbolic link") && error.contains("file-000.parquet"), "{error}");
-    let report = check(&root).unwrap();
-    assert!(report.problems.iter().any(|p| p.contains("symbolic link")), "{:?}", report.problems);
+    let error = check(&root).unwrap_err().to_string();
+    assert!(error.contains("symbolic link"), "{error}");
 
     // stats.json as a link to /dev/zero (endless), a data file as a pipe (a reader would block).
     let work = tempfile::tempdir().unwrap();
     let root = fresh(work.path());
     std::fs::remove_file(root.join("meta/stats.json")).unwrap();
     std::os::unix::fs::symlink("/dev/zero", root.join("meta/stats.json")).unwrap();
-    let report = check(&root).unwrap();
-    assert!(report.problems.iter().any(|p| p.contains("stats.json") && p.contains("symbolic link")), "{:?}", report.problems);
+    let error = check(&root).unwrap_err().to_string();
+    assert!(error.contains("stats.json") && error.contains("symbolic link"), "{error}");
+    std::fs::remove_file(root.join("meta/stats.json")).unwrap();
+    std::fs::write(root.join("meta/stats.json"), b"{}").unwrap();
     std::fs::remove_file(root.join(DATA_FILE)).unwrap();
     let status = std::process::Command::new("mkfifo").arg(root.join(DATA_FILE)).status().unwrap();
     assert!(status.success());
-    let error = LeRobotDataset::open(&root).unwrap().read_frames(0).unwrap_err().to_string();
+    let error = LeRobotDataset::open(&root).unwrap_err().to_string();
     assert!(error.contains("not a plain file") && error.contains("file-000.parquet"), "{error}");
 
     // A video that is an HLS playlist naming a video outside: ffmpeg would follow it if it
@@ -515,4 +522,126 @@ fn video_spans_that_overlap_or_leave_their_file_are_named_by_check() {
     });
     let report = check(&root).unwrap();
     assert!(report.problems.iter().any(|p| p.contains("episode 1 camera front: video starts at 0.0000 s")), "{:?}", report.problems);
+}
+
+/// Every directory below a dataset's root, shallow to deep, and one file of each kind.
+const DATASET_PATHS: [&str; 11] = [
+    "meta",
+    "meta/episodes",
+    "meta/episodes/chunk-000",
+    "data",
+    "data/chunk-000",
+    "videos",
+    "videos/observation.images.front",
+    "videos/observation.images.front/chunk-000",
+    "meta/info.json",
+    DATA_FILE,
+    VIDEO_FILE,
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// A directory or file of a dataset, at any depth, moved outside and replaced by a link to
+    /// it: every reader and writer refuses the dataset naming the link, with or without an
+    /// unfinished append, and nothing outside changes.
+    #[test]
+    fn links_at_any_depth_are_refused_by_readers_and_writers(which in 0usize..DATASET_PATHS.len(), pending in any::<bool>()) {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let relative = DATASET_PATHS[which];
+        let outside = work.path().join("outside");
+        std::fs::rename(root.join(relative), &outside).unwrap();
+        std::os::unix::fs::symlink(&outside, root.join(relative)).unwrap();
+        if pending && which != 0 {
+            std::fs::create_dir_all(root.join("meta/.s2s-journal")).unwrap();
+            std::fs::write(root.join("meta/.s2s-journal/journal.json"), b"{\"new_files\": [], \"total_episodes_after\": 3}").unwrap();
+        }
+        let before = snapshot(work.path());
+        let refused = |error: String| error.contains("symbolic link") && error.contains(relative);
+        prop_assert!(refused(LeRobotDataset::open(&root).unwrap_err().to_string()));
+        prop_assert!(refused(check(&root).unwrap_err().to_string()));
+        prop_assert!(refused(LeRobotDataset::open_for_append(&root).unwrap_err().to_string()));
+        prop_assert!(refused(LeRobotDataset::open_or_create(&root, features()).unwrap_err().to_string()));
+        let merged = work.path().join("merged");
+        prop_assert!(refused(s2s_data::merge::merge(&[template(), &root], &merged).unwrap_err().to_string()));
+        prop_assert!(!merged.exists());
+        if pending && which != 0 {
+            prop_assert!(refused(LeRobotDataset::recover(&root).unwrap_err().to_string()));
+        }
+        prop_assert_eq!(snapshot(work.path()), before);
+    }
+}
+
+/// Re-encodes `path` in place at `width` x `height` (the same frames, for a file of the template).
+fn reencode(path: &Path, filter: &str) {
+    let tmp = path.with_extension("tmp.mp4");
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-hide_banner", "-loglevel", "error", "-y", "-i"])
+        .arg(path)
+        .args(["-vf", filter, "-c:v", "libx264", "-pix_fmt", "yuv420p", "-f", "mp4"])
+        .arg(&tmp)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    std::fs::rename(&tmp, path).unwrap();
+}
+
+#[test]
+fn a_merge_of_videos_whose_size_is_not_info_jsons_is_refused() {
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    reencode(&root.join(VIDEO_FILE), "scale=32:32");
+    let out = work.path().join("merged");
+    let error = s2s_data::merge::merge(&[template(), &root], &out).unwrap_err().to_string();
+    assert!(error.contains("file-000.mp4") && error.contains("32x32") && error.contains("16x16"), "{error}");
+    assert!(!out.exists());
+    assert!(check(&root).unwrap().problems.iter().any(|p| p.contains("32x32")));
+}
+
+#[test]
+fn a_video_with_damaged_pictures_is_refused_by_check_readers_and_merge() {
+    let work = tempfile::tempdir().unwrap();
+    let root = fresh(work.path());
+    let video = root.join(VIDEO_FILE);
+    let mut bytes = std::fs::read(&video).unwrap();
+    // The length prefix of the first NAL unit in the media data: "Invalid NAL unit size".
+    let mdat = bytes.windows(4).position(|w| w == b"mdat").unwrap() + 4;
+    bytes[mdat..mdat + 4].copy_from_slice(&[0x7f, 0xff, 0xff, 0xff]);
+    std::fs::write(&video, &bytes).unwrap();
+    // The container still probes: only decoding finds the damage.
+    assert!(s2s_data::video::probe(&video).is_ok());
+    let report = check(&root).unwrap();
+    assert!(report.problems.iter().any(|p| p.contains("file-000.mp4") && p.contains("decoded")), "{:?}", report.problems);
+    let error = LeRobotDataset::open(&root).unwrap().read_episode(0, true).unwrap_err().to_string();
+    assert!(error.contains("file-000.mp4"), "{error}");
+    let out = work.path().join("merged");
+    let error = s2s_data::merge::merge(&[template(), &root], &out).unwrap_err().to_string();
+    assert!(error.contains("file-000.mp4") && error.contains("decoded"), "{error}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn stats_json_with_impossible_values_is_named_by_check() {
+    let cases: [(&str, Value, &str); 4] = [
+        ("std", json!([-1.0, 1.0]), "impossible"),
+        ("std", json!([0.0, 0.0]), "impossible"),
+        ("mean", json!([0.0, 1.0, 2.0]), "has 3 values"),
+        ("max", json!([null, 1.0]), "not a finite number"),
+    ];
+    for (key, value, needle) in cases {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        let path = root.join("meta/stats.json");
+        let mut stats: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        // The template's state varies (min < max), so a zero std cannot be right.
+        assert!(stats["observation.state"]["min"][0].as_f64() < stats["observation.state"]["max"][0].as_f64());
+        stats["observation.state"][key] = value;
+        std::fs::write(&path, serde_json::to_vec(&stats).unwrap()).unwrap();
+        let report = check(&root).unwrap();
+        assert!(report.problems.iter().any(|p| p.contains("observation.state") && p.contains(needle)), "{key}: {:?}", report.problems);
+    }
+    // The template's own stats pass.
+    let work = tempfile::tempdir().unwrap();
+    assert_eq!(check(&fresh(work.path())).unwrap().problems, Vec::<String>::new());
 }

@@ -144,6 +144,10 @@ pub struct RunConfig {
     /// The oracle's grading (used by `oracle` and `noisy-oracle`): the slide-before-lift term.
     #[serde(default)]
     pub oracle: s2s_verify::OracleConfig,
+    /// How the `learned` verifier is trained (used when verifier = "learned"): from the seeds'
+    /// videos, and from the rollouts of `labelled-data` marked in `labels` when given.
+    #[serde(default)]
+    pub learned: s2s_verify::LearnedSettings,
     /// The target model trained after the last iteration, on the seeds alone and on the curated
     /// dataset (the paper's Table I).
     #[serde(default)]
@@ -482,10 +486,18 @@ impl RunConfig {
         if self.tasks.iter().any(|t| t.trim().is_empty()) {
             return bad("tasks must not hold an empty name".into());
         }
+        if let Some((i, task)) = self.tasks.iter().enumerate().find(|(i, t)| self.tasks[..*i].contains(t)) {
+            return bad(format!(
+                "tasks lists '{task}' twice (at positions {} and {})",
+                self.tasks.iter().position(|t| t == task).unwrap_or(0) + 1,
+                i + 1
+            ));
+        }
         if self.verifier == VerifierKind::Vlm {
             self.vlm.validate().map_err(EngineError::Config)?;
         }
         self.noisy_oracle.validate().map_err(EngineError::Config)?;
+        self.learned.validate().map_err(EngineError::Config)?;
         self.oracle.validate().map_err(EngineError::Config)?;
         let model = self.collector_model(1, 1, 1)?;
         let target = &self.target;

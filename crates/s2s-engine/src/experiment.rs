@@ -127,8 +127,10 @@ fn of_task(meta: &EpisodeMeta, instruction: &str) -> bool {
 /// The run's report.json, as JSON (its rows are what the report writes).
 fn read_report(run: &Path) -> Result<serde_json::Value, EngineError> {
     let path = run.join("report.json");
-    let text =
-        std::fs::read_to_string(&path).map_err(|_| EngineError::BadInput(format!("{} has no report.json: finish the run first", run.display())))?;
+    if !path.exists() {
+        return Err(EngineError::BadInput(format!("{} has no report.json: finish the run first", run.display())));
+    }
+    let text = s2s_data::read_regular_text(&path, 64 << 20).map_err(|e| EngineError::BadInput(format!("cannot read {}: {e}", path.display())))?;
     serde_json::from_str(&text).map_err(|error| EngineError::BadInput(format!("{} is not a report: {error}", path.display())))
 }
 
@@ -209,6 +211,8 @@ fn mimicgen_task(
     events: &mut dyn FnMut(Event),
 ) -> Result<(PathBuf, MimicGenReport), EngineError> {
     let name = sim.task.name();
+    // The name comes from a task file: it must name a directory inside OUT and nothing else.
+    s2s_sim::task::check_task_name(name).map_err(|e| EngineError::BadInput(format!("task {e}")))?;
     let dir = out.join("mimicgen").join(name);
     let report_path = out.join("mimicgen").join(format!("{name}.json"));
     if let (Some(report), true) = (read_json::<MimicGenReport>(&report_path), dir.join("meta/info.json").is_file()) {

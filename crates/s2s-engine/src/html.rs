@@ -356,8 +356,10 @@ fn page(title: &str, body: &str) -> String {
 /// The run's report.html, from its report and the rollouts stored in `root`.
 pub fn run_html(report: &Report, root: &Path) -> Result<String, EngineError> {
     let mut body = markdown_to_html(&report.markdown(), &run_plot(report));
-    let scratch = root.join(".report-html");
-    std::fs::create_dir_all(&scratch).map_err(|e| EngineError::io(&scratch, e))?;
+    // A fresh directory of a random name (removed on drop): a name planted in the run
+    // directory as a link is never written through.
+    let scratch_dir = tempfile::Builder::new().prefix(".report-html-").tempdir_in(root).map_err(|e| EngineError::io(root, e))?;
+    let scratch = scratch_dir.path().to_path_buf();
     body.push_str("<h2>Rollouts: a few admitted and rejected per iteration</h2>\n<p>Front and wrist cameras side by side. The verdict and score are the verifier's; \"succeeded/failed\" is the simulator's own outcome, which a VLM verifier does not see.</p>\n");
     let mut any = false;
     for it in &report.iterations {
@@ -376,7 +378,7 @@ pub fn run_html(report: &Report, root: &Path) -> Result<String, EngineError> {
             }
         }
     }
-    let _ = std::fs::remove_dir_all(&scratch);
+    drop(scratch_dir);
     if !any {
         body.push_str("<p>This run has no rollouts yet.</p>\n");
     }

@@ -248,9 +248,31 @@ pub(crate) fn load_meta(dir: &Path, family: PolicyFamily, expected_preset: Optio
     Ok(meta)
 }
 
-/// Loads `dir/model.bpk` into `model` (built from the checkpoint's own config).
+/// Largest weights file read (the paper preset's weights are a few hundred MB).
+const MAX_WEIGHTS_BYTES: u64 = 8 << 30;
+
+/// The key of checkpoint.json that holds model.bpk's SHA-256 (hex). Checkpoints written before it
+/// was recorded have none and load unchecked.
+const WEIGHTS_SHA256: &str = "weights-sha256";
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Loads `dir/model.bpk` into `model` (built from the checkpoint's own config), after checking
+/// that it is a plain file of bounded size whose SHA-256 is the one checkpoint.json recorded.
 pub(crate) fn load_weights<M: burn::module::Module>(dir: &Path, model: M) -> Result<M, PolicyError> {
+    let bad = |message: String| PolicyError::Checkpoint { path: dir.to_path_buf(), message };
     let weights = dir.join("model.bpk");
+    let bytes = s2s_data::read_regular_file(&weights, MAX_WEIGHTS_BYTES).map_err(|error| bad(format!("model.bpk: {error}")))?;
+    if let Some(expected) = read_meta_value(dir)?.get(WEIGHTS_SHA256) {
+        let expected = expected.as_str().ok_or_else(|| bad(format!("checkpoint.json's {WEIGHTS_SHA256} is not a string")))?;
+        if sha256_hex(&bytes) != expected {
+            return Err(bad(format!("model.bpk does not match the checksum checkpoint.json recorded ({WEIGHTS_SHA256}): the weights are damaged")));
+        }
+    }
+    drop(bytes);
     model.try_load_file(&weights).map_err(|error| PolicyError::Checkpoint {
         path: dir.to_path_buf(),
         message: format!("model.bpk does not match its config ({})", first_line(&error.to_string())),
@@ -267,7 +289,10 @@ pub(crate) fn save_parts<M: burn::module::Module>(dir: &Path, model: M, meta: &C
         .save_file(&weights)
         .map_err(|error| PolicyError::Checkpoint { path: weights.clone(), message: format!("cannot write the weights: {error}") })?;
     let synced = |path: &Path| std::fs::File::open(path).and_then(|f| f.sync_all()).map_err(|e| PolicyError::io(path, e));
-    let json = serde_json::to_vec_pretty(meta).expect("checkpoint meta serialises");
+    let written = s2s_data::read_regular_file(&weights, MAX_WEIGHTS_BYTES).map_err(|e| PolicyError::io(&weights, e))?;
+    let mut value = serde_json::to_value(meta).expect("checkpoint meta serialises");
+    value.as_object_mut().expect("checkpoint meta is an object").insert(WEIGHTS_SHA256.into(), sha256_hex(&written).into());
+    let json = serde_json::to_vec_pretty(&value).expect("checkpoint meta serialises");
     let meta_path = dir.join("checkpoint.json");
     let tmp = dir.join("checkpoint.json.tmp");
     std::fs::write(&tmp, json).map_err(|e| PolicyError::io(&tmp, e))?;

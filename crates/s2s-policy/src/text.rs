@@ -162,10 +162,13 @@ impl T5Encoder {
     /// Loads `config.json` and `model.safetensors` from `dir`; every missing tensor is named.
     pub fn load(dir: &Path) -> Result<T5Encoder, PolicyError> {
         let config_path = dir.join("config.json");
-        let config: T5Config = serde_json::from_slice(&std::fs::read(&config_path).map_err(|e| PolicyError::io(&config_path, e))?)
-            .map_err(|error| PolicyError::Weights(format!("{}: {error}", config_path.display())))?;
+        let config: T5Config = serde_json::from_slice(
+            &s2s_data::read_regular_file(&config_path, 1 << 20).map_err(|e| PolicyError::Weights(format!("{}: {e}", config_path.display())))?,
+        )
+        .map_err(|error| PolicyError::Weights(format!("{}: {error}", config_path.display())))?;
         let weights_path = dir.join("model.safetensors");
-        let bytes = std::fs::read(&weights_path).map_err(|e| PolicyError::io(&weights_path, e))?;
+        let bytes =
+            s2s_data::read_regular_file(&weights_path, 8 << 30).map_err(|e| PolicyError::Weights(format!("{}: {e}", weights_path.display())))?;
         let tensors = SafeTensors::deserialize(&bytes).map_err(|error| PolicyError::Weights(format!("{}: {error}", weights_path.display())))?;
         let mut missing = Vec::new();
         let mut matrix = |names: &[&str], rows: usize, cols: usize| -> Matrix {
@@ -316,7 +319,7 @@ impl UnigramTokenizer {
     pub fn load(path: &Path) -> Result<UnigramTokenizer, PolicyError> {
         let bad = |message: String| PolicyError::Weights(format!("{}: {message}", path.display()));
         let json: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(path).map_err(|e| PolicyError::io(path, e))?).map_err(|e| bad(e.to_string()))?;
+            serde_json::from_slice(&s2s_data::read_regular_file(path, 256 << 20).map_err(|e| bad(e.to_string()))?).map_err(|e| bad(e.to_string()))?;
         let model = &json["model"];
         if model["type"] != "Unigram" {
             return Err(bad(format!("tokenizer model is {}, expected Unigram", model["type"])));

@@ -14,6 +14,9 @@ pub use crate::robot::{ACTION_DIM, ARM_JOINTS, CAMERAS, GRIPPER_MAX_OPENING_M, S
 /// A start pose with the hand above the table, pointing down (refined by IK at load time).
 const HOME_GUESS_QPOS: [f64; ARM_JOINTS] = [0.0, -0.2, 0.0, -2.3, 0.0, 2.1, 0.785];
 /// Smallest camera image side.
+/// Largest magnitude of a restored state's values: no joint of a tabletop scene sits 1000 rad or
+/// 1000 m from its origin, nor moves that fast.
+pub const MAX_STATE_MAGNITUDE: f64 = 1e3;
 pub const MIN_IMAGE_SIDE: u32 = 16;
 pub use crate::robot::ROBOT_TYPE;
 /// Where the home pose puts the tool centre point (m, world frame).
@@ -451,7 +454,8 @@ impl Env {
 
     /// Puts the simulator into a saved start state (an episode's recorded `InitialState`): the
     /// episode then replays exactly from its recorded actions. The controls hold the arm where
-    /// it is and the gripper at its opening, as after [`Env::reset`].
+    /// it is and the gripper at its opening, as after [`Env::reset`]. Every value must be finite
+    /// and within [`MAX_STATE_MAGNITUDE`].
     pub fn restore(&mut self, state: &InitialState) -> Result<(), SimError> {
         let (nq, nv) = self.sim.state_sizes();
         if state.qpos.len() != nq || state.qvel.len() != nv || state.qpos.iter().chain(&state.qvel).any(|v| !v.is_finite()) {
@@ -459,6 +463,13 @@ impl Env {
                 "an initial state needs {nq} qpos and {nv} qvel values, all finite; got {} and {}",
                 state.qpos.len(),
                 state.qvel.len()
+            )));
+        }
+        // Finite is not enough: MuJoCo meets a qpos of 1e308 with a warning and resets the state,
+        // and the episode would then be judged from a start it never had.
+        if let Some(value) = state.qpos.iter().chain(&state.qvel).find(|v| v.abs() > MAX_STATE_MAGNITUDE) {
+            return Err(SimError::BadState(format!(
+                "an initial state holds {value:e}; joint positions (rad, m) and velocities must be within +-{MAX_STATE_MAGNITUDE}"
             )));
         }
         self.data.reset();

@@ -149,6 +149,7 @@ impl TaskSpec {
         if self.name.len() > 100 || self.instruction.len() > 1000 {
             return Err("name (100) or instruction (1000 characters) is too long".into());
         }
+        check_task_name(&self.name)?;
         if self.scene.is_absolute() || self.scene.components().any(|c| !matches!(c, std::path::Component::Normal(_))) {
             return Err(format!("scene '{}' must be a relative path inside the task's directory", self.scene.display()));
         }
@@ -229,6 +230,21 @@ impl TaskSpec {
     }
 }
 
+/// A task's name is an identifier, and commands name files and directories after it: it must
+/// start with a letter or digit and hold only ASCII letters, digits, `-`, `_` and `.`, so that it
+/// is never a path (`/`, `..`) or a hidden name.
+pub fn check_task_name(name: &str) -> Result<(), String> {
+    let mut chars = name.chars();
+    let first_ok = chars.next().is_some_and(|c| c.is_ascii_alphanumeric());
+    if !first_ok || !name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')) || name.len() > 100 {
+        return Err(format!(
+            "name {:?} must be 1-100 ASCII letters, digits, '-', '_' or '.', starting with a letter or digit (it names files)",
+            name.chars().take(100).collect::<String>()
+        ));
+    }
+    Ok(())
+}
+
 /// The built-in tasks' files, embedded so the binary works from anywhere.
 struct BuiltinFile {
     path: &'static str,
@@ -285,7 +301,8 @@ impl Task {
         if !path.is_file() {
             return Err(SimError::UnknownTask { name: name_or_path.to_string(), known: BUILTIN_TASKS.join(", ") });
         }
-        let text = std::fs::read_to_string(&path).map_err(|source| SimError::Io { path: path.clone(), source })?;
+        let text = s2s_data::read_regular_text(&path, 1 << 20)
+            .map_err(|error| SimError::BadTaskSpec { path: path.clone(), message: format!("cannot read it: {error}") })?;
         let spec = parse_spec(&text, &path)?;
         Ok(Task { spec, source: TaskSource::File(path) })
     }
@@ -333,8 +350,18 @@ impl Task {
         match &self.source {
             TaskSource::File(path) => {
                 let dir = path.parent().unwrap_or(Path::new("."));
-                let scene = dir.join(&self.spec.scene);
-                load_model_file(&scene)
+                // No directory on the way to the scene may be a link out of the task's directory.
+                let mut below = dir.to_path_buf();
+                for part in self.spec.scene.parent().into_iter().flat_map(Path::components) {
+                    below.push(part);
+                    if std::fs::symlink_metadata(&below).is_ok_and(|m| m.file_type().is_symlink()) {
+                        return Err(SimError::BadScene {
+                            path: dir.join(&self.spec.scene),
+                            message: format!("{} is a symbolic link; the scene must lie in the task's own directory", below.display()),
+                        });
+                    }
+                }
+                load_model_file(&dir.join(&self.spec.scene))
             }
             TaskSource::Builtin(name) => {
                 // MuJoCo resolves <include> against the file system, so the embedded files are
@@ -367,37 +394,117 @@ fn builtin_text(path: &str) -> Option<&'static str> {
     BUILTIN_FILES.iter().find(|file| file.path == path).map(|file| file.text)
 }
 
+/// Largest scene file loaded: the built-in ones are a few kB; a tabletop scene of a few thousand
+/// geoms is well under this.
+pub const MAX_SCENE_BYTES: u64 = 4 << 20;
+/// Most bodies, or geoms, a scene may hold: MuJoCo's compiler takes minutes on a million.
+pub const MAX_SCENE_ELEMENTS: usize = 20_000;
+
 fn load_model_file(scene: &Path) -> Result<mujoco_rs::prelude::MjModel, SimError> {
-    if !scene.is_file() {
-        return Err(SimError::BadScene { path: scene.to_path_buf(), message: "file not found".into() });
+    let bad = |message: String| SimError::BadScene { path: scene.to_path_buf(), message };
+    match std::fs::symlink_metadata(scene) {
+        Err(_) => return Err(bad("file not found".into())),
+        Ok(meta) if meta.file_type().is_symlink() => {
+            return Err(bad("a symbolic link; the scene must be a file of the task's own directory".into()));
+        }
+        Ok(meta) if !meta.is_file() => return Err(bad("not a regular file".into())),
+        Ok(_) => {}
     }
-    mujoco_rs::prelude::MjModel::from_xml(scene).map_err(|error| SimError::BadScene { path: scene.to_path_buf(), message: error.to_string() })
+    // Counted before MuJoCo sees it: its compiler would spend minutes, with no output, on a huge one.
+    let text = s2s_data::read_regular_text(scene, MAX_SCENE_BYTES).map_err(|error| bad(format!("cannot read it: {error}")))?;
+    for element in ["<body", "<geom"] {
+        let count = text.matches(element).count();
+        if count > MAX_SCENE_ELEMENTS {
+            return Err(bad(format!("{count} {element}> elements, more than the {MAX_SCENE_ELEMENTS} a scene may hold")));
+        }
+    }
+    check_finite_attributes(&text).map_err(bad)?;
+    let model = mujoco_rs::prelude::MjModel::from_xml(scene).map_err(|error| bad(error.to_string()))?;
+    let (nbody, ngeom) = (model.ffi().nbody as usize, model.ffi().ngeom as usize);
+    if nbody > MAX_SCENE_ELEMENTS || ngeom > MAX_SCENE_ELEMENTS {
+        return Err(bad(format!("{nbody} bodies and {ngeom} geoms (with its includes), more than the {MAX_SCENE_ELEMENTS} a scene may hold")));
+    }
+    check_finite_model(&model).map_err(bad)?;
+    Ok(model)
 }
 
-/// A temporary directory holding the embedded assets; removed on drop.
+/// Refuses a numeric attribute holding `nan` or `inf` (`mass="nan"`): MuJoCo's compiler takes
+/// some of them and simulates something else than the file says.
+fn check_finite_attributes(text: &str) -> Result<(), String> {
+    let mut rest = text;
+    while let Some(at) = rest.find('=') {
+        let (before, after) = rest.split_at(at);
+        let after = &after[1..];
+        let Some(quote) = after.chars().next().filter(|c| *c == '"' || *c == '\'') else {
+            rest = after;
+            continue;
+        };
+        let Some(end) = after[1..].find(quote) else { break };
+        let value = &after[1..1 + end];
+        let tokens: Vec<&str> = value.split_whitespace().collect();
+        let numbers: Vec<f64> = tokens.iter().filter_map(|t| t.parse::<f64>().ok()).collect();
+        if !tokens.is_empty() && numbers.len() == tokens.len() && numbers.iter().any(|v| !v.is_finite()) {
+            let name = before.rsplit(|c: char| c.is_whitespace() || c == '<').next().unwrap_or("");
+            return Err(format!("attribute {name}=\"{}\" is not a finite number", value.chars().take(60).collect::<String>()));
+        }
+        rest = &after[1 + end + 1..];
+    }
+    Ok(())
+}
+
+/// MuJoCo's compiler takes `mass="nan"` and the like; no simulation can use them.
+fn check_finite_model(model: &mujoco_rs::prelude::MjModel) -> Result<(), String> {
+    let flat3 = |rows: &[[f64; 3]]| rows.iter().flatten().copied().collect::<Vec<f64>>();
+    let flat4 = |rows: &[[f64; 4]]| rows.iter().flatten().copied().collect::<Vec<f64>>();
+    let flat2 = |rows: &[[f64; 2]]| rows.iter().flatten().copied().collect::<Vec<f64>>();
+    let arrays: [(&str, Vec<f64>); 13] = [
+        ("body mass", model.body_mass().to_vec()),
+        ("body inertia", flat3(model.body_inertia())),
+        ("body position", flat3(model.body_pos())),
+        ("body orientation", flat4(model.body_quat())),
+        ("geom size", flat3(model.geom_size())),
+        ("geom position", flat3(model.geom_pos())),
+        ("geom orientation", flat4(model.geom_quat())),
+        ("geom friction", flat3(model.geom_friction())),
+        ("joint range", flat2(model.jnt_range())),
+        ("joint stiffness", model.jnt_stiffness().to_vec()),
+        ("dof damping", model.dof_damping().to_vec()),
+        ("dof armature", model.dof_armature().to_vec()),
+        ("default pose (qpos0)", model.qpos0().to_vec()),
+    ];
+    for (name, values) in arrays {
+        if let Some(value) = values.iter().find(|v| !v.is_finite()) {
+            return Err(format!("its {name} holds {value}, not a finite number"));
+        }
+    }
+    Ok(())
+}
+
+/// A temporary directory holding the embedded assets, removed on drop. Its name is random and
+/// it is created exclusively, readable by its owner only, so nothing another user planted under
+/// `$TMPDIR` (a directory or a link of a predictable name) is followed or written through.
 struct BuiltinDir {
+    _dir: tempfile::TempDir,
     path: PathBuf,
 }
 
 impl BuiltinDir {
     fn create() -> Result<Self, SimError> {
-        use std::sync::atomic::{AtomicU64, Ordering};
-        static COUNTER: AtomicU64 = AtomicU64::new(0);
-        let unique = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let path = std::env::temp_dir().join(format!("s2s-assets-{}-{unique}", std::process::id()));
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::Builder::new()
+            .prefix("s2s-assets-")
+            .permissions(std::fs::Permissions::from_mode(0o700))
+            .tempdir()
+            .map_err(|source| SimError::Io { path: std::env::temp_dir(), source })?;
+        let path = dir.path().to_path_buf();
         for file in BUILTIN_FILES {
             let target = path.join(file.path);
             let io = |source| SimError::Io { path: target.clone(), source };
             std::fs::create_dir_all(target.parent().expect("asset paths have parents")).map_err(io)?;
-            std::fs::write(&target, file.text).map_err(io)?;
+            use std::io::Write;
+            std::fs::OpenOptions::new().write(true).create_new(true).open(&target).and_then(|mut f| f.write_all(file.text.as_bytes())).map_err(io)?;
         }
-        Ok(Self { path })
-    }
-}
-
-impl Drop for BuiltinDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.path);
+        Ok(Self { _dir: dir, path })
     }
 }
 
@@ -418,5 +525,69 @@ mod tests {
         // Task::load takes the path (a user's own scene), and finds the file malformed.
         assert!(Task::load(dir.to_str().unwrap()).is_err_and(|e| !matches!(e, SimError::UnknownTask { .. })));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A task directory holding the built-in cylinder-to-box task.toml with `edit` applied and a
+    /// scene of `scene` (relative includes point at the repository's assets).
+    fn task_dir(edit: impl Fn(String) -> String, scene: &str) -> tempfile::TempDir {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = builtin_text("tasks/cylinder-to-box/task.toml").unwrap().to_string();
+        std::fs::write(dir.path().join("task.toml"), edit(spec)).unwrap();
+        std::fs::write(dir.path().join("scene.xml"), scene).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_task_name_that_is_a_path_or_hidden_is_refused_naming_the_key() {
+        for name in ["/abs/path/victim_ds", "../..", "..", ".", ".hidden", "a/b", "a\\b", "x y", "", "café"] {
+            let dir = task_dir(|spec| spec.replace("name = \"cylinder-to-box\"", &format!("name = \"{name}\"")), "<mujoco/>");
+            let error = Task::load(dir.path().to_str().unwrap()).unwrap_err().to_string();
+            assert!(error.contains("name"), "{name:?}: {error}");
+        }
+        for name in ["my-task", "task_2", "v1.2"] {
+            assert!(check_task_name(name).is_ok(), "{name}");
+        }
+    }
+
+    #[test]
+    fn the_built_in_assets_go_to_a_fresh_private_directory_not_a_predictable_name() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = BuiltinDir::create().unwrap();
+        let name = dir.path.file_name().unwrap().to_str().unwrap().to_string();
+        assert!(!name.contains(&format!("-{}-", std::process::id())), "{name} is predictable");
+        assert_eq!(std::fs::metadata(&dir.path).unwrap().permissions().mode() & 0o777, 0o700);
+        let path = dir.path.clone();
+        drop(dir);
+        assert!(!path.exists());
+        // And the scene loads from there.
+        Task::load("cylinder-to-box").unwrap().load_model().unwrap();
+    }
+
+    #[test]
+    fn a_huge_scene_a_nan_mass_and_a_linked_scene_are_refused_before_or_after_loading() {
+        let include = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/tasks/cylinder-to-box/scene.xml");
+        let keep = |spec: String| spec;
+        // 30,000 geoms: refused at once, before MuJoCo's compiler spends minutes on them.
+        let geoms = "<geom type=\"sphere\" size=\"0.01\"/>".repeat(MAX_SCENE_ELEMENTS + 10_000);
+        let dir = task_dir(keep, &format!("<mujoco><worldbody><body>{geoms}</body></worldbody></mujoco>"));
+        let started = std::time::Instant::now();
+        let error = Task::load(dir.path().to_str().unwrap()).unwrap().load_model().unwrap_err().to_string();
+        assert!(error.contains("geom") && error.contains("20000"), "{error}");
+        assert!(started.elapsed().as_secs() < 10);
+        // A scene larger than the bound is not read at all.
+        let dir = task_dir(keep, &" ".repeat(MAX_SCENE_BYTES as usize + 1));
+        let error = Task::load(dir.path().to_str().unwrap()).unwrap().load_model().unwrap_err().to_string();
+        assert!(error.contains("larger than"), "{error}");
+        // mass="nan": MuJoCo compiles it; the scene is refused.
+        let dir =
+            task_dir(keep, "<mujoco><worldbody><body><freejoint/><geom type=\"box\" size=\"0.1 0.1 0.1\" mass=\"nan\"/></body></worldbody></mujoco>");
+        let error = Task::load(dir.path().to_str().unwrap()).unwrap().load_model().unwrap_err().to_string();
+        assert!(error.contains("not a finite number"), "{error}");
+        // scene.xml as a link to a file outside the task's directory.
+        let dir = task_dir(keep, "");
+        std::fs::remove_file(dir.path().join("scene.xml")).unwrap();
+        std::os::unix::fs::symlink(include, dir.path().join("scene.xml")).unwrap();
+        let error = Task::load(dir.path().to_str().unwrap()).unwrap().load_model().unwrap_err().to_string();
+        assert!(error.contains("symbolic link"), "{error}");
     }
 }

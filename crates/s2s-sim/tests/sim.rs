@@ -247,6 +247,14 @@ fn a_recorded_start_replays_exactly() {
     assert_eq!(env.save_state(), before);
     let nan = s2s_sim::InitialState { qpos: vec![f64::NAN; before.qpos.len()], qvel: before.qvel.clone() };
     assert!(matches!(env.restore(&nan), Err(SimError::BadState(_))));
+    // Finite but absurd: MuJoCo would warn, reset the state and let the episode run from there.
+    let mut huge = before.clone();
+    huge.qpos[0] = 1e308;
+    assert!(matches!(env.restore(&huge), Err(SimError::BadState(message)) if message.contains("1e308")));
+    let mut fast = before.clone();
+    fast.qvel[0] = -1e6;
+    assert!(matches!(env.restore(&fast), Err(SimError::BadState(_))));
+    assert_eq!(env.save_state(), before);
 }
 
 #[test]

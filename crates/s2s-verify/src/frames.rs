@@ -87,24 +87,16 @@ pub fn encode_jpeg(image: &Image, quality: u8) -> Result<Vec<u8>, String> {
 /// The sampled frames as an H.264 MP4 (through ffmpeg), played at `fps`.
 pub fn encode_mp4(sampled: &Sampled, fps: u32) -> Result<Vec<u8>, String> {
     let first = sampled.images.first().ok_or("no frames to encode")?;
-    let path = std::env::temp_dir().join(format!("s2s-vlm-{}-{:x}.mp4", std::process::id(), rand_suffix()));
-    let result = (|| {
-        let mut encoder = s2s_data::video::VideoEncoder::create(&path, first.width, first.height, fps.max(1)).map_err(|e| e.to_string())?;
-        for image in &sampled.images {
-            encoder.push(image).map_err(|e| e.to_string())?;
-        }
-        encoder.finish().map_err(|e| e.to_string())?;
-        std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
-    })();
-    let _ = std::fs::remove_file(&path);
-    result
-}
-
-fn rand_suffix() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
-    nanos ^ (COUNTER.fetch_add(1, Ordering::Relaxed) << 48)
+    // A private directory of a random name, made exclusively: nothing planted in $TMPDIR is
+    // followed.
+    let dir = tempfile::Builder::new().prefix("s2s-vlm-").tempdir().map_err(|e| format!("cannot make a temporary directory: {e}"))?;
+    let path = dir.path().join("clip.mp4");
+    let mut encoder = s2s_data::video::VideoEncoder::create(&path, first.width, first.height, fps.max(1)).map_err(|e| e.to_string())?;
+    for image in &sampled.images {
+        encoder.push(image).map_err(|e| e.to_string())?;
+    }
+    encoder.finish().map_err(|e| e.to_string())?;
+    std::fs::read(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@
 
 pub mod calibration;
 pub mod frames;
+pub mod learned;
 #[cfg(feature = "local-server")]
 pub mod local_server;
 pub mod parse;
@@ -19,6 +20,7 @@ use std::time::Instant;
 use s2s_data::{Episode, TrajectoryMetrics};
 use serde::{Deserialize, Serialize};
 
+pub use learned::{LearnedModel, LearnedSettings, LearnedVerifier, Sight};
 pub use vlm::{VlmConfig, VlmVerifier};
 
 /// A scored judgement.
@@ -96,6 +98,9 @@ pub enum VerifierKind {
     /// The oracle with seeded false positives and false negatives ([`NoisyOracleConfig`]): how
     /// much the loop suffers from a verifier that errs.
     NoisyOracle,
+    /// A classifier of the camera frames alone, trained on the seeds' videos and optional
+    /// labelled rollouts (see [`learned`]).
+    Learned,
 }
 
 impl VerifierKind {
@@ -106,12 +111,13 @@ impl VerifierKind {
             "none" => Some(VerifierKind::None),
             "vlm" => Some(VerifierKind::Vlm),
             "noisy-oracle" => Some(VerifierKind::NoisyOracle),
+            "learned" => Some(VerifierKind::Learned),
             _ => None,
         }
     }
 
     /// The names [`VerifierKind::parse`] accepts, for messages.
-    pub const NAMES: &'static str = "oracle, success-only, none, vlm, noisy-oracle";
+    pub const NAMES: &'static str = "oracle, success-only, none, vlm, noisy-oracle, learned";
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -120,18 +126,26 @@ impl VerifierKind {
             VerifierKind::None => "none",
             VerifierKind::Vlm => "vlm",
             VerifierKind::NoisyOracle => "noisy-oracle",
+            VerifierKind::Learned => "learned",
         }
+    }
+
+    /// Whether the verifier sees only what a camera sees (no simulator outcome).
+    pub fn sees_only_pixels(self) -> bool {
+        matches!(self, VerifierKind::Vlm | VerifierKind::Learned)
     }
 
     /// Builds the verifier; `vlm` uses `vlm` (or the defaults) and keeps its answers in
     /// `cache_dir` when given; `noisy-oracle` uses `noisy` (or the defaults); the oracle and
-    /// the noisy oracle grade with `oracle` (or the defaults).
+    /// the noisy oracle grade with `oracle` (or the defaults); `learned` needs its trained
+    /// `learned` model.
     pub fn build(
         self,
         vlm: Option<&VlmConfig>,
         noisy: Option<&NoisyOracleConfig>,
         oracle: Option<&OracleConfig>,
         cache_dir: Option<&Path>,
+        learned: Option<&LearnedModel>,
     ) -> Result<Box<dyn Verifier>, String> {
         let oracle = OracleVerifier { config: oracle.cloned().unwrap_or_default() };
         oracle.config.validate()?;
@@ -144,6 +158,10 @@ impl VerifierKind {
                 let config = noisy.cloned().unwrap_or_default();
                 config.validate()?;
                 Box::new(NoisyOracleVerifier { config, oracle })
+            }
+            VerifierKind::Learned => {
+                let model = learned.ok_or("the learned verifier needs a model trained from the task's seeds")?;
+                Box::new(LearnedVerifier { model: model.clone() })
             }
         })
     }
@@ -591,7 +609,7 @@ mod tests {
     fn the_noisy_oracle_flips_the_asked_fractions_the_same_way_every_time() {
         let reference = episode("place", Some(true), 0.0, 60);
         let config = NoisyOracleConfig { false_positive_rate: 0.3, false_negative_rate: 0.1, seed: 4 };
-        let verifier = VerifierKind::NoisyOracle.build(None, Some(&config), None, None).unwrap();
+        let verifier = VerifierKind::NoisyOracle.build(None, Some(&config), None, None, None).unwrap();
         let n = 2000u64;
         let (mut passed_failures, mut rejected_successes) = (0, 0);
         for index in 0..n {
@@ -621,12 +639,13 @@ mod tests {
         assert!((fp - 0.3).abs() < 0.035 && (fnr - 0.1).abs() < 0.025, "false positives {fp}, false negatives {fnr}");
         // At rates 0 it is the oracle; rates outside 0-1 are refused, naming the key.
         let exact = VerifierKind::NoisyOracle
-            .build(None, Some(&NoisyOracleConfig { false_positive_rate: 0.0, false_negative_rate: 0.0, seed: 4 }), None, None)
+            .build(None, Some(&NoisyOracleConfig { false_positive_rate: 0.0, false_negative_rate: 0.0, seed: 4 }), None, None, None)
             .unwrap();
         let rollout = episode("place", Some(false), 0.0, 60);
         let (noisy, plain) = (exact.verify(&rollout, &reference), OracleVerifier::default().verify(&rollout, &reference));
         assert_eq!((noisy.score(), noisy.success()), (plain.score(), plain.success()));
-        let error = VerifierKind::NoisyOracle.build(None, Some(&NoisyOracleConfig { false_positive_rate: 1.5, ..config }), None, None).err().unwrap();
+        let error =
+            VerifierKind::NoisyOracle.build(None, Some(&NoisyOracleConfig { false_positive_rate: 1.5, ..config }), None, None, None).err().unwrap();
         assert!(error.contains("noisy-oracle.false-positive-rate"), "{error}");
     }
 }

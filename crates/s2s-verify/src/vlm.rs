@@ -139,8 +139,18 @@ impl VlmConfig {
     /// Rejects impossible values, naming the key.
     #[allow(clippy::nonminimal_bool, reason = "NaN-safe checks: !(x > 0.0) holds for NaN, x <= 0.0 does not")]
     pub fn validate(&self) -> Result<(), String> {
+        let shown = redact_url(&self.endpoint);
         if !(self.endpoint.starts_with("http://") || self.endpoint.starts_with("https://")) {
-            return Err(format!("vlm endpoint '{}' must start with http:// or https://", self.endpoint));
+            return Err(format!("vlm endpoint '{shown}' must start with http:// or https://"));
+        }
+        if shown != self.endpoint {
+            return Err(format!(
+                "vlm endpoint '{shown}' holds a user name or password; give the key in the environment variable api-key-env names instead (it is never written to disk)"
+            ));
+        }
+        let uri: ureq::http::Uri = self.url().parse().map_err(|error| format!("vlm endpoint '{shown}' is not a valid URL ({error})"))?;
+        if uri.host().is_none_or(str::is_empty) {
+            return Err(format!("vlm endpoint '{shown}' has no host"));
         }
         if self.model.trim().is_empty() {
             return Err("vlm model must name the served model".into());
@@ -172,6 +182,15 @@ impl VlmConfig {
         if self.camera.is_empty() || self.api_key_env.is_empty() {
             return Err("vlm camera and api-key-env must not be empty".into());
         }
+        if self.camera.len() > 64
+            || !self.camera.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+            || self.camera.starts_with('.')
+        {
+            return Err(format!(
+                "vlm camera '{}' must be a camera's name (letters, digits, '-', '_', '.'), such as front or wrist",
+                self.camera.chars().take(64).collect::<String>()
+            ));
+        }
         Ok(())
     }
 
@@ -193,6 +212,26 @@ impl VlmConfig {
     fn url(&self) -> String {
         let base = self.endpoint.trim_end_matches('/');
         if base.ends_with("/chat/completions") { base.to_string() } else { format!("{base}/chat/completions") }
+    }
+}
+
+/// `url` with any user name and password (`scheme://user:key@host`) taken out, for showing.
+pub fn redact_url(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
+    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
+    match rest[..authority_end].rfind('@') {
+        Some(at) => format!("{scheme}://{}", &rest[at + 1..]),
+        None => url.to_string(),
+    }
+}
+
+/// `text` with every occurrence of `secret` replaced, so that a key a server echoes back is
+/// never shown, logged, cached or stored in a verdict. Short secrets (under 4 characters) are
+/// not searched for: they would blank out ordinary words.
+fn redact(text: &str, secret: Option<&str>) -> String {
+    match secret {
+        Some(secret) if secret.len() >= 4 && text.contains(secret) => text.replace(secret, "[redacted]"),
+        _ => text.to_string(),
     }
 }
 
@@ -219,7 +258,9 @@ impl VlmVerifier {
     pub fn new(config: VlmConfig, cache_dir: Option<&Path>) -> Result<VlmVerifier, String> {
         config.validate()?;
         let prompt = match &config.prompt {
-            Some(path) => std::fs::read_to_string(path).map_err(|error| format!("cannot read the vlm prompt file {}: {error}", path.display()))?,
+            Some(path) => {
+                s2s_data::read_regular_text(path, 1 << 20).map_err(|error| format!("cannot read the vlm prompt file {}: {error}", path.display()))?
+            }
             None => DEFAULT_PROMPT.to_string(),
         };
         if !prompt.contains("{instruction}") {
@@ -228,6 +269,9 @@ impl VlmVerifier {
         let agent: ureq::Agent = ureq::Agent::config_builder()
             .timeout_global(Some(Duration::from_secs_f64(config.timeout_secs)))
             .http_status_as_error(false)
+            // A redirect would replay the POST as a GET without the rollout, and its answer be
+            // taken as the verdict: a 3xx is an error instead.
+            .max_redirects(0)
             .user_agent(concat!("seed2scale/", env!("CARGO_PKG_VERSION")))
             .build()
             .into();
@@ -315,7 +359,7 @@ impl VlmVerifier {
     fn answer(&self, body: &[u8]) -> Result<(String, bool), String> {
         let key = hex(&Sha256::digest(body));
         if let Some(path) = self.cache_path(&key)
-            && let Ok(bytes) = std::fs::read(&path)
+            && let Ok(bytes) = s2s_data::read_regular_file(&path, 2 * MAX_ANSWER_BYTES)
             && let Ok(entry) = serde_json::from_slice::<Value>(&bytes)
             && let Some(answer) = entry["answer"].as_str()
         {
@@ -325,11 +369,9 @@ impl VlmVerifier {
         let answer = self.post(body)?;
         if let Some(path) = self.cache_path(&key) {
             let entry = json!({"model": self.config.model, "answer": answer});
-            let tmp = path.with_extension("json.tmp");
-            // A cache that cannot be written costs only a repeated request later.
-            if std::fs::write(&tmp, entry.to_string()).is_ok() {
-                let _ = std::fs::rename(&tmp, &path);
-            }
+            // A cache that cannot be written costs only a repeated request later. Written
+            // through a fresh file, so a link planted at the name is replaced, not followed.
+            let _ = s2s_data::lerobot::write_atomic(&path, entry.to_string().as_bytes());
         }
         Ok((answer, false))
     }
@@ -339,6 +381,14 @@ impl VlmVerifier {
     /// Retry-After is honoured only up to [`MAX_RETRY_AFTER_SECS`] and the time left.
     fn post(&self, body: &[u8]) -> Result<String, String> {
         let key = std::env::var(&self.config.api_key_env).ok().filter(|k| !k.is_empty());
+        // Whatever the server sends back, an answer or an error, never carries the key on.
+        match self.post_with(body, key.as_deref()) {
+            Ok(answer) => Ok(redact(&answer, key.as_deref())),
+            Err(error) => Err(redact(&error, key.as_deref())),
+        }
+    }
+
+    fn post_with(&self, body: &[u8], key: Option<&str>) -> Result<String, String> {
         let attempts = self.config.retries + 1;
         let backoff_total: f64 = (0..attempts).map(|a| (self.config.backoff_secs * 2f64.powi(a as i32)).min(MAX_RETRY_AFTER_SECS)).sum();
         let deadline = Instant::now() + Duration::from_secs_f64(self.config.timeout_secs * f64::from(attempts) + backoff_total);
@@ -346,7 +396,7 @@ impl VlmVerifier {
         for attempt in 0..attempts {
             self.requests_sent.fetch_add(1, Ordering::Relaxed);
             let mut request = self.agent.post(&self.url).header("Content-Type", "application/json");
-            if let Some(key) = &key {
+            if let Some(key) = key {
                 request = request.header("Authorization", format!("Bearer {key}"));
             }
             let mut wait = (self.config.backoff_secs * 2f64.powi(attempt as i32)).min(MAX_RETRY_AFTER_SECS);
@@ -370,6 +420,12 @@ impl VlmVerifier {
                     };
                     if (200..300).contains(&status) {
                         return message_text(&text);
+                    }
+                    if (300..400).contains(&status) {
+                        return Err(format!(
+                            "HTTP {status} from {}: a redirect, which is not followed (it would not resend the rollout); set the endpoint to where it leads",
+                            self.url
+                        ));
                     }
                     last_error = format!("HTTP {status} from {}: {}", self.url, server_message(&text));
                     if !(status == 429 || status == 408 || status >= 500) {

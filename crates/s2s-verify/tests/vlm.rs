@@ -333,3 +333,73 @@ fn video_parts_and_the_concurrency_limit() {
     assert!(slow_server.max_in_flight() <= 3 && slow_server.max_in_flight() >= 2, "{}", slow_server.max_in_flight());
     assert!(seen.lock().unwrap().violations.is_empty(), "{:?}", seen.lock().unwrap().violations);
 }
+
+#[test]
+fn a_key_the_server_echoes_back_is_never_shown_cached_or_stored() {
+    // A server that puts the Authorization header into its 401 message, and into a 200 answer.
+    let echo = |request: &Request| {
+        let auth = request.headers.get("authorization").cloned().unwrap_or_default();
+        if request.path.contains("denied") {
+            Reply::error(401, &format!("bad key {auth}"))
+        } else {
+            Reply::chat(&format!("{{\"score\": 8, \"success\": true, \"reason\": \"you sent {auth}\"}}"))
+        }
+    };
+    let server = LocalServer::start(echo).unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    // SAFETY: this variable is read only by this test's verifiers.
+    unsafe { std::env::set_var("S2S_VLM_ECHO_KEY", "sk-echo-4242") };
+    let keyed = VlmConfig { api_key_env: "S2S_VLM_ECHO_KEY".into(), retries: 0, cache: true, ..config(&server) };
+    let (rollout, reference) = pair("echo");
+    let denied = VlmVerifier::new(VlmConfig { endpoint: format!("{}/denied", server.url()), ..keyed.clone() }, None).unwrap();
+    let reason = unscored_reason(&denied.verify(&rollout, &reference)).to_string();
+    assert!(reason.contains("401") && reason.contains("[redacted]") && !reason.contains("sk-echo-4242"), "{reason}");
+    let verifier = VlmVerifier::new(keyed, Some(cache.path())).unwrap();
+    let judgement = verifier.verify(&rollout, &reference);
+    let stored = serde_json::to_string(&judgement).unwrap();
+    assert!(judgement.score() == Some(8.0) && !stored.contains("sk-echo-4242") && stored.contains("[redacted]"), "{stored}");
+    for entry in std::fs::read_dir(cache.path()).unwrap() {
+        let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        assert!(!text.contains("sk-echo-4242"), "{text}");
+    }
+    // A key in the endpoint's URL is refused up front, and the refusal does not show it.
+    let url = server.url().replacen("http://", "http://user:sk-in-url-99@", 1);
+    let error = VlmVerifier::new(VlmConfig { endpoint: url, ..config(&server) }, None).err().unwrap();
+    assert!(error.contains("api-key-env") && !error.contains("sk-in-url-99"), "{error}");
+    assert_eq!(s2s_verify::vlm::redact_url("https://u:k@host:1/v1?x=@"), "https://host:1/v1?x=@");
+}
+
+#[test]
+fn a_redirect_is_not_followed_and_never_scored() {
+    // 301 and 302 would replay the POST as a GET without the rollout; that GET's answer must
+    // not become a verdict.
+    for status in [301u16, 302, 303, 307, 308] {
+        let server = LocalServer::start(move |request: &Request| {
+            if request.method == "POST" {
+                Reply { status, headers: vec![("Location".into(), "/elsewhere/chat/completions".into())], body: String::new(), delay: Duration::ZERO }
+            } else {
+                Reply::chat("{\"score\": 8, \"success\": true, \"reason\": \"never saw it\"}")
+            }
+        })
+        .unwrap();
+        let verifier = VlmVerifier::new(VlmConfig { retries: 0, ..config(&server) }, None).unwrap();
+        let (rollout, reference) = pair("redirect");
+        let judgement = verifier.verify(&rollout, &reference);
+        assert!(!judgement.admitted(0.0), "{status}: {judgement:?}");
+        let reason = unscored_reason(&judgement).to_string();
+        assert!(reason.contains(&status.to_string()) && reason.contains("redirect"), "{reason}");
+        assert_eq!(server.requests(), 1, "{status}: the redirect was followed");
+    }
+}
+
+#[test]
+fn an_endpoint_that_is_not_a_url_and_a_camera_that_is_a_path_are_refused_up_front() {
+    for endpoint in ["http://[::1", "http://", "http:///v1"] {
+        let error = VlmConfig { endpoint: endpoint.into(), ..VlmConfig::default() }.validate().unwrap_err();
+        assert!(error.contains("endpoint"), "{endpoint}: {error}");
+    }
+    for camera in ["../../etc", "/front", ".", "a/b"] {
+        let error = VlmConfig { camera: camera.into(), ..VlmConfig::default() }.validate().unwrap_err();
+        assert!(error.contains("camera"), "{camera}: {error}");
+    }
+}

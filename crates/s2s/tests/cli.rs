@@ -223,16 +223,14 @@ fn metrics_of_the_seeds_are_smooth_like_human_demonstrations() {
     }
 }
 
-/// Starts `seeds --append` paused at `stage` of the append, SIGKILLs it there, and checks the
-/// dataset still holds exactly the episodes from before.
+/// Starts `seeds --append` paused at `stage` of the append and SIGKILLs it there.
 fn kill_append_at(dataset: &Path, stage: &str) {
-    let mut child = s2s()
-        .args(["seeds", "--task", "chip-to-basket", "--append", "--out", dataset.to_str().unwrap()])
-        .env("S2S_DEBUG_PAUSE_APPEND", stage)
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
+    kill_seeds_at(&["seeds", "--task", "chip-to-basket", "--append", "--out", dataset.to_str().unwrap()], stage);
+}
+
+/// Starts the seeds command `args` paused at `stage` of its append and SIGKILLs it there.
+fn kill_seeds_at(args: &[&str], stage: &str) {
+    let mut child = s2s().args(args).env("S2S_DEBUG_PAUSE_APPEND", stage).stderr(Stdio::piped()).stdout(Stdio::null()).spawn().unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
     let paused = lines.any(|line| line.is_ok_and(|l| l.contains(&format!("paused in append at stage {stage}"))));
     assert!(paused, "the append never reached stage {stage}");
@@ -270,6 +268,24 @@ fn sigkill_in_the_middle_of_an_append_loses_nothing() {
     let report = stdout_json(&run(&["data", "check", dataset.to_str().unwrap(), "--json"]));
     assert_eq!(report["episodes"], 8);
     assert_eq!(report["problems"], serde_json::json!([]));
+}
+
+#[test]
+fn a_first_write_killed_midway_leaves_nothing_that_blocks_the_rerun() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("ds");
+    let out = dataset.to_str().unwrap();
+    for stage in ["files", "meta"] {
+        kill_seeds_at(&["seeds", "--task", "cylinder-to-box", "--image-size", "16", "--out", out], stage);
+        assert!(!dataset.exists(), "a killed first write left {out} (at {stage})");
+    }
+    // The same command again finishes, clearing what the killed one left beside it.
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--image-size", "16", "--out", out]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = stdout_json(&run(&["data", "check", out, "--json"]));
+    assert_eq!((report["episodes"].as_u64(), report["problems"].clone()), (Some(4), serde_json::json!([])));
+    let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["ds"], "only the dataset is left");
 }
 
 #[test]

@@ -90,6 +90,36 @@ fn loop_result_of(run: &Path) -> serde_json::Value {
     serde_json::json!({"rows": rows, "target": report["target"], "baseline": report["baseline"], "held_out": report["held_out"], "episodes": metrics["episodes"], "frames": info["frames"], "origins": info["origins"]})
 }
 
+/// The README's `s2s verify` and `s2s verify calibrate` on RUN/iterations/iter-000/rollouts, as
+/// written: the reference seeds are found in the run's dataset, and the learned verifier
+/// (trained from them) is calibrated against the oracle. Nothing of the run changes.
+fn the_readme_verify_commands_work_on_a_runs_rollouts(run: &Path) {
+    let rollouts = run.join("iterations/iter-000/rollouts");
+    let before = listing(run);
+    for verifier in ["oracle", "learned"] {
+        let output = s2s().args(["verify", "calibrate", "--data"]).arg(&rollouts).args(["--verifier", verifier, "--json"]).output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "calibrate {verifier}: {stderr}");
+        let json = stdout_of(&output);
+        assert_eq!((json["verifier"].as_str(), json["calibration"]["episodes"].as_u64()), (Some(verifier), Some(4)), "{json}");
+        for key in ["precision", "recall", "auroc", "true_positives", "false_positives"] {
+            assert!(json["calibration"].get(key).is_some(), "{key}: {json}");
+        }
+        let output = s2s().args(["verify", "--quiet", "--data"]).arg(&rollouts).args(["--verifier", verifier, "--json"]).output().unwrap();
+        assert!(output.status.success(), "verify {verifier}: {}", String::from_utf8_lossy(&output.stderr));
+        assert_eq!(stdout_of(&output)["scored"].as_u64(), Some(4));
+    }
+    // Rollouts that are not in a run name the flag that gives the seeds.
+    let alone = tempfile::tempdir().unwrap();
+    let copy = alone.path().join("rollouts");
+    assert!(Command::new("cp").arg("-r").arg(&rollouts).arg(&copy).status().unwrap().success());
+    let output = s2s().args(["verify", "--data"]).arg(&copy).args(["--verifier", "learned"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--reference") && stderr.lines().count() == 1, "{stderr}");
+    assert_eq!(listing(run), before, "verify changed the run");
+}
+
 #[test]
 fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     let dir = tempfile::tempdir().unwrap();
@@ -100,6 +130,7 @@ fn a_sigkill_in_any_stage_then_a_rerun_equals_an_uninterrupted_run() {
     // trains them in child processes beside the loop, and must end with the same weights.
     run_to_end_in_one_process(&config, &reference);
     let expected = result_of(&reference);
+    the_readme_verify_commands_work_on_a_runs_rollouts(&reference);
     assert_eq!(expected["rows"].as_array().unwrap().len(), 2);
     // Table I: the target trained on the seeds alone and on the curated data, both evaluated.
     let target = expected["target"].as_array().unwrap();
@@ -600,4 +631,20 @@ fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
     assert_eq!(computed(), before, "no checkpoint, rollout or episode written again");
     assert_eq!(loop_result_of(&out), result);
     assert_eq!(listing(&original), untouched, "the forked run was written");
+
+    // A source whose checkpoint is damaged (one bit of the weights): refused before anything is
+    // written, so the same --out takes a good fork afterwards.
+    let damaged = dir.path().join("damaged");
+    assert!(Command::new("cp").arg("-r").arg(&original).arg(&damaged).status().unwrap().success());
+    let weights = damaged.join("iterations/iter-000/checkpoint/model.bpk");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x10;
+    std::fs::write(&weights, &bytes).unwrap();
+    let target = dir.path().join("from-damaged");
+    let refused = s2s().args(["run", "--quiet", "--config"]).arg(&oracle).arg("--out").arg(&target).arg("--fork").arg(&damaged).output().unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("checksum") && stderr.lines().count() == 1, "{stderr}");
+    assert!(!target.exists() && !dir.path().join(".from-damaged.fork-partial").exists());
 }

@@ -757,3 +757,185 @@ fn eval_refuses_a_nan_lambda_and_a_query_every_past_the_chunk() {
         "--n-action-steps applies to target (flow-matching) checkpoints",
     );
 }
+
+/// Runs `s2s args`, killed if it takes longer than `secs` (a hang is the test failing, not CI
+/// stalling).
+fn run_within(args: &[&str], secs: u64) -> Output {
+    let child = Command::new(env!("CARGO_BIN_EXE_s2s"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("s2s runs");
+    let id = child.id();
+    let watchdog = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_secs(secs));
+        let _ = Command::new("kill").args(["-9", &id.to_string()]).status();
+    });
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.code().is_some(), "s2s {args:?} did not finish within {secs} s");
+    drop(watchdog);
+    output
+}
+
+/// Every file below `root` with its size (for "nothing changed" checks).
+fn sizes(root: &Path) -> Vec<(PathBuf, u64)> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let entry = entry.unwrap();
+            if entry.file_type().unwrap().is_dir() {
+                stack.push(entry.path());
+            } else {
+                out.push((entry.path(), entry.metadata().unwrap().len()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn seed_dataset(dir: &Path) -> PathBuf {
+    let root = dir.join("ds");
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--out", root.to_str().unwrap(), "--image-size", "16"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    root
+}
+
+#[test]
+fn no_writer_puts_anything_inside_a_dataset_or_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = seed_dataset(dir.path());
+    let ckpt = dir.path().join("ckpt");
+    copy_dir(checkpoint_template(), &ckpt);
+    let (before_ds, before_ckpt) = (sizes(&ds), sizes(&ckpt));
+    let inside = ds.join("meta/run");
+    assert_bad_input(&run(&["run", "--out", inside.to_str().unwrap(), "--iterations", "1"]), "inside the dataset");
+    assert_bad_input(&run(&["run", "--out", ds.to_str().unwrap(), "--iterations", "1"]), "inside the dataset");
+    let ds_s = ds.to_str().unwrap();
+    for cache in [ds.join("meta/cache"), ckpt.join("cache")] {
+        let output = run(&["verify", "--data", ds_s, "--verifier", "vlm", "--cache", cache.to_str().unwrap()]);
+        assert_bad_input(&output, "inside the");
+        let output = run(&["verify", "calibrate", "--data", ds_s, "--verifier", "oracle", "--cache", cache.to_str().unwrap()]);
+        assert_bad_input(&output, "inside the");
+    }
+    assert_eq!((sizes(&ds), sizes(&ckpt)), (before_ds, before_ckpt), "a refused command wrote into the dataset or the checkpoint");
+}
+
+#[test]
+fn endless_and_blocking_files_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("fifo");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let run_dir = dir.path().join("run");
+    for path in ["/dev/zero", fifo.to_str().unwrap()] {
+        assert_bad_input(&run_within(&["run", "--config", path, "--out", run_dir.to_str().unwrap()], 60), "not a regular file");
+        assert_bad_input(&run_within(&["verify", "--data", "/nonexistent", "--verifier", "vlm", "--vlm-config", path], 60), "not a regular file");
+        assert_bad_input(&run_within(&["verify", "--data", "/nonexistent", "--verifier", "vlm", "--prompt", path], 60), "not a regular file");
+        assert_bad_input(&run_within(&["run", "--tasks", path, "--out", run_dir.to_str().unwrap()], 60), path);
+    }
+    assert!(!run_dir.exists());
+    // A checkpoint whose weights are a pipe, or /dev/zero.
+    for weights in [Some(&fifo), None] {
+        let ckpt = dir.path().join("ckpt");
+        let _ = std::fs::remove_dir_all(&ckpt);
+        copy_dir(checkpoint_template(), &ckpt);
+        std::fs::remove_file(ckpt.join("model.bpk")).unwrap();
+        match weights {
+            Some(fifo) => assert!(Command::new("mkfifo").arg(ckpt.join("model.bpk")).status().unwrap().success(), "{}", fifo.display()),
+            None => std::os::unix::fs::symlink("/dev/zero", ckpt.join("model.bpk")).unwrap(),
+        }
+        let output = run_within(&["eval", "--policy", ckpt.to_str().unwrap(), "--task", "cylinder-to-box", "--held-out", "1"], 120);
+        assert_bad_input(&output, "model.bpk");
+    }
+}
+
+#[test]
+fn damaged_weights_are_refused_by_their_checksum() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = dir.path().join("ckpt");
+    for damage in ["flip", "double"] {
+        let _ = std::fs::remove_dir_all(&ckpt);
+        copy_dir(checkpoint_template(), &ckpt);
+        let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(ckpt.join("checkpoint.json")).unwrap()).unwrap();
+        assert_eq!(meta["weights-sha256"].as_str().map(str::len), Some(64), "checkpoint.json records the weights' checksum");
+        let weights = ckpt.join("model.bpk");
+        let mut bytes = std::fs::read(&weights).unwrap();
+        if damage == "flip" {
+            let middle = bytes.len() / 2;
+            bytes[middle] ^= 0x01;
+        } else {
+            bytes.extend_from_slice(&bytes.clone());
+        }
+        std::fs::write(&weights, &bytes).unwrap();
+        let output = run(&["eval", "--policy", ckpt.to_str().unwrap(), "--task", "cylinder-to-box", "--held-out", "1"]);
+        assert_bad_input(&output, "checksum");
+    }
+    // A checkpoint from before the checksum was recorded still loads.
+    let _ = std::fs::remove_dir_all(&ckpt);
+    copy_dir(checkpoint_template(), &ckpt);
+    let path = ckpt.join("checkpoint.json");
+    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    meta.as_object_mut().unwrap().remove("weights-sha256");
+    std::fs::write(&path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    assert!(s2s_policy::load_policy(&ckpt).is_ok());
+}
+
+#[test]
+fn exit_codes_say_whose_fault_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    // --out that is a file: the user's mistake, exit 2, and the file is kept.
+    let file = dir.path().join("file");
+    std::fs::write(&file, b"keep").unwrap();
+    assert_bad_input(&run(&["run", "--out", file.to_str().unwrap(), "--iterations", "1"]), "not a directory");
+    assert_eq!(std::fs::read(&file).unwrap(), b"keep");
+    // A VLM endpoint that is no URL, a camera that is a path: refused before any round.
+    let out = dir.path().join("r");
+    let out_s = out.to_str().unwrap();
+    assert_bad_input(&run(&["run", "--out", out_s, "--verifier", "vlm", "--vlm-endpoint", "http://[::1"]), "endpoint");
+    let config = dir.path().join("camera.toml");
+    std::fs::write(&config, "verifier = \"vlm\"\n[vlm]\ncamera = \"../../etc\"\n").unwrap();
+    assert_bad_input(&run(&["run", "--out", out_s, "--config", config.to_str().unwrap()]), "camera");
+    // A task twice, more evaluation episodes than the grid has starts.
+    std::fs::write(&config, "tasks = [\"cylinder-to-box\", \"cylinder-to-box\"]\n").unwrap();
+    assert_bad_input(&run(&["run", "--out", out_s, "--config", config.to_str().unwrap()]), "twice");
+    std::fs::write(&config, "eval-episodes = 41\n").unwrap();
+    assert_bad_input(&run(&["run", "--out", out_s, "--config", config.to_str().unwrap()]), "eval-episodes 41");
+    assert!(!out.exists(), "a refused run created its directory");
+    // A dataset whose data file is missing, or whose video is damaged: its fault, exit 2.
+    let ds = seed_dataset(dir.path());
+    let ckpt = dir.path().join("trained");
+    let video = ds.join("videos/observation.images.front/chunk-000/file-000.mp4");
+    let mut bytes = std::fs::read(&video).unwrap();
+    let mdat = bytes.windows(4).position(|w| w == b"mdat").unwrap() + 4;
+    bytes[mdat..mdat + 4].copy_from_slice(&[0x7f, 0xff, 0xff, 0xff]);
+    std::fs::write(&video, &bytes).unwrap();
+    let train = |ds: &Path| run(&["train", "collector", "--data", ds.to_str().unwrap(), "--out", ckpt.to_str().unwrap(), "--steps", "1", "--quiet"]);
+    assert_bad_input(&train(&ds), "file-000.mp4");
+    // data check: problems it finds are the dataset's fault too.
+    assert_bad_input(&run(&["data", "check", ds.to_str().unwrap()]), "failed the check");
+    std::fs::remove_file(ds.join("data/chunk-000/file-000.parquet")).unwrap();
+    assert_bad_input(&train(&ds), "missing");
+    assert!(!ckpt.exists());
+}
+
+#[test]
+fn a_task_named_like_a_path_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim_ds");
+    std::fs::create_dir_all(victim.join("meta")).unwrap();
+    std::fs::write(victim.join("meta/info.json"), b"{}").unwrap();
+    for name in [victim.to_str().unwrap(), "../..", ".."] {
+        let task = assets_copy().join("tasks/cylinder-to-box/task.toml");
+        let hostile = assets_copy().join("tasks/hostile");
+        std::fs::create_dir_all(&hostile).unwrap();
+        let spec = std::fs::read_to_string(&task).unwrap().replace("name = \"cylinder-to-box\"", &format!("name = {name:?}"));
+        std::fs::write(hostile.join("task.toml"), spec.replace("scene = \"scene.xml\"", "scene = \"../cylinder-to-box/scene.xml\"")).unwrap();
+        let out = dir.path().join("run");
+        let output = run(&["run", "--tasks", hostile.to_str().unwrap(), "--out", out.to_str().unwrap(), "--iterations", "1"]);
+        assert_bad_input(&output, "name");
+        assert!(!out.exists());
+    }
+    assert_eq!(std::fs::read(victim.join("meta/info.json")).unwrap(), b"{}");
+}

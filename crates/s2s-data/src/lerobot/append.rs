@@ -118,6 +118,8 @@ impl LeRobotDataset {
         if episodes.is_empty() {
             return Ok(Vec::new());
         }
+        // Checked again at the write: a link made since the open must not be written through.
+        crate::fsutil::refuse_links_below(&self.root)?;
         let (data_counter, video_counters, meta_counter) = self.next_counters();
         let (data_chunk, data_file) = self.chunk_file(data_counter);
         let (meta_chunk, meta_file) = self.chunk_file(meta_counter);

@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{Map, Value, json};
 
 pub(crate) use crate::fsutil::{create_parent, read_limited, rename_synced};
-pub use crate::fsutil::{list_files, write_atomic};
+pub use crate::fsutil::{list_files, refuse_links_below, write_atomic};
 pub(crate) use append::{data_batch, placement_stats};
 pub(crate) use episodes_table::episodes_batch;
 pub use episodes_table::{EpisodeMeta, VideoLocation};
@@ -123,6 +123,7 @@ impl LeRobotDataset {
     }
 
     fn require_info(root: &Path) -> Result<(), DataError> {
+        crate::fsutil::refuse_links_below(root)?;
         if root.join("meta/info.json").is_file() {
             Ok(())
         } else {

@@ -34,6 +34,10 @@ impl RunDir {
     pub fn stage_times(&self, i: u32) -> PathBuf {
         self.iteration(i).join("stages.json")
     }
+    /// The `learned` verifier's model, trained from D(0)'s seeds.
+    pub fn learned_verifier(&self) -> PathBuf {
+        self.root.join("learned-verifier.json")
+    }
     /// The `vlm` verifier's answers by request hash (what makes a resumed run free).
     pub fn verifier_cache(&self) -> PathBuf {
         self.root.join("verifier-cache")
@@ -45,7 +49,8 @@ impl RunDir {
 pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
     let config_path = root.join("config.toml");
     if config_path.is_file() {
-        let text = std::fs::read_to_string(&config_path).map_err(|e| EngineError::io(&config_path, e))?;
+        let text = s2s_data::read_regular_text(&config_path, 1 << 20)
+            .map_err(|e| EngineError::Config(format!("cannot read {}: {e}", config_path.display())))?;
         let saved = RunConfig::from_saved_toml(&text, &config_path.display().to_string())?;
         // How to reach the VLM server may change between sessions (a new host, more
         // concurrency), and so may the evaluations added after the loop (the compute-matched
@@ -69,6 +74,9 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
             write_atomic(&config_path, config.to_toml().as_bytes())?;
         }
     } else {
+        if std::fs::symlink_metadata(root).is_ok_and(|meta| !meta.is_dir()) {
+            return Err(EngineError::Config(format!("{} exists and is not a directory; choose a new or empty --out", root.display())));
+        }
         if std::fs::read_dir(root).is_ok_and(|mut entries| entries.next().is_some()) {
             return Err(EngineError::Config(format!(
                 "{} exists and is not a run directory (no config.toml); choose a new or empty --out",
@@ -84,8 +92,10 @@ pub fn prepare(root: &Path, config: &RunConfig) -> Result<RunDir, EngineError> {
 /// Reads the config of an existing run directory (for `--resume`).
 pub fn saved_config(root: &Path) -> Result<RunConfig, EngineError> {
     let path = root.join("config.toml");
-    let text =
-        std::fs::read_to_string(&path).map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())))?;
+    if !path.exists() {
+        return Err(EngineError::Config(format!("{} is not a run directory (no config.toml)", root.display())));
+    }
+    let text = s2s_data::read_regular_text(&path, 1 << 20).map_err(|e| EngineError::Config(format!("cannot read {}: {e}", path.display())))?;
     RunConfig::from_saved_toml(&text, &path.display().to_string())
 }
 

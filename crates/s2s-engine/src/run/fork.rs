@@ -31,8 +31,9 @@ pub struct ForkOrigin {
 /// The settings a fork may change: what judges and admits rollouts, how many iterations follow,
 /// and what is trained and evaluated after the loop. Everything else decides iterations up to K's
 /// training, which the fork copies.
-const MAY_DIFFER: [&str; 10] = [
+const MAY_DIFFER: [&str; 11] = [
     "verifier",
+    "learned",
     "gamma",
     "vlm",
     "noisy-oracle",
@@ -129,7 +130,7 @@ fn copy_file(from: &Path, to: &Path) -> Result<(), EngineError> {
 pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(), EngineError> {
     // Everything the run would refuse is refused before anything is written.
     config.validate()?;
-    config.verifier.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), None).map_err(EngineError::Config)?;
+    super::check_verifier(config)?;
     super::text_encoder(config)?;
     super::task_models(config)?;
     let from = from.canonicalize().map_err(|_| EngineError::Config(format!("{} is not a run directory (no config.toml)", from.display())))?;
@@ -187,6 +188,10 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
             )));
         }
     }
+    // The checkpoint the fork goes on from must load: a damaged one would leave a fork that
+    // fails at once and, being a fork, refuses any other in its place.
+    s2s_policy::load_policy(&source.checkpoint(at))
+        .map_err(|error| EngineError::BadInput(format!("{}: iteration {at}'s checkpoint cannot be forked from: {error}", from.display())))?;
     let name = root.file_name().and_then(|n| n.to_str()).ok_or_else(|| EngineError::BadInput(format!("{} names no directory", root.display())))?;
     let staging = root.with_file_name(format!(".{name}.fork-partial"));
     if staging.canonicalize().is_ok_and(|s| from.starts_with(&s)) {

@@ -44,6 +44,7 @@ pub use baseline_stage::BaselineRow;
 use eval_stage::eval_stage;
 pub use held_out::{HeldOutRow, collector_iteration, collector_model};
 use rollouts::roll_out_task;
+use s2s_verify::VerifierKind;
 pub use target_stage::TargetRow;
 use target_stage::target_stage;
 pub(crate) use target_stage::{TargetVariant, train_and_evaluate_target};
@@ -88,9 +89,49 @@ pub(crate) fn task_models(config: &RunConfig) -> Result<(Vec<Arc<SimModel>>, Dat
     let sims: Vec<Arc<SimModel>> = config.tasks.iter().map(|t| Task::load(t).and_then(SimModel::load)).collect::<Result<_, _>>()?;
     for sim in &sims {
         sim.check_image_size(config.image_size, config.image_size)?;
+        let grid = sim.task.evaluation_grid().len();
+        if let Some(n) = config.eval_episodes.filter(|&n| n as usize > grid) {
+            return Err(EngineError::Config(format!(
+                "eval-episodes {n} is more than task {}'s evaluation grid of {grid} starts; leave it out for the whole grid",
+                sim.task.name()
+            )));
+        }
     }
     let features = sims[0].dataset_features(config.image_size, config.image_size);
     Ok((sims, features))
+}
+
+/// Builds the run's verifier, which may fail only on what the config says: everything but the
+/// learned verifier's model, which needs D(0)'s seeds ([`build_verifier`]).
+pub(crate) fn check_verifier(config: &RunConfig) -> Result<(), EngineError> {
+    if config.verifier == VerifierKind::Learned {
+        return Ok(());
+    }
+    config.verifier.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), None, None).map(|_| ()).map_err(EngineError::Config)
+}
+
+/// The run's verifier. The learned one uses RUN_DIR/learned-verifier.json, trained once from
+/// D(0)'s seed videos (and the labelled rollouts `[learned]` names) and not again as D grows:
+/// rollouts it admitted would teach it to confirm its own mistakes.
+pub(crate) fn build_verifier(dir: &RunDir, config: &RunConfig, dataset: &LeRobotDataset) -> Result<Box<dyn s2s_verify::Verifier>, EngineError> {
+    let learned = match config.verifier {
+        VerifierKind::Learned => {
+            let path = dir.learned_verifier();
+            let model = if path.is_file() {
+                s2s_verify::LearnedModel::load(&path).map_err(EngineError::Config)?
+            } else {
+                let model = s2s_verify::learned::train_from_datasets(dataset, &config.learned).map_err(EngineError::Config)?;
+                model.save(&path).map_err(EngineError::Config)?;
+                model
+            };
+            Some(model)
+        }
+        _ => None,
+    };
+    config
+        .verifier
+        .build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), Some(&dir.verifier_cache()), learned.as_ref())
+        .map_err(EngineError::Config)
 }
 
 /// Runs (or resumes) the loop to completion; returns the report.
@@ -99,13 +140,10 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     // Everything the config names is loaded and checked before the run directory is touched, so
     // a mistake leaves nothing behind that would block the corrected rerun.
     config.validate()?;
-    let kind = config.verifier;
-    kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), None).map_err(EngineError::Config)?;
+    check_verifier(config)?;
     let text_encoder = text_encoder(config)?;
     let (sims, features) = task_models(config)?;
     let dir = prepare(root, config)?;
-    let verifier =
-        kind.build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), Some(&dir.verifier_cache())).map_err(EngineError::Config)?;
 
     // D(0): the 4 seeds of every task, one append per task (a rerun adds what is missing).
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;
@@ -127,6 +165,7 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
             });
         }
     }
+    let verifier = build_verifier(&dir, config, &dataset)?;
     let mut tasks = Vec::new();
     for sim in &sims {
         let reference_index = s2s_verify::reference::reference_seed_index(&dataset, &sim.task.spec.instruction)

@@ -13,8 +13,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut columns = Vec::new();
     for dir in &args.runs {
         let path = dir.join("report.json");
+        if !path.exists() {
+            return Err(super::bad_input(format!("{} has no report.json (is it a run directory?)", dir.display())));
+        }
         let text =
-            std::fs::read_to_string(&path).map_err(|_| super::bad_input(format!("{} has no report.json (is it a run directory?)", dir.display())))?;
+            s2s_data::read_regular_text(&path, 64 << 20).map_err(|error| super::bad_input(format!("cannot read {}: {error}", path.display())))?;
         let json: serde_json::Value =
             serde_json::from_str(&text).map_err(|error| super::bad_input(format!("{} is not a report (not JSON: {error})", path.display())))?;
         if !json["iterations"].is_array() {

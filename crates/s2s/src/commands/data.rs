@@ -114,7 +114,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
                 );
             }
             if !report.ok() {
-                anyhow::bail!("{} failed the check with {} problems", args.dir.display(), report.problems.len());
+                return Err(super::bad_input(format!("{} failed the check with {} problems", args.dir.display(), report.problems.len())));
             }
             Ok(())
         }

@@ -97,27 +97,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     // Every source is checked (world state, segments) before anything is written.
     let sources = prepare_sources(&sim, &sources)?;
-    if args.force && args.out.join("meta/info.json").is_file() {
-        std::fs::remove_dir_all(&args.out).with_context(|| format!("cannot remove {}", args.out.display()))?;
-    }
-    let mut dataset = LeRobotDataset::create(&args.out, expected).with_context(|| format!("cannot write the dataset at {}", args.out.display()))?;
     let bar = super::progress_bar(settings.episodes as u64, "mimicgen", args.quiet || args.json);
-    let (mut trials, mut generated) = (0u64, 0u64);
-    let report = generate(
-        &sim,
-        sources,
-        &settings,
-        |kept| {
-            dataset.append(kept)?;
-            Ok(())
-        },
-        |success| {
-            trials += 1;
-            generated += u64::from(success);
-            bar.set_position(generated.min(settings.episodes as u64));
-            bar.set_message(format!("{trials} trials"));
-        },
-    )?;
+    let report = super::write_new_dataset(&args.out, args.force, |staging| {
+        let mut dataset = LeRobotDataset::create(staging, expected).with_context(|| format!("cannot write the dataset at {}", args.out.display()))?;
+        let (mut trials, mut generated) = (0u64, 0u64);
+        let report = generate(
+            &sim,
+            sources,
+            &settings,
+            |kept| {
+                dataset.append(kept)?;
+                Ok(())
+            },
+            |success| {
+                trials += 1;
+                generated += u64::from(success);
+                bar.set_position(generated.min(settings.episodes as u64));
+                bar.set_message(format!("{trials} trials"));
+            },
+        )?;
+        Ok(report)
+    })?;
     bar.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string(&report)?);

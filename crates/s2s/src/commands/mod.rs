@@ -21,7 +21,7 @@ pub mod worker;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use s2s_data::DataError;
+use s2s_data::{DataError, LeRobotDataset};
 use s2s_engine::EngineError;
 use s2s_policy::PolicyError;
 use s2s_sim::SimError;
@@ -37,7 +37,14 @@ pub fn bad_input(message: impl Into<String>) -> anyhow::Error {
 }
 
 fn sim_is_bad_input(error: &SimError) -> bool {
-    matches!(error, SimError::UnknownTask { .. } | SimError::BadTaskSpec { .. } | SimError::BadScene { .. } | SimError::BadImageSize { .. })
+    matches!(
+        error,
+        SimError::UnknownTask { .. }
+            | SimError::BadTaskSpec { .. }
+            | SimError::BadScene { .. }
+            | SimError::BadImageSize { .. }
+            | SimError::BadState(_)
+    )
 }
 
 fn data_is_bad_input(error: &DataError) -> bool {
@@ -118,11 +125,7 @@ pub fn guard_output(out: &Path, inputs: &[&Path], force: bool, replaceable: impl
             )));
         }
     }
-    for ancestor in resolved.ancestors().skip(1) {
-        if ancestor.join("meta/info.json").is_file() {
-            return Err(bad_input(format!("output {} is inside the dataset {}; choose an output outside it", out.display(), ancestor.display())));
-        }
-    }
+    refuse_inside_data(out, false)?;
     let exists = std::fs::symlink_metadata(out).is_ok();
     let non_empty = out.is_file() || std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_some());
     if exists && non_empty {
@@ -134,6 +137,62 @@ pub fn guard_output(out: &Path, inputs: &[&Path], force: bool, replaceable: impl
         }
     }
     Ok(())
+}
+
+/// Refuses to write at `path` (an output, a cache, a video) when it would lie inside a dataset
+/// or a checkpoint (or, with `or_be_one`, be one): nothing but their own writers changes those.
+pub fn refuse_inside_data(path: &Path, or_be_one: bool) -> anyhow::Result<()> {
+    let resolved = resolve(path);
+    for ancestor in resolved.ancestors().skip(usize::from(!or_be_one)) {
+        let (what, marker) = if ancestor.join("meta/info.json").is_file() {
+            ("dataset", true)
+        } else if ancestor.join("checkpoint.json").is_file() {
+            ("checkpoint", true)
+        } else {
+            ("", false)
+        };
+        if marker {
+            return Err(bad_input(format!("{} is inside the {what} {}; choose a path outside it", path.display(), ancestor.display())));
+        }
+    }
+    Ok(())
+}
+
+/// Writes a new dataset at `out` through a hidden sibling (`.NAME.s2s-partial`) that `build`
+/// fills and that is renamed into place only once it is whole: a killed or failed first write
+/// leaves no `out` behind, and the next run clears the sibling and starts again. With
+/// `replace`, a dataset already at `out` is removed just before the rename.
+pub fn write_new_dataset<T>(out: &Path, replace: bool, build: impl FnOnce(&Path) -> anyhow::Result<T>) -> anyhow::Result<T> {
+    let name = out.file_name().and_then(|n| n.to_str()).ok_or_else(|| bad_input(format!("{} names no directory", out.display())))?;
+    let staging = out.with_file_name(format!(".{name}.s2s-partial"));
+    clear_partial_dataset(&staging)?;
+    let built = build(&staging);
+    if built.is_err() {
+        let _ = std::fs::remove_dir_all(&staging);
+        return built;
+    }
+    if replace && out.join("meta/info.json").is_file() {
+        LeRobotDataset::open(out).with_context(|| format!("--force: {} is not a dataset I can replace", out.display()))?;
+        std::fs::remove_dir_all(out).with_context(|| format!("cannot remove {}", out.display()))?;
+    } else if out.is_dir() {
+        // An empty directory (guard_output let nothing else through).
+        std::fs::remove_dir(out).with_context(|| format!("cannot replace the empty directory {}", out.display()))?;
+    }
+    std::fs::rename(&staging, out).with_context(|| format!("cannot move the new dataset to {}", out.display()))?;
+    built
+}
+
+/// Removes what an interrupted [`write_new_dataset`] left at `staging`: only a directory of
+/// plain files that is empty or holds a dataset's metadata, never a link or anything else.
+fn clear_partial_dataset(staging: &Path) -> anyhow::Result<()> {
+    let Ok(meta) = std::fs::symlink_metadata(staging) else { return Ok(()) };
+    let ours = meta.is_dir()
+        && s2s_data::lerobot::refuse_links_below(staging).is_ok()
+        && (std::fs::read_dir(staging).is_ok_and(|mut d| d.next().is_none()) || staging.join("meta/info.json").is_file());
+    if !ours {
+        return Err(bad_input(format!("{} is in the way of the new dataset and is not a partial one; remove it", staging.display())));
+    }
+    std::fs::remove_dir_all(staging).with_context(|| format!("cannot remove the partial dataset {}", staging.display()))
 }
 
 /// `path` made absolute, with the part that exists resolved through links.

@@ -131,6 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (args.out.clone(), config)
         }
     };
+    super::refuse_inside_data(&root, true)?;
     let quiet = args.quiet || args.json;
     let report = s2s_engine::run(&root, &config, super::default_threads(), stage_display(quiet))?;
     if args.json {
@@ -146,7 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// default without one.
 pub fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<RunConfig> {
     let Some(path) = path else { return Ok(RunConfig::default()) };
-    let text = std::fs::read_to_string(path).map_err(|error| super::bad_input(format!("cannot read {}: {error}", path.display())))?;
+    let text = s2s_data::read_regular_text(path, 1 << 20).map_err(|error| super::bad_input(format!("cannot read {}: {error}", path.display())))?;
     Ok(RunConfig::from_toml(&text, &path.display().to_string())?)
 }
 

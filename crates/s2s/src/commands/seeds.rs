@@ -40,20 +40,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let episodes = s2s_engine::seeds::record_seeds(&sim, args.at.unwrap_or_default(), args.image_size, args.seed, super::default_threads())?;
     let failed = episodes.iter().filter(|e| e.success() != Some(true)).count();
-    if args.force && args.out.join("meta/info.json").is_file() {
-        // Only ever delete something that is a dataset.
-        LeRobotDataset::open(&args.out).with_context(|| format!("--force: {} is not a dataset I can replace", args.out.display()))?;
-        std::fs::remove_dir_all(&args.out).with_context(|| format!("cannot remove {}", args.out.display()))?;
-    }
     let features = sim.dataset_features(args.image_size, args.image_size);
-    let mut dataset = if args.append { LeRobotDataset::open_or_create(&args.out, features) } else { LeRobotDataset::create(&args.out, features) }
-        .with_context(|| format!("cannot write the seed dataset at {}", args.out.display()))?;
-    dataset.append_with_hook(&episodes, &mut super::debug_append_hook())?;
+    let write = |root: &std::path::Path, features: s2s_data::DatasetFeatures, create: bool| -> anyhow::Result<u64> {
+        let mut dataset = if create { LeRobotDataset::create(root, features) } else { LeRobotDataset::open_or_create(root, features) }
+            .with_context(|| format!("cannot write the seed dataset at {}", args.out.display()))?;
+        dataset.append_with_hook(&episodes, &mut super::debug_append_hook())?;
+        Ok(dataset.total_frames())
+    };
+    // A new dataset appears whole or not at all; an append goes through the dataset's journal.
+    let total_frames = if args.append && args.out.join("meta/info.json").is_file() {
+        write(&args.out, features, false)?
+    } else {
+        super::write_new_dataset(&args.out, args.force, |staging| write(staging, features, true))?
+    };
     println!(
         "{}: wrote {} seed episodes ({} frames, {} successful) to {}",
         sim.task.name(),
         episodes.len(),
-        dataset.total_frames(),
+        total_frames,
         episodes.len() - failed,
         args.out.display()
     );

@@ -294,14 +294,19 @@ fn guard_and_load(
     for path in paths {
         s2s_data::LeRobotDataset::open(path)?;
     }
+    let created = !out.exists();
     super::ensure_writable_dir(out)?;
     let loading = super::progress_bar(0, "loading", quiet);
     let set = TrainingSet::load(paths, |done, total| {
         loading.set_length(total as u64);
         loading.set_position(done as u64);
-    })?;
+    });
     loading.finish_and_clear();
-    Ok(set)
+    if set.is_err() && created {
+        // A dataset that fails while its episodes are read leaves no empty output behind.
+        let _ = std::fs::remove_dir(out);
+    }
+    Ok(set?)
 }
 
 /// A training's progress bar and its log (every 25 steps), written as `train_log.csv`.

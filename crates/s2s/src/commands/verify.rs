@@ -14,10 +14,11 @@ pub struct Args {
     /// The dataset whose episodes to score.
     #[arg(long, required = true)]
     data: Option<PathBuf>,
-    /// `oracle` (default), `success-only`, `none`, `vlm` or `noisy-oracle`.
+    /// `oracle` (default), `success-only`, `none`, `vlm`, `noisy-oracle` or `learned`.
     #[arg(long, default_value = "oracle")]
     verifier: String,
-    /// Where the reference seed episodes are (default: the seeds in --data itself).
+    /// The dataset holding the reference seed episodes. Default: the seeds in --data itself, or,
+    /// when --data is a run's RUN/iterations/iter-NNN/rollouts, the run's RUN/dataset.
     #[arg(long)]
     reference: Option<PathBuf>,
     /// Admission threshold gamma (0-10).
@@ -97,13 +98,23 @@ pub struct VlmArgs {
     /// (default 3).
     #[arg(long)]
     grasp_offset_tolerance_mm: Option<f64>,
+    /// `learned`: its trained model (a run's RUN/learned-verifier.json). Default: one trained
+    /// here from the reference dataset's seed videos.
+    #[arg(long, value_name = "FILE")]
+    learned_model: Option<PathBuf>,
+    /// `learned`: the dataset of rollouts a person marked, to learn from beside the seeds.
+    #[arg(long, value_name = "DIR", requires = "labels")]
+    labelled: Option<PathBuf>,
+    /// `learned`: the marks of --labelled's rollouts, JSON lines `{"episode_index": N, "success": true}`.
+    #[arg(long, value_name = "FILE", requires = "labelled")]
+    labels: Option<PathBuf>,
 }
 
 impl VlmArgs {
     fn resolve(&self) -> anyhow::Result<VlmConfig> {
         let mut config = match &self.vlm_config {
             Some(path) => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+                let text = s2s_data::read_regular_text(path, 1 << 20).map_err(|error| bad(format!("cannot read {}: {error}", path.display())))?;
                 let value: toml::Table = toml::from_str(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?;
                 // The keys on their own, or under a `[vlm]` header as in a run config.
                 let keys = match value.get("vlm") {
@@ -137,16 +148,35 @@ impl VlmArgs {
         Ok(config)
     }
 
-    fn build(&self, name: &str) -> anyhow::Result<Box<dyn Verifier>> {
+    /// The verifier `name`; `seeds` is the dataset whose seed videos the learned verifier learns
+    /// from when no --learned-model is given.
+    fn build(&self, name: &str, seeds: &Path) -> anyhow::Result<Box<dyn Verifier>> {
         let kind = VerifierKind::parse(name).ok_or_else(|| bad(format!("unknown verifier '{name}' ({})", VerifierKind::NAMES)))?;
         let config = self.resolve()?;
+        if let Some(cache) = &self.cache {
+            super::refuse_inside_data(cache, true)?;
+        }
         let defaults = NoisyOracleConfig::default();
         let noisy = NoisyOracleConfig {
             false_positive_rate: self.false_positive_rate.unwrap_or(defaults.false_positive_rate),
             false_negative_rate: self.false_negative_rate.unwrap_or(defaults.false_negative_rate),
             seed: self.noise_seed.unwrap_or(defaults.seed),
         };
-        kind.build(Some(&config), Some(&noisy), Some(&self.oracle()), self.cache.as_deref()).map_err(bad)
+        let learned = match (kind, &self.learned_model) {
+            (VerifierKind::Learned, Some(path)) => Some(s2s_verify::LearnedModel::load(path).map_err(bad)?),
+            (VerifierKind::Learned, None) => {
+                let settings =
+                    s2s_verify::LearnedSettings { labelled_data: self.labelled.clone(), labels: self.labels.clone(), ..Default::default() };
+                let dataset = LeRobotDataset::open(seeds)?;
+                let trained = s2s_verify::learned::train_from_datasets(&dataset, &settings).map_err(|error| {
+                    let hint = if error.contains("no seed episode") { "; pass --reference with the dataset that holds the seeds (a run's RUN/dataset)" } else { "" };
+                    bad(format!("{error}{hint}"))
+                })?;
+                Some(trained)
+            }
+            _ => None,
+        };
+        kind.build(Some(&config), Some(&noisy), Some(&self.oracle()), self.cache.as_deref(), learned.as_ref()).map_err(bad)
     }
 
     fn oracle(&self) -> OracleConfig {
@@ -175,9 +205,11 @@ pub struct CalibrateArgs {
     /// Episodes with simulator outcomes (e.g. an iteration's rollouts).
     #[arg(long)]
     data: PathBuf,
-    /// The verifier to calibrate: success-only, none, vlm or noisy-oracle (the oracle is the reference).
+    /// The verifier to calibrate: success-only, none, vlm, noisy-oracle or learned (the oracle is the reference).
     #[arg(long)]
     verifier: String,
+    /// The dataset holding the reference seed episodes. Default: the seeds in --data itself, or,
+    /// when --data is a run's RUN/iterations/iter-NNN/rollouts, the run's RUN/dataset.
     #[arg(long)]
     reference: Option<PathBuf>,
     /// The admission threshold the confusion matrix is taken at.
@@ -205,8 +237,20 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
     let images = verifier.needs_images();
     let references = match reference {
         Some(dir) => reference_seeds(&LeRobotDataset::open(dir)?, images)?,
-        None => reference_seeds(&dataset, images)?,
+        None => {
+            let own = reference_seeds(&dataset, images)?;
+            match run_dataset_of(data) {
+                Some(run_dataset) if own.is_empty() => reference_seeds(&LeRobotDataset::open(&run_dataset)?, images)?,
+                _ => own,
+            }
+        }
     };
+    if references.is_empty() {
+        anyhow::bail!(bad(format!(
+            "{} holds no seed episode to judge against; pass --reference with the dataset that holds the seeds (a run's RUN/dataset)",
+            reference.unwrap_or(data).display()
+        )));
+    }
     let indices: Vec<u64> = dataset.episodes().iter().map(|m| m.episode_index).collect();
     let bar = super::progress_bar(indices.len() as u64, "verify", quiet);
     let mut judged = Vec::new();
@@ -238,8 +282,8 @@ fn judge_all(verifier: &dyn Verifier, data: &Path, reference: Option<&Path>, qui
 }
 
 fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
-    let verifier = args.vlm.build(&args.verifier)?;
-    let oracle = VerifierKind::Oracle.build(None, None, Some(&args.vlm.oracle()), None).map_err(bad)?;
+    let verifier = args.vlm.build(&args.verifier, &seeds_dataset(&args.data, args.reference.as_deref()))?;
+    let oracle = VerifierKind::Oracle.build(None, None, Some(&args.vlm.oracle()), None, None).map_err(bad)?;
     let (judged, references) = judge_all(verifier.as_ref(), &args.data, args.reference.as_deref(), args.quiet || args.json)?;
     let mut pairs = Vec::new();
     for (_, episode, judgement) in &judged {
@@ -277,6 +321,30 @@ fn calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
         println!("{}", summary.trim_start_matches("; "));
     }
     Ok(())
+}
+
+/// The dataset whose seeds are the references: --reference, else --data when it holds seeds,
+/// else the run's dataset when --data is one of its iterations' rollouts.
+fn seeds_dataset(data: &Path, reference: Option<&Path>) -> PathBuf {
+    if let Some(reference) = reference {
+        return reference.to_path_buf();
+    }
+    let has_seeds = LeRobotDataset::open(data).is_ok_and(|d| d.tasks().iter().any(|t| s2s_verify::reference::reference_seed_index(&d, t).is_some()));
+    match run_dataset_of(data) {
+        Some(run_dataset) if !has_seeds => run_dataset,
+        _ => data.to_path_buf(),
+    }
+}
+
+/// The run's dataset when `data` is one of its iterations' rollouts
+/// (`RUN/iterations/iter-NNN/rollouts`, RUN holding config.toml and dataset/).
+fn run_dataset_of(data: &Path) -> Option<PathBuf> {
+    let iteration = data.parent()?;
+    let iterations = iteration.parent()?;
+    let run = iterations.parent()?;
+    let is_iteration = iteration.file_name()?.to_str()?.starts_with("iter-") && iterations.file_name()? == "iterations";
+    let dataset = run.join("dataset");
+    (is_iteration && run.join("config.toml").is_file() && dataset.join("meta/info.json").is_file()).then_some(dataset)
 }
 
 /// The reference seed per instruction (see [`s2s_verify::reference`]).
@@ -323,7 +391,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(0.0..=10.0).contains(&args.gamma) {
         anyhow::bail!(bad(format!("gamma must be within 0-10, got {}", args.gamma)));
     }
-    let verifier = args.vlm.build(&args.verifier)?;
+    let verifier = args.vlm.build(&args.verifier, &seeds_dataset(&data, args.reference.as_deref()))?;
     if let Some(out) = &args.out {
         super::guard_output(out, &[&data], args.force, |path| path.is_file())?;
     }
