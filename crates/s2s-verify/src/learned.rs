@@ -11,6 +11,7 @@
 //! averaged down to `grid` x `grid` colour cells, described by
 //! - how the window looks (the cells, averaged over its frames),
 //! - how far each cell is from the seeds' final look (absolute difference),
+//! - how far each cell is from the rollout's own first frames (what changed since the start),
 //! - how much each camera's picture still moves (mean absolute change between frames);
 //!
 //! standardised, then a logistic regression with an L2 penalty, trained by full-batch gradient
@@ -18,8 +19,8 @@
 //! predicted probability of success; success = probability >= 0.5.
 //!
 //! The training signal from the seeds: a seed's last second (the object placed, released and at
-//! rest) is a success; windows ending before 60 % of the seed (reaching, grasping, carrying)
-//! are failures. Each window is augmented (brightness, a shift of a few pixels, noise). Labelled
+//! rest) is a success; windows ending before two thirds of the seed (reaching, grasping,
+//! carrying to above the target) are failures. Each window is augmented (brightness, a shift of a few pixels, noise). Labelled
 //! rollouts add their final windows with their mark, weighted `labelled-weight` times.
 
 use std::collections::BTreeMap;
@@ -243,7 +244,7 @@ impl LearnedModel {
         model.settings.validate().map_err(|e| format!("{}: {e}", path.display()))?;
         for (instruction, task) in &model.tasks {
             let dims = features_len(task.cameras.len(), model.settings.grid);
-            let sizes = [task.final_look.len() * 2 + task.cameras.len(), task.mean.len(), task.std.len(), task.weights.len()];
+            let sizes = [task.final_look.len() * 3 + task.cameras.len(), task.mean.len(), task.std.len(), task.weights.len()];
             let finite = task.final_look.iter().chain(&task.mean).chain(&task.std).chain(&task.weights).all(|v| v.is_finite());
             if sizes.iter().any(|&n| n != dims) || !finite || !task.bias.is_finite() || task.std.iter().any(|&s| s <= 0.0) || task.window == 0 {
                 return Err(format!("{}: the classifier of '{instruction}' does not fit its own settings", path.display()));
@@ -266,7 +267,7 @@ impl LearnedModel {
 
 fn features_len(cameras: usize, grid: u32) -> usize {
     let cells = cameras * (grid * grid * 3) as usize;
-    2 * cells + cameras
+    3 * cells + cameras
 }
 
 /// How one window is perturbed for augmentation.
@@ -311,12 +312,8 @@ fn cells(image: &Image, grid: u32, jitter: Option<Jitter>) -> Vec<f32> {
     out
 }
 
-/// The features of the window of `window` frames ending before frame `end` of `sight`.
-fn window_features(sight: &Sight, end: usize, window: usize, grid: u32, final_look: &[f32], jitter: Option<Jitter>) -> Result<Vec<f32>, String> {
-    if end == 0 || end > sight.frames.len() {
-        return Err("the rollout has no frames to judge".into());
-    }
-    let start = end.saturating_sub(window);
+/// The look (cells averaged over the frames) and motion (per camera) of frames `start..end`.
+fn look_of(sight: &Sight, start: usize, end: usize, grid: u32, jitter: Option<Jitter>) -> (Vec<f32>, Vec<f32>) {
     let cameras = sight.cameras.len();
     let per_camera = (grid * grid * 3) as usize;
     let mut look = vec![0f32; cameras * per_camera];
@@ -342,6 +339,19 @@ fn window_features(sight: &Sight, end: usize, window: usize, grid: u32, final_lo
     let frames = (end - start) as f32;
     look.iter_mut().for_each(|v| *v /= frames);
     motion.iter_mut().for_each(|v| *v /= (frames - 1.0).max(1.0));
+    (look, motion)
+}
+
+/// The features of the window of `window` frames ending before frame `end` of `sight`: its
+/// look, how far that is from the seeds' final look and from the rollout's own first window
+/// (what changed since the start: the object gone from where it stood, arrived where it
+/// belongs), and its motion.
+fn window_features(sight: &Sight, end: usize, window: usize, grid: u32, final_look: &[f32], jitter: Option<Jitter>) -> Result<Vec<f32>, String> {
+    if end == 0 || end > sight.frames.len() {
+        return Err("the rollout has no frames to judge".into());
+    }
+    let (mut look, motion) = look_of(sight, end.saturating_sub(window), end, grid, jitter);
+    let (start_look, _) = look_of(sight, 0, window.min(sight.frames.len()), grid, jitter);
     if let Some(j) = jitter {
         let mut rng = Rng::new(j.seed);
         look.iter_mut().for_each(|v| *v = (*v + j.noise * rng.normal() as f32).clamp(0.0, 1.0));
@@ -352,6 +362,7 @@ fn window_features(sight: &Sight, end: usize, window: usize, grid: u32, final_lo
     } else {
         features.extend(std::iter::repeat_n(0.0, look.len()));
     }
+    features.extend(look.iter().zip(&start_look).map(|(a, b)| (a - b).abs()));
     features.extend(motion);
     Ok(features)
 }
@@ -401,8 +412,9 @@ fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettin
         for end in (n - last + 1..=n).step_by(2) {
             windows.push((seed, end, true, 1.0));
         }
-        // Before 60 % of the seed: reaching, grasping, carrying.
-        let cut = n * 3 / 5;
+        // Before two thirds of the seed: reaching, grasping, carrying to above the target, the
+        // box still empty (what a rollout that lost or never took the object ends like).
+        let cut = n * 2 / 3;
         for end in (window..=cut).step_by((window / 2).max(1)) {
             windows.push((seed, end, false, 1.0));
         }
