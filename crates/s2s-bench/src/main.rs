@@ -704,7 +704,7 @@ fn bench_ops(preset: &str, batch_size: usize, repeats: usize, image_size: Option
         let x = Tensor::<4>::random(shape, Distribution::Normal(0.0, 1.0), &plain);
         let mut forward = Vec::new();
         // The first op of the process also warms the thread pool and the allocator: timed
-        // after 2 runs it read about twice its time as a later row (2026-12-24).
+        // after 2 runs it read about twice its time as a later row.
         let warmup = if index == 0 { 10 } else { 2 };
         for repeat in 0..repeats + warmup {
             let start = Instant::now();

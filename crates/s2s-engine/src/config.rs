@@ -40,11 +40,11 @@ pub struct RunConfig {
     pub frontier_radius_mm: f64,
     /// Share of rollouts (0-1) whose reach is shifted by a random offset in the table plane until
     /// the gripper closes (see [`s2s_sim::explore`]): exploration beyond the collector's own
-    /// reaches, the offset drawn from the rollout's seed alone. Default 0.75 since 2026-12-21 (0
-    /// before: a saved config without the key resumes with 0).
+    /// reaches, the offset drawn from the rollout's seed alone. Default 0.75 (a saved config
+    /// without the key resumes with 0, what it was made with).
     #[serde(default = "default_explore_fraction")]
     pub explore_fraction: f64,
-    /// The offsets are uniform in a disc of this radius (mm). Default 40 (50 before 2026-12-21).
+    /// The offsets are uniform in a disc of this radius (mm). Default 40 (a saved config without the key: 50).
     #[serde(default = "default_explore_radius_mm")]
     pub explore_radius_mm: f64,
     /// Control steps over which the offset fades out once the gripper closes. Default 15.
@@ -156,7 +156,7 @@ pub struct RunConfig {
     /// for `[collector-model]` (`norm = "group"`, `coord-channels = true`, `chunk-len`), and its
     /// flow-matching settings (`n-action-steps`, `euler-steps`, `context-layers`, `noise-draws`;
     /// the noise scale is `[target] noise-scale`). Default: none. Always saved (empty or not): a
-    /// saved config without the table predates 2026-12-21, when the cpu preset's trunk changed.
+    /// saved config without the table predates the cpu preset's present trunk.
     #[serde(default)]
     pub target_model: toml::Table,
 }
@@ -171,16 +171,16 @@ pub struct TargetSettings {
     /// `cpu` (default) or `gpu`.
     #[serde(default = "default_target_preset")]
     pub preset: String,
-    /// Optimiser steps of each of the two trainings (same steps and seed). Default 3000 (1000
-    /// before 2026-12-21; a saved config always names its steps).
+    /// Optimiser steps of each of the two trainings (same steps and seed). Default 3000 (a saved
+    /// config always names its steps).
     #[serde(default = "default_target_steps")]
     pub steps: u64,
     /// Passes over its own data each of the two trainings makes at least: a training runs
     /// `steps` or ceil(epochs x frames / batch-size) steps, whichever is more, so the model
     /// trained on a large curated D is not cut short while the one on the 4 seeds (a few
-    /// hundred frames) keeps `steps`. Default 10 (since 2026-12-21: "The other two tasks at the
-    /// built-in default" in docs/EXPERIMENTS.md); 0 gives both exactly `steps` (a saved config
-    /// without the key, as every run before then).
+    /// hundred frames) keeps `steps`. Default 10 ("The other two tasks at the built-in
+    /// default" in docs/EXPERIMENTS.md); 0 gives both exactly `steps` (a saved config without
+    /// the key).
     #[serde(default = "default_target_epochs")]
     pub epochs: f64,
     /// Default 16.
@@ -192,9 +192,9 @@ pub struct TargetSettings {
     #[serde(default = "default_noise_scale")]
     pub noise_scale: f32,
     /// The decay of the exponential moving average of the weights each training keeps; the
-    /// checkpoints hold the average (see `TrainConfig::ema_decay`). Default 0.999 (since
-    /// 2026-12-24: "The built-in default with the target's weight average" in
-    /// docs/EXPERIMENTS.md); 0 keeps the last step's weights, as every run saved before then.
+    /// checkpoints hold the average (see `TrainConfig::ema_decay`). Default 0.999 ("The
+    /// built-in default with the target's weight average" in docs/EXPERIMENTS.md); 0 keeps the
+    /// last step's weights (a saved config without the key).
     #[serde(default = "default_target_ema_decay")]
     pub ema_decay: f64,
 }
@@ -646,13 +646,13 @@ mod tests {
         assert_eq!(saved.rollout_starts, crate::starts::StartSampling::Uniform);
         assert_eq!(saved.seed_starts, crate::seeds::SeedPlacement::Corners);
         assert!(!saved.fade_in);
-        assert_eq!((saved.explore_fraction, saved.explore_radius_mm), (0.0, 50.0), "no exploration before 2026-12-21");
+        assert_eq!((saved.explore_fraction, saved.explore_radius_mm), (0.0, 50.0), "a config saved without the keys explores not at all");
         assert_eq!(saved.target.noise_scale, 1.0);
-        assert_eq!(saved.target.epochs, 0.0, "both target trainings exactly `steps` before 2026-12-21");
+        assert_eq!(saved.target.epochs, 0.0, "a config saved without the key trains both targets exactly `steps`");
         assert_eq!(saved.target.ema_decay, 0.0, "the last step's weights before the setting existed");
         assert_eq!(saved.oracle, s2s_verify::OracleConfig::without_slide());
         let trunk = saved.target_model(2, 8, 8).unwrap().base;
-        assert_eq!((trunk.norm, trunk.coord_channels), (s2s_policy::NormKind::Batch, false), "the target's trunk before 2026-12-21");
+        assert_eq!((trunk.norm, trunk.coord_channels), (s2s_policy::NormKind::Batch, false), "the target's earlier trunk");
         // A config that names them keeps its values.
         let current = RunConfig::from_saved_toml(&RunConfig::default().to_toml(), "config.toml").unwrap();
         assert_eq!(current, RunConfig::default());

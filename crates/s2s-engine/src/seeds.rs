@@ -19,7 +19,7 @@ pub enum SeedPlacement {
     /// The corners of the start area: the widest spread, but the middle is far from every seed.
     Corners,
     /// The centres of the start area's four quadrants: every start is within half the corner
-    /// placement's largest distance of a seed. The default since 2026-12-15: on the development
+    /// placement's largest distance of a seed. The default: on the development
     /// grid, over three run seeds, its seeds-only collector and target model made 27/120 and
     /// 20/120 where the corners' made 4/40 and 1/40 (docs/EXPERIMENTS.md, "Where the seeds start").
     #[default]

@@ -78,8 +78,7 @@ impl FlowConfig {
         // The collector's trunk (group norm, coordinate channels). Chosen on the development grid
         // (docs/EXPERIMENTS.md, "The target model's trunk and training length"): trained 3000 steps
         // on a curated D(2), 35/120 against 29/120 for the earlier batch-norm trunk without
-        // coordinate channels at 1000 steps. Before 2026-12-21 the preset had that earlier trunk;
-        // a run saved before then keeps it (`RunConfig::from_saved_toml`), and a checkpoint carries
+        // coordinate channels at 1000 steps. A run saved with that earlier trunk keeps it (`RunConfig::from_saved_toml`), and a checkpoint carries
         // its own config.
         let base = SuperTinyConfig { chunk_len: 50, decoder_layers: 2, ..SuperTinyConfig::cpu(cameras, state_dim, action_dim) };
         FlowConfig {

@@ -65,7 +65,7 @@ static GL_SETUP: Mutex<()> = Mutex::new(());
 /// Every frame is drawn under [`GL_SETUP`] too, unless `S2S_PARALLEL_RENDER=1` is set (read
 /// once). The segfault in `swrast_dri.so` (always the same function) was still seen after the
 /// set-up lock, after a warm-up frame drawn under it, and after a renderer's first 64 frames
-/// were (2026-12-19 and twice on 2026-12-20, in test binaries and once in `s2s run`). It is
+/// were (three times, in test binaries and once in `s2s run`; docs/EXPERIMENTS.md has the dates). It is
 /// rare (about one `.ci/run` in two) and Mesa 22.3's symbols are not at hand, so no single GL
 /// call can be blamed; with every GL call of every renderer behind one lock, no two threads are
 /// ever inside Mesa at once, which rules out every race between contexts. The price is that

@@ -12,7 +12,7 @@ pub enum Command {
     /// Write the union of datasets A and B (same features) to a new dataset.
     Merge(MergeArgs),
     /// Put every video frame back at its timestamp (index / fps) by stream copy, for a dataset
-    /// written by a build before 2026-12-17 whose packing moved frames off them (`data check`
+    /// written by an older build whose packing moved frames off them (`data check`
     /// names such files; lerobot refuses to read them). The pictures are not touched.
     Retime(RetimeArgs),
     /// Finish or roll back an append that was interrupted (a crash, a kill), after checking

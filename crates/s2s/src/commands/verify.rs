@@ -169,7 +169,11 @@ impl VlmArgs {
                     s2s_verify::LearnedSettings { labelled_data: self.labelled.clone(), labels: self.labels.clone(), ..Default::default() };
                 let dataset = LeRobotDataset::open(seeds)?;
                 let trained = s2s_verify::learned::train_from_datasets(&dataset, &settings).map_err(|error| {
-                    let hint = if error.contains("no seed episode") { "; pass --reference with the dataset that holds the seeds (a run's RUN/dataset)" } else { "" };
+                    let hint = if error.contains("no seed episode") {
+                        "; pass --reference with the dataset that holds the seeds (a run's RUN/dataset)"
+                    } else {
+                        ""
+                    };
                     bad(format!("{error}{hint}"))
                 })?;
                 Some(trained)
