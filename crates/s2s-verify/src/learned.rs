@@ -7,27 +7,27 @@
 //! construction: [`LearnedVerifier::verify`] turns the episode into a `Sight` first and scores
 //! only that.
 //!
-//! The model, per task (instruction): the last `tail-secs` of a window of frames, each camera
-//! averaged down to `grid` x `grid` colour cells, described by
-//! - how the window looks (the cells, averaged over its frames),
-//! - how far each cell is from the seeds' final look (absolute difference),
-//! - how far each cell is from the rollout's own first frames (what changed since the start),
-//! - how much each camera's picture still moves (mean absolute change between frames);
+//! The model, per task (instruction): each camera's picture averaged down to `grid` x `grid`
+//! colour cells over the last `tail-secs` of the rollout, and its distance (root mean square over
+//! the cells) from the seeds' final look, the mean of the seeds' own last windows. A success ends
+//! looking like the seeds' ends: the object where they put it, nowhere else on the table.
 //!
-//! standardised, then a logistic regression with an L2 penalty, trained by full-batch gradient
-//! descent (deterministic: no randomness but the seeded augmentation). Score = 10 x the
-//! predicted probability of success; success = probability >= 0.5.
+//! How far is too far comes from the seeds as well: every window of a seed that ends before two
+//! thirds of it (reaching, grasping, carrying to above the target, the box still empty) is a
+//! failure, and a camera's threshold is `margin` times the smallest distance of any of them.
+//! A rollout's ratio is the largest over cameras of distance / threshold; the score is
+//! `10 sigmoid(sharpness ln(1 / ratio) + logit(0.6))`, so a ratio of 1 scores 6 (the default
+//! gamma), a smaller one more, a larger one less. Success = score >= 6.
 //!
-//! The training signal from the seeds: a seed's last second (the object placed, released and at
-//! rest) is a success; windows ending before two thirds of the seed (reaching, grasping,
-//! carrying to above the target) are failures. Each window is augmented (brightness, a shift of a few pixels, noise). Labelled
-//! rollouts add their final windows with their mark, weighted `labelled-weight` times.
+//! Rollouts a person marked move the ratio the admission is made at: below 0.9 times the
+//! smallest ratio of a rollout marked as failed, so no marked failure would be admitted, and
+//! never above 2. Deterministic: there is no randomness in it.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use s2s_data::{Episode, Image, Rng};
+use s2s_data::{Episode, Image};
 use serde::{Deserialize, Serialize};
 
 use crate::{Judgement, Verdict, Verifier};
@@ -71,27 +71,19 @@ impl Sight {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct LearnedSettings {
-    /// Cells per side each camera's picture is averaged down to (4-32). Default 12.
+    /// Cells per side each camera's picture is averaged down to (4-32). Default 8.
     #[serde(default = "default_grid")]
     pub grid: u32,
     /// The window at the end of a rollout that is judged (s). Default 0.5.
     #[serde(default = "default_tail_secs")]
     pub tail_secs: f64,
-    /// The L2 penalty on the weights. Default 0.01.
-    #[serde(default = "default_l2")]
-    pub l2: f64,
-    /// Full-batch gradient steps. Default 400.
-    #[serde(default = "default_steps")]
-    pub steps: u32,
-    /// Augmented copies of each window. Default 4.
-    #[serde(default = "default_augment")]
-    pub augment: u32,
-    /// How many times a labelled rollout counts against a seed window. Default 4.
-    #[serde(default = "default_labelled_weight")]
-    pub labelled_weight: f64,
-    /// The augmentation's seed.
-    #[serde(default)]
-    pub seed: u64,
+    /// A camera's threshold as a share of the smallest distance of a seed's unfinished window
+    /// (0-1). Default 0.75.
+    #[serde(default = "default_margin")]
+    pub margin: f64,
+    /// How fast the score falls as the ratio grows (> 0). Default 4.
+    #[serde(default = "default_sharpness")]
+    pub sharpness: f64,
     /// Rollouts a person marked, to learn from beside the seeds: a dataset ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub labelled_data: Option<std::path::PathBuf>,
@@ -101,21 +93,15 @@ pub struct LearnedSettings {
 }
 
 fn default_grid() -> u32 {
-    12
+    8
 }
 fn default_tail_secs() -> f64 {
     0.5
 }
-fn default_l2() -> f64 {
-    0.01
+fn default_margin() -> f64 {
+    0.75
 }
-fn default_steps() -> u32 {
-    400
-}
-fn default_augment() -> u32 {
-    4
-}
-fn default_labelled_weight() -> f64 {
+fn default_sharpness() -> f64 {
     4.0
 }
 
@@ -124,11 +110,8 @@ impl Default for LearnedSettings {
         LearnedSettings {
             grid: default_grid(),
             tail_secs: default_tail_secs(),
-            l2: default_l2(),
-            steps: default_steps(),
-            augment: default_augment(),
-            labelled_weight: default_labelled_weight(),
-            seed: 0,
+            margin: default_margin(),
+            sharpness: default_sharpness(),
             labelled_data: None,
             labels: None,
         }
@@ -143,14 +126,11 @@ impl LearnedSettings {
         if !(self.tail_secs.is_finite() && self.tail_secs > 0.0 && self.tail_secs <= 10.0) {
             return Err(format!("learned.tail-secs must be within (0, 10], got {}", self.tail_secs));
         }
-        if !(self.l2.is_finite() && (0.0..=100.0).contains(&self.l2)) {
-            return Err(format!("learned.l2 must be within 0-100, got {}", self.l2));
+        if !(self.margin.is_finite() && self.margin > 0.0 && self.margin <= 1.0) {
+            return Err(format!("learned.margin must be within (0, 1], got {}", self.margin));
         }
-        if !(1..=100_000).contains(&self.steps) || self.augment > 64 {
-            return Err(format!("learned.steps must be 1-100000 and learned.augment at most 64, got {} and {}", self.steps, self.augment));
-        }
-        if !(self.labelled_weight.is_finite() && (0.0..=1000.0).contains(&self.labelled_weight)) {
-            return Err(format!("learned.labelled-weight must be within 0-1000, got {}", self.labelled_weight));
+        if !(self.sharpness.is_finite() && self.sharpness > 0.0 && self.sharpness <= 100.0) {
+            return Err(format!("learned.sharpness must be within (0, 100], got {}", self.sharpness));
         }
         if self.labelled_data.is_some() != self.labels.is_some() {
             return Err("learned.labelled-data and learned.labels go together: the dataset of the rollouts and the file of their marks".into());
@@ -166,31 +146,31 @@ pub struct Labelled {
     pub success: bool,
 }
 
-/// One task's classifier.
+/// One task's model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct TaskModel {
     pub cameras: Vec<String>,
     /// Frames in the judged window at the seeds' rate.
     pub window: usize,
-    /// The seeds' final look (cells), what the difference features are measured from.
+    /// The seeds' final look: per camera, `grid` x `grid` x 3 cells in [0, 1].
     pub final_look: Vec<f32>,
-    pub mean: Vec<f32>,
-    pub std: Vec<f32>,
-    pub weights: Vec<f32>,
-    pub bias: f32,
+    /// Per camera, the distance at which the ratio is 1.
+    pub thresholds: Vec<f32>,
+    /// The ratio a rollout is admitted at (score 6): 1 from the seeds alone, moved by labels.
+    pub admit_ratio: f32,
     pub training: TrainingSummary,
 }
 
-/// What a task's classifier was trained on.
+/// What a task's model was made from.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct TrainingSummary {
     pub seeds: usize,
+    /// Unfinished seed windows the thresholds come from.
+    pub seed_windows: usize,
     pub labelled: usize,
-    pub positives: usize,
-    pub negatives: usize,
-    /// Share of training windows on the right side of 0.5 after training.
-    pub train_accuracy: f64,
-    pub secs: f64,
+    pub labelled_successes: usize,
 }
 
 /// The learned verifier's model: one classifier per instruction, saved as JSON.
@@ -243,139 +223,99 @@ impl LearnedModel {
         }
         model.settings.validate().map_err(|e| format!("{}: {e}", path.display()))?;
         for (instruction, task) in &model.tasks {
-            let dims = features_len(task.cameras.len(), model.settings.grid);
-            let sizes = [task.final_look.len() * 3 + task.cameras.len(), task.mean.len(), task.std.len(), task.weights.len()];
-            let finite = task.final_look.iter().chain(&task.mean).chain(&task.std).chain(&task.weights).all(|v| v.is_finite());
-            if sizes.iter().any(|&n| n != dims) || !finite || !task.bias.is_finite() || task.std.iter().any(|&s| s <= 0.0) || task.window == 0 {
-                return Err(format!("{}: the classifier of '{instruction}' does not fit its own settings", path.display()));
+            let cells = task.cameras.len() * (model.settings.grid * model.settings.grid * 3) as usize;
+            let finite = task.final_look.iter().chain(&task.thresholds).all(|v| v.is_finite());
+            if task.final_look.len() != cells
+                || task.thresholds.len() != task.cameras.len()
+                || task.cameras.is_empty()
+                || !finite
+                || task.thresholds.iter().any(|&t| t <= 0.0)
+                || !(task.admit_ratio.is_finite() && task.admit_ratio > 0.0)
+                || task.window == 0
+            {
+                return Err(format!("{}: the model of '{instruction}' does not fit its own settings", path.display()));
             }
         }
         Ok(model)
     }
 
-    /// The probability of success the model gives `sight`, or why it cannot say.
-    pub fn probability(&self, sight: &Sight) -> Result<f64, String> {
+    /// The score (0-10) the model gives `sight` and its ratio, or why it cannot say.
+    pub fn score(&self, sight: &Sight) -> Result<(f64, f64), String> {
         let task = self.tasks.get(&sight.instruction).ok_or_else(|| format!("the learned verifier was not trained on '{}'", sight.instruction))?;
         if sight.cameras != task.cameras {
             return Err(format!("the rollout's cameras ({}) are not the ones it learned ({})", sight.cameras.join(", "), task.cameras.join(", ")));
         }
         let end = sight.frames.len();
-        let features = window_features(sight, end, task.window, self.settings.grid, &task.final_look, None)?;
-        Ok(predict(task, &features))
+        let look = look_of(sight, end.saturating_sub(task.window), end, self.settings.grid);
+        let ratio = camera_distances(&look, &task.final_look, task.cameras.len())
+            .iter()
+            .zip(&task.thresholds)
+            .map(|(d, t)| d / f64::from(*t))
+            .fold(0.0, f64::max)
+            / f64::from(task.admit_ratio);
+        Ok((score_of(ratio.max(1e-9), self.settings.sharpness), ratio * f64::from(task.admit_ratio)))
     }
 }
 
-fn features_len(cameras: usize, grid: u32) -> usize {
-    let cells = cameras * (grid * grid * 3) as usize;
-    3 * cells + cameras
+/// 10 sigmoid(sharpness ln(1 / ratio) + logit(0.6)): 6 at a ratio of 1.
+fn score_of(ratio: f64, sharpness: f64) -> f64 {
+    let logit = (0.6f64 / 0.4).ln();
+    10.0 / (1.0 + (-(sharpness * (1.0 / ratio).ln() + logit)).exp())
 }
 
-/// How one window is perturbed for augmentation.
-#[derive(Debug, Clone, Copy)]
-struct Jitter {
-    brightness: f32,
-    shift: (i32, i32),
-    noise: f32,
-    seed: u64,
+/// Per camera, the root mean square difference of two looks.
+fn camera_distances(look: &[f32], reference: &[f32], cameras: usize) -> Vec<f64> {
+    let per_camera = look.len() / cameras.max(1);
+    (0..cameras)
+        .map(|camera| {
+            let range = camera * per_camera..(camera + 1) * per_camera;
+            let sum: f64 = look[range.clone()].iter().zip(&reference[range]).map(|(a, b)| f64::from(a - b).powi(2)).sum();
+            (sum / per_camera as f64).sqrt()
+        })
+        .collect()
 }
 
-/// The mean of `image`'s pixels over each of `grid` x `grid` cells, shifted by `shift` pixels
-/// (edges clamped), scaled by `brightness`, in [0, 1].
-fn cells(image: &Image, grid: u32, jitter: Option<Jitter>) -> Vec<f32> {
-    let (w, h) = (image.width as i64, image.height as i64);
-    let (dx, dy) = jitter.map_or((0, 0), |j| (i64::from(j.shift.0), i64::from(j.shift.1)));
-    let brightness = jitter.map_or(1.0, |j| j.brightness);
-    let g = i64::from(grid);
-    let mut out = Vec::with_capacity((grid * grid * 3) as usize);
+/// The mean of `image`'s pixels over each of `grid` x `grid` cells, in [0, 1].
+fn cells(image: &Image, grid: u32) -> Vec<f32> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let g = grid as usize;
+    let mut out = Vec::with_capacity(g * g * 3);
     for cy in 0..g {
-        let (y0, y1) = (cy * h / g, ((cy + 1) * h / g).max(cy * h / g + 1));
+        let (y0, y1) = (cy * h / g, ((cy + 1) * h / g).max(cy * h / g + 1).min(h));
         for cx in 0..g {
-            let (x0, x1) = (cx * w / g, ((cx + 1) * w / g).max(cx * w / g + 1));
-            let mut sum = [0f64; 3];
-            let mut count = 0f64;
+            let (x0, x1) = (cx * w / g, ((cx + 1) * w / g).max(cx * w / g + 1).min(w));
+            let mut sum = [0u64; 3];
             for y in y0..y1 {
-                let sy = (y + dy).clamp(0, h - 1);
                 for x in x0..x1 {
-                    let sx = (x + dx).clamp(0, w - 1);
-                    let at = ((sy * w + sx) * 3) as usize;
+                    let at = (y * w + x) * 3;
                     for c in 0..3 {
-                        sum[c] += f64::from(image.rgb[at + c]);
+                        sum[c] += u64::from(image.rgb[at + c]);
                     }
-                    count += 1.0;
                 }
             }
+            let count = ((y1 - y0) * (x1 - x0)).max(1) as f64;
             for value in sum {
-                out.push(((value / count / 255.0) as f32 * brightness).clamp(0.0, 1.0));
+                out.push((value as f64 / count / 255.0) as f32);
             }
         }
     }
     out
 }
 
-/// The look (cells averaged over the frames) and motion (per camera) of frames `start..end`.
-fn look_of(sight: &Sight, start: usize, end: usize, grid: u32, jitter: Option<Jitter>) -> (Vec<f32>, Vec<f32>) {
-    let cameras = sight.cameras.len();
+/// The look of frames `start..end`: every camera's cells, averaged over the frames.
+fn look_of(sight: &Sight, start: usize, end: usize, grid: u32) -> Vec<f32> {
     let per_camera = (grid * grid * 3) as usize;
-    let mut look = vec![0f32; cameras * per_camera];
-    let mut motion = vec![0f32; cameras];
-    let mut previous: Option<Vec<f32>> = None;
+    let mut look = vec![0f32; sight.cameras.len() * per_camera];
     for frame in &sight.frames[start..end] {
-        let mut current = Vec::with_capacity(look.len());
-        for image in frame {
-            current.extend(cells(image, grid, jitter));
-        }
-        for (sum, value) in look.iter_mut().zip(&current) {
-            *sum += value;
-        }
-        if let Some(previous) = &previous {
-            for camera in 0..cameras {
-                let range = camera * per_camera..(camera + 1) * per_camera;
-                let change: f32 = current[range.clone()].iter().zip(&previous[range]).map(|(a, b)| (a - b).abs()).sum();
-                motion[camera] += change / per_camera as f32;
+        for (camera, image) in frame.iter().enumerate() {
+            for (sum, value) in look[camera * per_camera..(camera + 1) * per_camera].iter_mut().zip(cells(image, grid)) {
+                *sum += value;
             }
         }
-        previous = Some(current);
     }
-    let frames = (end - start) as f32;
+    let frames = (end - start).max(1) as f32;
     look.iter_mut().for_each(|v| *v /= frames);
-    motion.iter_mut().for_each(|v| *v /= (frames - 1.0).max(1.0));
-    (look, motion)
-}
-
-/// The features of the window of `window` frames ending before frame `end` of `sight`: its
-/// look, how far that is from the seeds' final look and from the rollout's own first window
-/// (what changed since the start: the object gone from where it stood, arrived where it
-/// belongs), and its motion.
-fn window_features(sight: &Sight, end: usize, window: usize, grid: u32, final_look: &[f32], jitter: Option<Jitter>) -> Result<Vec<f32>, String> {
-    if end == 0 || end > sight.frames.len() {
-        return Err("the rollout has no frames to judge".into());
-    }
-    let (mut look, motion) = look_of(sight, end.saturating_sub(window), end, grid, jitter);
-    let (start_look, _) = look_of(sight, 0, window.min(sight.frames.len()), grid, jitter);
-    if let Some(j) = jitter {
-        let mut rng = Rng::new(j.seed);
-        look.iter_mut().for_each(|v| *v = (*v + j.noise * rng.normal() as f32).clamp(0.0, 1.0));
-    }
-    let mut features = look.clone();
-    if final_look.len() == look.len() {
-        features.extend(look.iter().zip(final_look).map(|(a, b)| (a - b).abs()));
-    } else {
-        features.extend(std::iter::repeat_n(0.0, look.len()));
-    }
-    features.extend(look.iter().zip(&start_look).map(|(a, b)| (a - b).abs()));
-    features.extend(motion);
-    Ok(features)
-}
-
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-fn predict(task: &TaskModel, features: &[f32]) -> f64 {
-    let z: f64 =
-        features.iter().zip(&task.mean).zip(&task.std).zip(&task.weights).map(|(((x, m), s), w)| f64::from((x - m) / s) * f64::from(*w)).sum::<f64>()
-            + f64::from(task.bias);
-    sigmoid(z)
+    look
 }
 
 /// Frames per judged window at `fps`.
@@ -384,128 +324,63 @@ fn window_frames(fps: u32, tail_secs: f64) -> usize {
 }
 
 fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettings) -> Result<TaskModel, String> {
-    let started = Instant::now();
     let cameras = seeds[0].cameras.clone();
     if let Some(other) = seeds.iter().map(|s| &s.cameras).chain(labelled.iter().map(|l| &l.sight.cameras)).find(|c| **c != cameras) {
         return Err(format!("the seeds' and labelled rollouts' cameras differ ({} against {})", cameras.join(", "), other.join(", ")));
     }
     let window = window_frames(seeds[0].fps, settings.tail_secs);
     let grid = settings.grid;
-    // The seeds' final look: each seed's last window, averaged.
-    let dims_look = cameras.len() * (grid * grid * 3) as usize;
-    let mut final_look = vec![0f32; dims_look];
-    for seed in seeds {
-        let features = window_features(seed, seed.frames.len(), window, grid, &[], None)?;
-        for (sum, value) in final_look.iter_mut().zip(&features[..dims_look]) {
-            *sum += value / seeds.len() as f32;
-        }
-    }
-    // Windows: (sight, end, label, weight).
-    let mut windows: Vec<(&Sight, usize, bool, f64)> = Vec::new();
+    let mut final_look = vec![0f32; cameras.len() * (grid * grid * 3) as usize];
     for seed in seeds {
         let n = seed.frames.len();
         if n < 3 * window {
             return Err(format!("a seed of '{}' has {n} frames, too few to learn from (at least {})", seed.instruction, 3 * window));
         }
-        // The last second: placed, released, at rest.
-        let last = (seed.fps as usize).max(window).min(n / 4);
-        for end in (n - last + 1..=n).step_by(2) {
-            windows.push((seed, end, true, 1.0));
-        }
-        // Before two thirds of the seed: reaching, grasping, carrying to above the target, the
-        // box still empty (what a rollout that lost or never took the object ends like).
-        let cut = n * 2 / 3;
-        for end in (window..=cut).step_by((window / 2).max(1)) {
-            windows.push((seed, end, false, 1.0));
+        for (sum, value) in final_look.iter_mut().zip(look_of(seed, n - window, n, grid)) {
+            *sum += value / seeds.len() as f32;
         }
     }
-    for item in labelled {
-        let n = item.sight.frames.len();
-        for back in 0..3.min(n) {
-            windows.push((&item.sight, n - back, item.success, settings.labelled_weight));
-        }
-    }
-    let mut rng = Rng::new(Rng::derive(&[settings.seed, 0x01EA_24ED]));
-    let mut xs: Vec<Vec<f32>> = Vec::new();
-    let mut ys: Vec<(bool, f64)> = Vec::new();
-    for &(sight, end, label, weight) in &windows {
-        xs.push(window_features(sight, end, window, grid, &final_look, None)?);
-        ys.push((label, weight));
-        for _ in 0..settings.augment {
-            let jitter = Jitter {
-                brightness: rng.range(0.9, 1.1) as f32,
-                shift: ((rng.range(-2.5, 2.5)).round() as i32, (rng.range(-2.5, 2.5)).round() as i32),
-                noise: 0.01,
-                seed: rng.next_u64(),
-            };
-            xs.push(window_features(sight, end, window, grid, &final_look, Some(jitter))?);
-            ys.push((label, weight));
-        }
-    }
-    let positives = ys.iter().filter(|(y, _)| *y).count();
-    let negatives = ys.len() - positives;
-    if positives == 0 || negatives == 0 {
-        return Err("the learned verifier needs both successful and unsuccessful windows to learn from".into());
-    }
-    let dims = xs[0].len();
-    let mut mean = vec![0f64; dims];
-    let mut var = vec![0f64; dims];
-    for x in &xs {
-        for (m, v) in mean.iter_mut().zip(x) {
-            *m += f64::from(*v) / xs.len() as f64;
-        }
-    }
-    for x in &xs {
-        for ((s, v), m) in var.iter_mut().zip(x).zip(&mean) {
-            *s += (f64::from(*v) - m).powi(2) / xs.len() as f64;
-        }
-    }
-    let std: Vec<f64> = var.iter().map(|v| v.sqrt().max(1e-3)).collect();
-    let standard: Vec<Vec<f64>> = xs.iter().map(|x| x.iter().zip(&mean).zip(&std).map(|((v, m), s)| (f64::from(*v) - m) / s).collect()).collect();
-    // Classes weighted to count equally, whatever their numbers.
-    let class_weight = |label: bool| if label { 0.5 / positives as f64 } else { 0.5 / negatives as f64 };
-    let total_weight: f64 = ys.iter().map(|&(y, w)| w * class_weight(y)).sum();
-    let mut weights = vec![0f64; dims];
-    let mut bias = 0f64;
-    let rate = 0.5;
-    for _ in 0..settings.steps {
-        let mut grad = vec![0f64; dims];
-        let mut grad_bias = 0f64;
-        for (x, &(y, w)) in standard.iter().zip(&ys) {
-            let z: f64 = x.iter().zip(&weights).map(|(a, b)| a * b).sum::<f64>() + bias;
-            let error = (sigmoid(z) - if y { 1.0 } else { 0.0 }) * w * class_weight(y) / total_weight;
-            for (g, a) in grad.iter_mut().zip(x) {
-                *g += error * a;
+    // Every window of a seed that ends before two thirds of it: not done yet.
+    let mut nearest = vec![f64::INFINITY; cameras.len()];
+    let mut seed_windows = 0;
+    for seed in seeds {
+        let cut = seed.frames.len() * 2 / 3;
+        for end in window..=cut {
+            seed_windows += 1;
+            let distances = camera_distances(&look_of(seed, end - window, end, grid), &final_look, cameras.len());
+            for (best, d) in nearest.iter_mut().zip(distances) {
+                *best = best.min(d);
             }
-            grad_bias += error;
         }
-        for (w, g) in weights.iter_mut().zip(&grad) {
-            *w -= rate * (g + settings.l2 * *w / dims as f64);
-        }
-        bias -= rate * grad_bias;
     }
-    let task = TaskModel {
+    if nearest.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+        return Err(format!("the seeds of '{}' look the same before and at their end: nothing to tell a success by", seeds[0].instruction));
+    }
+    let thresholds: Vec<f32> = nearest.iter().map(|d| (d * settings.margin) as f32).collect();
+    let mut task = TaskModel {
         cameras,
         window,
         final_look,
-        mean: mean.iter().map(|&v| v as f32).collect(),
-        std: std.iter().map(|&v| v as f32).collect(),
-        weights: weights.iter().map(|&v| v as f32).collect(),
-        bias: bias as f32,
-        training: TrainingSummary::default(),
-    };
-    let right = xs.iter().zip(&ys).filter(|(x, (y, _))| (predict(&task, x) >= 0.5) == *y).count();
-    Ok(TaskModel {
+        thresholds,
+        admit_ratio: 1.0,
         training: TrainingSummary {
             seeds: seeds.len(),
+            seed_windows,
             labelled: labelled.len(),
-            positives,
-            negatives,
-            train_accuracy: right as f64 / xs.len() as f64,
-            secs: started.elapsed().as_secs_f64(),
+            labelled_successes: labelled.iter().filter(|l| l.success).count(),
         },
-        ..task
-    })
+    };
+    // Marked failures move the admission below the closest of them.
+    let model = LearnedModel { format: FORMAT.into(), settings: settings.clone(), tasks: BTreeMap::new() };
+    let mut closest_failure = f64::INFINITY;
+    for item in labelled.iter().filter(|l| !l.success) {
+        let single = LearnedModel { tasks: [(item.sight.instruction.clone(), task.clone())].into_iter().collect(), ..model.clone() };
+        closest_failure = closest_failure.min(single.score(&item.sight)?.1);
+    }
+    if closest_failure.is_finite() {
+        task.admit_ratio = (0.9 * closest_failure).clamp(0.05, 2.0) as f32;
+    }
+    Ok(task)
 }
 
 /// Scores rollouts with a [`LearnedModel`], from their frames alone.
@@ -518,15 +393,18 @@ impl LearnedVerifier {
     /// Judges what a camera saw: the only way this verifier looks at a rollout.
     pub fn judge(&self, sight: &Sight) -> Judgement {
         let started = Instant::now();
-        match self.model.probability(sight) {
-            Ok(p) if p.is_finite() => Judgement::Scored(Verdict {
-                score: (10.0 * p) as f32,
-                success: p >= 0.5,
-                rationale: format!("probability of success {p:.3} from the last {:.1} s of the cameras", self.model.settings.tail_secs),
-                raw_response: serde_json::json!({"probability": p}).to_string(),
+        match self.model.score(sight) {
+            Ok((score, ratio)) if score.is_finite() => Judgement::Scored(Verdict {
+                score: score as f32,
+                success: score >= 6.0,
+                rationale: format!(
+                    "the last {:.1} s look {ratio:.2} times as far from the seeds' ends as a threshold",
+                    self.model.settings.tail_secs
+                ),
+                raw_response: serde_json::json!({"ratio": ratio}).to_string(),
                 latency_secs: started.elapsed().as_secs_f64(),
             }),
-            Ok(p) => Judgement::Unscored { reason: format!("the learned verifier gave {p}") },
+            Ok((score, _)) => Judgement::Unscored { reason: format!("the learned verifier gave {score}") },
             Err(reason) => Judgement::Unscored { reason },
         }
     }
@@ -631,15 +509,15 @@ pub fn read_labelled(data: &Path, labels: &Path) -> Result<Vec<Labelled>, String
 mod tests {
     #![allow(clippy::unwrap_used, reason = "tests unwrap: a failure is the test failing")]
     use super::*;
-    use s2s_data::{Frame, Origin, Outcome, Provenance};
+    use s2s_data::{Frame, Origin, Outcome, Provenance, Rng};
 
     /// A 16 x 16 scene, two cameras: a bright block that moves from x = 2 to x = `to` over the
-    /// first 25 of 40 frames and stays there (x = 12 is "in the box"), with a little noise.
+    /// first 32 of 40 frames and stays there (x = 12 is "in the box"), with a little noise.
     fn episode(to: usize, noise_seed: u64) -> Episode {
         let mut rng = Rng::new(noise_seed);
         let frames = (0..40)
             .map(|t| {
-                let x = if t < 25 { 2 + (to - 2) * t / 25 } else { to };
+                let x = if t < 32 { 2 + (to - 2) * t / 32 } else { to };
                 let images = (0..2)
                     .map(|camera| {
                         let mut rgb = vec![40u8; 16 * 16 * 3];
@@ -718,24 +596,22 @@ mod tests {
     #[test]
     fn training_is_deterministic_for_a_seed_and_the_model_round_trips() {
         let labelled = vec![Labelled { sight: Sight::of(&episode(5, 9)).unwrap(), success: false }];
-        let settings = LearnedSettings { seed: 3, ..LearnedSettings::default() };
+        let settings = LearnedSettings::default();
         let a = LearnedModel::train(&seeds(), &labelled, &settings).unwrap();
         let b = LearnedModel::train(&seeds(), &labelled, &settings).unwrap();
-        let same = |m: &LearnedModel| {
-            let mut m = m.clone();
-            m.tasks.values_mut().for_each(|t| t.training.secs = 0.0);
-            m
-        };
-        assert_eq!(same(&a), same(&b));
-        let other = LearnedModel::train(&seeds(), &labelled, &LearnedSettings { seed: 4, ..settings }).unwrap();
-        assert_ne!(same(&a), same(&other), "the augmentation follows its seed");
+        assert_eq!(serde_json::to_string(&a).unwrap(), serde_json::to_string(&b).unwrap());
+        // The marked failure moved the admission below it; without it the seeds alone decide.
+        let unlabelled = LearnedModel::train(&seeds(), &[], &settings).unwrap();
+        let task = |m: &LearnedModel| m.tasks["put the block in the box"].admit_ratio;
+        assert_eq!(task(&unlabelled), 1.0);
+        assert_ne!(task(&a), task(&unlabelled));
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("model.json");
         a.save(&path).unwrap();
         assert_eq!(LearnedModel::load(&path).unwrap(), a);
         // A damaged model file is refused, not half used.
         let mut text = std::fs::read_to_string(&path).unwrap();
-        text = text.replacen("\"weights\":[", "\"weights\":[1.0,", 1);
+        text = text.replacen("\"thresholds\":[", "\"thresholds\":[1.0,", 1);
         std::fs::write(&path, text).unwrap();
         assert!(LearnedModel::load(&path).unwrap_err().contains("does not fit"));
     }
