@@ -16,6 +16,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// The learned verifier: training from the seed episodes of `--seeds` and scoring every
+    /// episode of `--rollouts`, decoding excluded (both read first), in ms.
+    Learned {
+        #[arg(long)]
+        seeds: std::path::PathBuf,
+        #[arg(long)]
+        rollouts: std::path::PathBuf,
+        #[arg(long, default_value_t = 5, value_parser = at_least_one::<u32>)]
+        repeats: u32,
+    },
     /// Environment control steps/s with both cameras rendered: one env on one core, and the
     /// pool over all cores.
     Env {
@@ -187,6 +197,7 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.bench {
+        Bench::Learned { seeds, rollouts, repeats } => bench_learned(&seeds, &rollouts, repeats),
         Bench::Env { task, size, steps } => bench_env(&task, size, steps),
         Bench::Render { task, size, steps } => bench_render(&task, size, steps),
         Bench::RenderStress { task, size, rounds, threads, frames, stack_kib } => {
@@ -205,6 +216,50 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             bench_verifier(delay_ms, rollouts, &concurrency, frames, image_size)
         }
     }
+}
+
+fn bench_learned(seeds: &std::path::Path, rollouts: &std::path::Path, repeats: u32) -> anyhow::Result<()> {
+    use s2s_verify::{LearnedModel, LearnedSettings, Sight};
+    let seeds = LeRobotDataset::open(seeds)?;
+    let seed_sights: Vec<Sight> = seeds
+        .episodes()
+        .iter()
+        .filter(|m| m.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed))
+        .map(|m| seeds.read_episode(m.episode_index, true).map_err(anyhow::Error::from).and_then(|e| Sight::of(&e).map_err(anyhow::Error::msg)))
+        .collect::<anyhow::Result<_>>()?;
+    let rollouts = LeRobotDataset::open(rollouts)?;
+    let sights: Vec<Sight> = rollouts
+        .episodes()
+        .iter()
+        .map(|m| rollouts.read_episode(m.episode_index, true).map_err(anyhow::Error::from).and_then(|e| Sight::of(&e).map_err(anyhow::Error::msg)))
+        .collect::<anyhow::Result<_>>()?;
+    let settings = LearnedSettings::default();
+    let mut train_ms = Vec::new();
+    let mut score_ms = Vec::new();
+    for _ in 0..repeats {
+        let started = Instant::now();
+        let model = LearnedModel::train(&seed_sights, &[], &settings).map_err(anyhow::Error::msg)?;
+        train_ms.push(started.elapsed().as_secs_f64() * 1e3);
+        let started = Instant::now();
+        for sight in &sights {
+            std::hint::black_box(model.score(sight).map_err(anyhow::Error::msg)?);
+        }
+        score_ms.push(started.elapsed().as_secs_f64() * 1e3 / sights.len() as f64);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let frames = sights.first().map_or(0, |s| s.frames.len());
+    let size = sights.first().and_then(|s| s.frames.first()).and_then(|f| f.first()).map_or(0, |i| i.width);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "learned", "seeds": seed_sights.len(), "rollouts": sights.len(), "frames_per_rollout": frames, "image_size": size,
+            "train_ms_median": median(&mut train_ms), "score_ms_per_rollout_median": median(&mut score_ms),
+        })
+    );
+    Ok(())
 }
 
 /// A gentle joint-space sweep around home, so the arm moves and the renderer redraws.

@@ -387,12 +387,49 @@ fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettin
 #[derive(Debug, Clone)]
 pub struct LearnedVerifier {
     pub model: LearnedModel,
+    /// Pass each rollout's pictures through the dataset's video codec before judging them: for
+    /// rollouts straight from the simulator, whose pictures are not yet compressed, while the
+    /// seeds the model learned from were read from a dataset. Judged as the dataset will keep
+    /// them, raw and stored pictures score alike.
+    pub as_stored: bool,
+}
+
+/// `sight` with every camera's frames encoded as a dataset encodes them and decoded again.
+fn through_codec(sight: &Sight) -> Result<Sight, String> {
+    let dir = tempfile::Builder::new().prefix("s2s-learned-").tempdir().map_err(|e| format!("cannot make a temporary directory: {e}"))?;
+    let mut frames: Vec<Vec<Image>> = vec![Vec::with_capacity(sight.cameras.len()); sight.frames.len()];
+    for camera in 0..sight.cameras.len() {
+        let first = &sight.frames[0][camera];
+        let path = dir.path().join(format!("camera-{camera}.mp4"));
+        let mut encoder = s2s_data::video::VideoEncoder::create(&path, first.width, first.height, sight.fps.max(1)).map_err(|e| e.to_string())?;
+        for frame in &sight.frames {
+            encoder.push(&frame[camera]).map_err(|e| e.to_string())?;
+        }
+        encoder.finish().map_err(|e| e.to_string())?;
+        let decoded = s2s_data::video::decode_frames(&path, 0.0, sight.frames.len() as u64, first.width, first.height).map_err(|e| e.to_string())?;
+        for (frame, image) in frames.iter_mut().zip(decoded) {
+            frame.push(image);
+        }
+    }
+    Ok(Sight { frames, ..sight.clone() })
 }
 
 impl LearnedVerifier {
     /// Judges what a camera saw: the only way this verifier looks at a rollout.
     pub fn judge(&self, sight: &Sight) -> Judgement {
         let started = Instant::now();
+        let stored;
+        let sight = if self.as_stored {
+            match through_codec(sight) {
+                Ok(decoded) => {
+                    stored = decoded;
+                    &stored
+                }
+                Err(reason) => return Judgement::Unscored { reason: format!("the rollout's pictures cannot be encoded: {reason}") },
+            }
+        } else {
+            sight
+        };
         match self.model.score(sight) {
             Ok((score, ratio)) if score.is_finite() => Judgement::Scored(Verdict {
                 score: score as f32,
@@ -562,7 +599,7 @@ mod tests {
     #[test]
     fn it_learns_from_the_seeds_alone_to_tell_a_placed_block_from_one_left_behind() {
         let model = LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap();
-        let verifier = LearnedVerifier { model };
+        let verifier = LearnedVerifier { model, as_stored: false };
         let placed = verifier.verify(&episode(12, 100), &episode(12, 0));
         let left = verifier.verify(&episode(2, 101), &episode(12, 0));
         let halfway = verifier.verify(&episode(7, 102), &episode(12, 0));
@@ -572,7 +609,7 @@ mod tests {
 
     #[test]
     fn it_cannot_see_the_world_state_the_outcome_or_the_actions() {
-        let verifier = LearnedVerifier { model: LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap() };
+        let verifier = LearnedVerifier { model: LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap(), as_stored: false };
         for to in [2, 12] {
             let rollout = episode(to, 7);
             let mut tampered = rollout.clone();
@@ -618,7 +655,7 @@ mod tests {
 
     #[test]
     fn a_rollout_it_cannot_score_is_never_admitted() {
-        let verifier = LearnedVerifier { model: LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap() };
+        let verifier = LearnedVerifier { model: LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap(), as_stored: false };
         let reference = episode(12, 0);
         let mut no_pictures = episode(12, 1);
         no_pictures.frames.iter_mut().for_each(|f| f.images.clear());

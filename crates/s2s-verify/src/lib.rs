@@ -161,7 +161,7 @@ impl VerifierKind {
             }
             VerifierKind::Learned => {
                 let model = learned.ok_or("the learned verifier needs a model trained from the task's seeds")?;
-                Box::new(LearnedVerifier { model: model.clone() })
+                Box::new(LearnedVerifier { model: model.clone(), as_stored: false })
             }
         })
     }

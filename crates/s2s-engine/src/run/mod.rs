@@ -114,24 +114,24 @@ pub(crate) fn check_verifier(config: &RunConfig) -> Result<(), EngineError> {
 /// D(0)'s seed videos (and the labelled rollouts `[learned]` names) and not again as D grows:
 /// rollouts it admitted would teach it to confirm its own mistakes.
 pub(crate) fn build_verifier(dir: &RunDir, config: &RunConfig, dataset: &LeRobotDataset) -> Result<Box<dyn s2s_verify::Verifier>, EngineError> {
-    let learned = match config.verifier {
-        VerifierKind::Learned => {
-            let path = dir.learned_verifier();
-            let model = if path.is_file() {
-                s2s_verify::LearnedModel::load(&path).map_err(EngineError::Config)?
-            } else {
-                let model = s2s_verify::learned::train_from_datasets(dataset, &config.learned).map_err(EngineError::Config)?;
-                model.save(&path).map_err(EngineError::Config)?;
-                model
-            };
-            Some(model)
-        }
-        _ => None,
+    if config.verifier != VerifierKind::Learned {
+        let cache = dir.verifier_cache();
+        return config
+            .verifier
+            .build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), Some(&cache), None)
+            .map_err(EngineError::Config);
+    }
+    let path = dir.learned_verifier();
+    let model = if path.is_file() {
+        s2s_verify::LearnedModel::load(&path).map_err(EngineError::Config)?
+    } else {
+        let model = s2s_verify::learned::train_from_datasets(dataset, &config.learned).map_err(EngineError::Config)?;
+        model.save(&path).map_err(EngineError::Config)?;
+        model
     };
-    config
-        .verifier
-        .build(Some(&config.vlm), Some(&config.noisy_oracle), Some(&config.oracle), Some(&dir.verifier_cache()), learned.as_ref())
-        .map_err(EngineError::Config)
+    // Rollouts reach it straight from the simulator, so it judges their pictures as the dataset
+    // will store them (its seeds were read from one).
+    Ok(Box::new(s2s_verify::LearnedVerifier { model, as_stored: true }))
 }
 
 /// Runs (or resumes) the loop to completion; returns the report.
