@@ -605,6 +605,10 @@ mod tests {
         let halfway = verifier.verify(&episode(7, 102), &episode(12, 0));
         assert!(placed.admitted(6.0), "{placed:?}");
         assert!(!left.admitted(6.0) && !halfway.admitted(6.0), "{left:?} {halfway:?}");
+        // Judged through the dataset's codec (the loop's raw rollouts): the same verdicts.
+        let stored = LearnedVerifier { as_stored: true, ..verifier };
+        assert!(stored.verify(&episode(12, 100), &episode(12, 0)).admitted(6.0));
+        assert!(!stored.verify(&episode(2, 101), &episode(12, 0)).admitted(6.0));
     }
 
     #[test]
