@@ -939,3 +939,26 @@ fn a_task_named_like_a_path_is_refused_before_anything_is_written() {
     }
     assert_eq!(std::fs::read(victim.join("meta/info.json")).unwrap(), b"{}");
 }
+
+/// A full disk is the machine's failure (exit 1), not the input's, and the first write leaves
+/// nothing behind. Needs a small tmpfs, so it runs where the test may mount one (root, as on
+/// CI) and says so where it may not.
+#[test]
+fn a_full_disk_exits_1_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mount = dir.path().join("small");
+    std::fs::create_dir_all(&mount).unwrap();
+    let mounted = Command::new("mount").args(["-t", "tmpfs", "-o", "size=96k", "tmpfs"]).arg(&mount).output();
+    if !mounted.is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: cannot mount a tmpfs here (not root)");
+        return;
+    }
+    let out = mount.join("ds");
+    let output = run(&["seeds", "--task", "cylinder-to-box", "--image-size", "32", "--out", out.to_str().unwrap()]);
+    let listing: Vec<_> = std::fs::read_dir(&mount).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let _ = Command::new("umount").arg(&mount).status();
+    let text = stderr(&output);
+    assert_eq!(output.status.code(), Some(1), "{text}");
+    assert!(text.contains("No space left"), "{text}");
+    assert!(listing.is_empty(), "a failed first write left {listing:?}");
+}
