@@ -648,3 +648,41 @@ fn a_fork_shares_the_first_iterations_and_changes_only_what_follows() {
     assert!(stderr.contains("checksum") && stderr.lines().count() == 1, "{stderr}");
     assert!(!target.exists() && !dir.path().join(".from-damaged.fork-partial").exists());
 }
+
+/// `s2s run --verifier learned`: the loop trains the learned verifier from D(0)'s seeds once
+/// (RUN_DIR/learned-verifier.json, kept across a resume), judges the rollouts by their pictures,
+/// and its report names the verifier, shows its admitted and rejected rollouts beside the
+/// simulator's outcome, and the true precision of what it admitted.
+#[test]
+fn a_run_with_the_learned_verifier_names_it_and_judges_by_pictures() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("learned.toml");
+    let tiny =
+        TINY.replace("verifier = \"none\"", "verifier = \"learned\"").replace("compute-matched-baseline = true", "compute-matched-baseline = false");
+    std::fs::write(&config, tiny.replace("[target]\n", "[target]\nenabled = false\n")).unwrap();
+    let out = dir.path().join("run");
+    run_to_end(&config, &out);
+    let model = out.join("learned-verifier.json");
+    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(saved["tasks"].as_object().unwrap().len(), 1, "one model per task: {saved}");
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["config"]["verifier"], "learned", "{report}");
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(markdown.contains("verifier `learned`"), "{markdown}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("Rollouts: a few admitted and rejected per iteration") && (html.contains("succeeded") || html.contains("failed")),
+        "report.html shows the rollouts with the outcome"
+    );
+    // Every verdict is the learned verifier's, scored from the pictures.
+    let verdicts = std::fs::read_to_string(out.join("iterations/iter-000/verdicts.jsonl")).unwrap();
+    assert_eq!(verdicts.lines().count(), 4);
+    for line in verdicts.lines() {
+        let verdict: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(verdict["judgement"]["rationale"].as_str().unwrap_or("").contains("seeds' ends"), "{verdict}");
+    }
+    // A resume loads the saved model and changes nothing.
+    let before = std::fs::read(&model).unwrap();
+    run_to_end(&config, &out);
+    assert_eq!(std::fs::read(&model).unwrap(), before);
+}
