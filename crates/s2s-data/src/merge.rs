@@ -104,6 +104,21 @@ fn append_dataset(merged: &mut LeRobotDataset, source: &LeRobotDataset) -> Resul
                     });
                 }
                 crate::video::check_decodes(&from)?;
+                // Each episode's span of the file: as long as its frames, and inside the file.
+                let fps = f64::from(source.fps());
+                for e in source.episodes.iter().filter(|e| (e.videos[camera].chunk_index, e.videos[camera].file_index) == key) {
+                    let span = &e.videos[camera];
+                    let beyond = probed.duration_secs.is_finite() && span.to_timestamp > probed.duration_secs + 1.0 / fps;
+                    if (span.to_timestamp - span.from_timestamp - e.length as f64 / fps).abs() > 0.5 / fps || beyond {
+                        return Err(DataError::Corrupt {
+                            path: from,
+                            message: format!(
+                                "episode {} spans {}..{} s of it, not its {} frames at {fps} fps inside the file",
+                                e.episode_index, span.from_timestamp, span.to_timestamp, e.length
+                            ),
+                        });
+                    }
+                }
                 std::fs::copy(&from, &to).map_err(DataError::io(&from))?;
                 video_map[camera].insert(key, (chunk, file));
             }

@@ -600,6 +600,24 @@ fn a_merge_of_videos_whose_size_is_not_info_jsons_is_refused() {
 }
 
 #[test]
+fn a_merge_of_a_video_span_that_is_not_its_episode_is_refused() {
+    use arrow_array::cast::AsArray;
+    for value in [1e308, 100.0] {
+        let work = tempfile::tempdir().unwrap();
+        let root = fresh(work.path());
+        rewrite_column(&root.join("meta/episodes/chunk-000/file-000.parquet"), "videos/observation.images.front/to_timestamp", |c| {
+            let mut values = c.as_primitive::<arrow_array::types::Float64Type>().values().to_vec();
+            values[2] = value;
+            Arc::new(Float64Array::from(values))
+        });
+        let out = work.path().join("merged");
+        let error = s2s_data::merge::merge(&[template(), &root], &out).unwrap_err().to_string();
+        assert!(error.contains("episode 2 spans"), "{value}: {error}");
+        assert!(!out.exists());
+    }
+}
+
+#[test]
 fn a_video_with_damaged_pictures_is_refused_by_check_readers_and_merge() {
     let work = tempfile::tempdir().unwrap();
     let root = fresh(work.path());
