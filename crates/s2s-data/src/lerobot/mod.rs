@@ -123,6 +123,10 @@ impl LeRobotDataset {
     }
 
     fn require_info(root: &Path) -> Result<(), DataError> {
+        // A directory that is no dataset at all (`/etc`, `/`) is named as such, never walked.
+        if std::fs::symlink_metadata(root.join("meta/info.json")).is_err() {
+            return Err(DataError::NotADataset { path: root.to_path_buf(), message: "meta/info.json not found".into() });
+        }
         crate::fsutil::refuse_links_below(root)?;
         if root.join("meta/info.json").is_file() {
             Ok(())
