@@ -7,18 +7,10 @@ confusion matrix at gamma, precision and recall with Wilson 95 % intervals, and 
 Rows with the same label before the first '/' are pooled (e.g. "0 labels/iter 0").
 """
 import json
-import math
 import sys
 
-
-def wilson(k: int, n: int) -> str:
-    if n == 0:
-        return "-"
-    z = 1.959964
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return f"{k}/{n} = {100 * p:.1f} % [{max(0.0, 100 * (centre - half)):.1f}, {min(100.0, 100 * (centre + half)):.1f}]"
+# The same `k/n = p % [lo, hi]` Wilson 95 % cell as docs/RESULTS.md's.
+from results import rate as wilson
 
 
 def row(label, tp, fp, fn, tn, auroc):

@@ -33,8 +33,12 @@ pub struct EvalResult {
 pub enum EvalSet {
     /// The task's grid (the development set), or with `Some(n)` an evenly spread subset of n.
     Grid(Option<u32>),
-    /// The first n starts of the task's held-out stream ([`s2s_sim::Task::held_out_starts`]).
+    /// The first n starts of the task's held-out (reporting) stream
+    /// ([`s2s_sim::Task::held_out_starts`]): only ever reported.
     HeldOut(u32),
+    /// The first n starts of the task's validation stream ([`s2s_sim::Task::validation_starts`]):
+    /// for decisions.
+    Validation(u32),
 }
 
 impl EvalSet {
@@ -42,6 +46,16 @@ impl EvalSet {
         match self {
             EvalSet::Grid(_) => "grid",
             EvalSet::HeldOut(_) => "held-out",
+            EvalSet::Validation(_) => "validation",
+        }
+    }
+
+    /// The number of starts, `grid_len` for the whole grid.
+    pub fn len(self, grid_len: usize) -> usize {
+        match self {
+            EvalSet::Grid(None) => grid_len,
+            EvalSet::Grid(Some(n)) => (n as usize).clamp(1, grid_len),
+            EvalSet::HeldOut(n) | EvalSet::Validation(n) => n as usize,
         }
     }
 
@@ -52,24 +66,23 @@ impl EvalSet {
             seed,
             provenance: Provenance::unverified(Origin::Collector, None, index as u64, start),
         };
+        // A stream's episodes draw their randomness from the stream's own key.
+        let streamed = |starts: Vec<[f64; 2]>, salt: u64| -> Vec<EpisodeRequest> {
+            starts.into_iter().enumerate().map(|(index, start)| request(index, start, Rng::derive(&[salt, index as u64]))).collect()
+        };
         match self {
             EvalSet::Grid(limit) => {
                 let grid = sim.task.evaluation_grid();
                 // An evenly spread subset when limited (the same points every time).
-                let keep = limit.map_or(grid.len(), |n| (n as usize).clamp(1, grid.len()));
+                let keep = EvalSet::Grid(limit).len(grid.len());
                 grid.iter()
                     .enumerate()
                     .filter(|(index, _)| keep == grid.len() || (index * keep) % grid.len() < keep)
                     .map(|(index, start)| request(index, *start, Rng::derive(&[0xE7A1, index as u64])))
                     .collect()
             }
-            EvalSet::HeldOut(n) => sim
-                .task
-                .held_out_starts(n as usize)
-                .into_iter()
-                .enumerate()
-                .map(|(index, start)| request(index, start, Rng::derive(&[0x4E1D, index as u64])))
-                .collect(),
+            EvalSet::HeldOut(n) => streamed(sim.task.held_out_starts(n as usize), s2s_sim::task::HELD_OUT_STREAM),
+            EvalSet::Validation(n) => streamed(sim.task.validation_starts(n as usize), s2s_sim::task::VALIDATION_STREAM),
         }
     }
 }
@@ -168,5 +181,25 @@ mod tests {
         // Another task draws other starts.
         let other = s2s_sim::Task::load("chip-to-basket").unwrap();
         assert_ne!(other.held_out_starts(5), task.held_out_starts(5));
+    }
+
+    #[test]
+    fn validation_and_held_out_are_separate_streams_and_the_held_out_one_is_not_the_one_read_before() {
+        let task = s2s_sim::Task::load("cylinder-to-box").unwrap();
+        let (held_out, validation) = (task.held_out_starts(200), task.validation_starts(200));
+        assert_eq!(task.validation_starts(200), validation);
+        assert!(held_out.iter().all(|s| !validation.contains(s)));
+        // The stream earlier settings were chosen on (salt 0x4E1D_0075) is not the reporting set.
+        let name_hash = "cylinder-to-box".bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+        let mut rng = Rng::new(Rng::derive(&[0x4E1D_0075, name_hash]));
+        let area = &task.spec.start_area;
+        let old: Vec<[f64; 2]> = (0..200).map(|_| area.lerp(rng.uniform(), rng.uniform())).collect();
+        assert!(held_out.iter().all(|s| !old.contains(s)) && validation.iter().all(|s| !old.contains(s)));
+        let sim = SimModel::load(task).unwrap();
+        let (h, v) = (EvalSet::HeldOut(3).requests(&sim), EvalSet::Validation(3).requests(&sim));
+        assert_eq!(h.iter().map(|r| r.start_xy_m).collect::<Vec<_>>(), held_out[..3]);
+        assert_eq!(v.iter().map(|r| r.start_xy_m).collect::<Vec<_>>(), validation[..3]);
+        assert!(h.iter().zip(&v).all(|(a, b)| a.seed != b.seed), "each stream draws its episodes' randomness from its own key");
+        assert_eq!((EvalSet::Validation(7).len(40), EvalSet::Grid(None).len(40), EvalSet::Grid(Some(10)).len(40)), (7, 40, 10));
     }
 }

@@ -6,8 +6,12 @@ use serde::Deserialize;
 
 use crate::SimError;
 
-/// The salt of the held-out starts' stream ([`Task::held_out_starts`]).
-const HELD_OUT_STREAM: u64 = 0x4E1D_0075;
+/// The salt of the held-out (reporting) starts' stream ([`Task::held_out_starts`]). It was
+/// re-keyed once, when the earlier stream had been read in choosing settings: no decision has
+/// seen this one.
+pub const HELD_OUT_STREAM: u64 = 0x5EA1_ED02;
+/// The salt of the validation starts' stream ([`Task::validation_starts`]).
+pub const VALIDATION_STREAM: u64 = 0x7A11_D001;
 
 /// A rectangle on the table where the object starts (world frame, metres).
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -335,13 +339,24 @@ impl Task {
         points
     }
 
-    /// The held-out evaluation set: `n` starts uniform in the start area from the task's own
+    /// The held-out (reporting) set: `n` starts uniform in the start area from the task's own
     /// seeded stream (derived from its name alone), which no rollout, training or choice of
-    /// settings uses. The grid stays the development set.
+    /// settings uses. Its figures are only ever reported; decisions read the grid (the
+    /// development set) or [`Task::validation_starts`].
     pub fn held_out_starts(&self, n: usize) -> Vec<[f64; 2]> {
+        self.stream_starts(HELD_OUT_STREAM, n)
+    }
+
+    /// The validation set: `n` starts uniform in the start area from a second seeded stream of
+    /// the task's own, for decisions that need more starts than the grid has.
+    pub fn validation_starts(&self, n: usize) -> Vec<[f64; 2]> {
+        self.stream_starts(VALIDATION_STREAM, n)
+    }
+
+    fn stream_starts(&self, salt: u64, n: usize) -> Vec<[f64; 2]> {
         // FNV-1a of the name: the same stream on every machine and version.
         let name_hash = self.spec.name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
-        let mut rng = crate::Rng::new(crate::Rng::derive(&[HELD_OUT_STREAM, name_hash]));
+        let mut rng = crate::Rng::new(crate::Rng::derive(&[salt, name_hash]));
         (0..n).map(|_| self.spec.start_area.lerp(rng.uniform(), rng.uniform())).collect()
     }
 

@@ -12,16 +12,19 @@
 //! the cells) from the seeds' final look, the mean of the seeds' own last windows. A success ends
 //! looking like the seeds' ends: the object where they put it, nowhere else on the table.
 //!
-//! How far is too far comes from the seeds as well: every window of a seed that ends before two
-//! thirds of it (reaching, grasping, carrying to above the target, the box still empty) is a
-//! failure, and a camera's threshold is `margin` times the smallest distance of any of them.
+//! How far is too far comes from the seeds as well: every window of a seed that ends before
+//! `unfinished-before` (two thirds) of it (reaching, grasping, carrying to above the target, the
+//! box still empty) is a failure, and with `scale = "unfinished"` a camera's threshold is
+//! `margin` (0.9) times the smallest distance of any of them: the admission sits where marked
+//! failures put it, at 0.9 times the closest known one. With `scale = "change"` it is `margin`
+//! times the distance of the seeds' first window from their final look instead.
 //! A rollout's ratio is the largest over cameras of distance / threshold; the score is
 //! `10 sigmoid(sharpness ln(1 / ratio) + logit(0.6))`, so a ratio of 1 scores 6 (the default
 //! gamma), a smaller one more, a larger one less. Success = score >= 6.
 //!
 //! Rollouts a person marked move the ratio the admission is made at: below 0.9 times the
 //! smallest ratio of a rollout marked as failed, so no marked failure would be admitted, and
-//! never above 2. Deterministic: there is no randomness in it.
+//! never above 20. Deterministic: there is no randomness in it.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -78,12 +81,21 @@ pub struct LearnedSettings {
     #[serde(default = "default_tail_secs")]
     pub tail_secs: f64,
     /// A camera's threshold as a share of the smallest distance of a seed's unfinished window
-    /// (0-1). Default 0.75.
+    /// (0-1). Default 0.9, the share a marked failure's distance gets.
     #[serde(default = "default_margin")]
     pub margin: f64,
     /// How fast the score falls as the ratio grows (> 0). Default 4.
     #[serde(default = "default_sharpness")]
     pub sharpness: f64,
+    /// What a camera's threshold is a share (`margin`) of: `unfinished`, the smallest distance of
+    /// a seed's window ending before `unfinished-before` of it, or `change`, the distance of the
+    /// seeds' first window from their final look (how much the task changes the picture).
+    #[serde(default)]
+    pub scale: Scale,
+    /// The share of a seed's length before which its windows count as unfinished (0.2-0.9).
+    /// Default 2/3.
+    #[serde(default = "default_unfinished_before")]
+    pub unfinished_before: f64,
     /// Rollouts a person marked, to learn from beside the seeds: a dataset ...
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub labelled_data: Option<std::path::PathBuf>,
@@ -99,10 +111,24 @@ fn default_tail_secs() -> f64 {
     0.5
 }
 fn default_margin() -> f64 {
-    0.75
+    0.9
 }
 fn default_sharpness() -> f64 {
     4.0
+}
+fn default_unfinished_before() -> f64 {
+    2.0 / 3.0
+}
+
+/// The distance a learned threshold is a share of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scale {
+    /// The closest of the seeds' unfinished windows.
+    #[default]
+    Unfinished,
+    /// The seeds' first window: the whole change the task makes to the picture.
+    Change,
 }
 
 impl Default for LearnedSettings {
@@ -112,6 +138,8 @@ impl Default for LearnedSettings {
             tail_secs: default_tail_secs(),
             margin: default_margin(),
             sharpness: default_sharpness(),
+            scale: Scale::default(),
+            unfinished_before: default_unfinished_before(),
             labelled_data: None,
             labels: None,
         }
@@ -131,6 +159,9 @@ impl LearnedSettings {
         }
         if !(self.sharpness.is_finite() && self.sharpness > 0.0 && self.sharpness <= 100.0) {
             return Err(format!("learned.sharpness must be within (0, 100], got {}", self.sharpness));
+        }
+        if !(self.unfinished_before.is_finite() && (0.2..=0.9).contains(&self.unfinished_before)) {
+            return Err(format!("learned.unfinished-before must be within [0.2, 0.9], got {}", self.unfinished_before));
         }
         if self.labelled_data.is_some() != self.labels.is_some() {
             return Err("learned.labelled-data and learned.labels go together: the dataset of the rollouts and the file of their marks".into());
@@ -182,6 +213,11 @@ pub struct LearnedModel {
 }
 
 const FORMAT: &str = "s2s-learned-verifier/1";
+/// The highest ratio marked failures may move the admission to: a guard against one far
+/// failure opening the admission wide, loose enough for a task whose successes sit well above
+/// the seeds' unfinished windows and its failures far above them (can-stacking's: 2.2-3.6
+/// against 9.7 and more).
+const MAX_ADMIT_RATIO: f64 = 20.0;
 /// Largest model file read (a few hundred kB at the default grid).
 const MAX_MODEL_BYTES: u64 = 64 << 20;
 
@@ -340,11 +376,12 @@ fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettin
             *sum += value / seeds.len() as f32;
         }
     }
-    // Every window of a seed that ends before two thirds of it: not done yet.
+    // Every window of a seed that ends before `unfinished-before` of it: not done yet.
     let mut nearest = vec![f64::INFINITY; cameras.len()];
     let mut seed_windows = 0;
     for seed in seeds {
-        let cut = seed.frames.len() * 2 / 3;
+        // (The epsilon keeps 2/3 of 150 frames at 100, not 99.)
+        let cut = ((seed.frames.len() as f64 * settings.unfinished_before + 1e-9).floor() as usize).max(window);
         for end in window..=cut {
             seed_windows += 1;
             let distances = camera_distances(&look_of(seed, end - window, end, grid), &final_look, cameras.len());
@@ -356,7 +393,25 @@ fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettin
     if nearest.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
         return Err(format!("the seeds of '{}' look the same before and at their end: nothing to tell a success by", seeds[0].instruction));
     }
-    let thresholds: Vec<f32> = nearest.iter().map(|d| (d * settings.margin) as f32).collect();
+    let scale = match settings.scale {
+        Scale::Unfinished => nearest,
+        Scale::Change => {
+            let mut change = vec![0f64; cameras.len()];
+            for seed in seeds {
+                for (sum, d) in change.iter_mut().zip(camera_distances(&look_of(seed, 0, window, grid), &final_look, cameras.len())) {
+                    *sum += d / seeds.len() as f64;
+                }
+            }
+            if change.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+                return Err(format!(
+                    "the seeds of '{}' look the same at their start and their end: nothing to tell a success by",
+                    seeds[0].instruction
+                ));
+            }
+            change
+        }
+    };
+    let thresholds: Vec<f32> = scale.iter().map(|d| (d * settings.margin) as f32).collect();
     let mut task = TaskModel {
         cameras,
         window,
@@ -378,7 +433,7 @@ fn train_task(seeds: &[&Sight], labelled: &[&Labelled], settings: &LearnedSettin
         closest_failure = closest_failure.min(single.score(&item.sight)?.1);
     }
     if closest_failure.is_finite() {
-        task.admit_ratio = (0.9 * closest_failure).clamp(0.05, 2.0) as f32;
+        task.admit_ratio = (0.9 * closest_failure).clamp(0.05, MAX_ADMIT_RATIO) as f32;
     }
     Ok(task)
 }
@@ -609,6 +664,25 @@ mod tests {
         let stored = LearnedVerifier { as_stored: true, ..verifier };
         assert!(stored.verify(&episode(12, 100), &episode(12, 0)).admitted(6.0));
         assert!(!stored.verify(&episode(2, 101), &episode(12, 0)).admitted(6.0));
+    }
+
+    #[test]
+    fn the_threshold_can_be_a_share_of_the_seeds_whole_change_and_the_cut_is_checked() {
+        let settings = LearnedSettings { scale: Scale::Change, margin: 0.3, ..LearnedSettings::default() };
+        let model = LearnedModel::train(&seeds(), &[], &settings).unwrap();
+        let task = model.tasks.values().next().unwrap();
+        let unfinished = LearnedModel::train(&seeds(), &[], &LearnedSettings::default()).unwrap();
+        assert_ne!(task.thresholds, unfinished.tasks.values().next().unwrap().thresholds, "another scale, other thresholds");
+        let verifier = LearnedVerifier { model, as_stored: false };
+        assert!(verifier.verify(&episode(12, 100), &episode(12, 0)).admitted(6.0));
+        assert!(!verifier.verify(&episode(2, 101), &episode(12, 0)).admitted(6.0));
+        for bad in [0.1, 0.95, f64::NAN] {
+            let error = LearnedSettings { unfinished_before: bad, ..LearnedSettings::default() }.validate().unwrap_err();
+            assert!(error.contains("learned.unfinished-before"), "{error}");
+        }
+        let parsed: LearnedSettings = toml::from_str("scale = \"change\"\nunfinished-before = 0.5\n").unwrap();
+        assert_eq!((parsed.scale, parsed.unfinished_before), (Scale::Change, 0.5));
+        assert!(toml::from_str::<LearnedSettings>("scale = \"nearest\"\n").is_err());
     }
 
     #[test]

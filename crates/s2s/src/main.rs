@@ -33,7 +33,7 @@ enum Command {
     Expert(commands::expert::Args),
     /// Record the 4 seed demonstrations of a task (quadrant centres or corners, `--at`) as a LeRobotDataset v3.0.
     Seeds(commands::seeds::Args),
-    /// Dataset utilities: check, info, merge, recover.
+    /// Dataset utilities: check, info, merge, recover, retime.
     #[command(subcommand)]
     Data(commands::data::Command),
     /// The paper's trajectory-quality metrics of a dataset's action trajectories.

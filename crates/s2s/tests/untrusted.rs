@@ -305,25 +305,46 @@ fn checkpoints_name_their_family_and_old_ones_load_as_super_tiny() {
     assert!(!out.join("checkpoint.json").exists());
 }
 
-/// `--held-out N`: the first N starts of the task's own stream, not the grid, with the set and
-/// the Wilson interval in the JSON.
-#[test]
-fn eval_on_held_out_starts_reports_the_set_and_its_interval() {
-    let policy = checkpoint_template().to_str().unwrap();
-    let output = run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "3", "--envs", "3", "--json"]);
+/// `s2s eval --json` with `flag N` (a set of starts): the JSON and its episodes' starts.
+fn eval_on_starts(policy: &str, flag: &str, n: usize) -> (serde_json::Value, Vec<[f64; 2]>) {
+    let count = n.to_string();
+    let output = run(&["eval", "--policy", policy, "--task", "cylinder-to-box", flag, &count, "--envs", &count, "--json"]);
     assert!(output.status.success(), "{}", stderr(&output));
     let json: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert_eq!((json["set"].as_str(), json["episodes"].as_u64()), (Some("held-out"), Some(3)));
-    let starts: Vec<[f64; 2]> = json["per_episode"]
+    assert_eq!((json["set"].as_str(), json["episodes"].as_u64()), (Some(flag.trim_start_matches('-')), Some(n as u64)));
+    let starts = json["per_episode"]
         .as_array()
         .unwrap()
         .iter()
         .map(|e| [e["start_xy_m"][0].as_f64().unwrap(), e["start_xy_m"][1].as_f64().unwrap()])
         .collect();
+    assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", flag, "0"]), &format!("{flag} must be 1-100000"));
+    (json, starts)
+}
+
+/// `--held-out N`: the first N starts of the task's own stream, not the grid, with the set and
+/// the Wilson interval in the JSON.
+#[test]
+fn eval_on_held_out_starts_reports_the_set_and_its_interval() {
+    let policy = checkpoint_template().to_str().unwrap();
+    let (json, starts) = eval_on_starts(policy, "--held-out", 3);
     assert_eq!(starts, s2s_sim::Task::load("cylinder-to-box").unwrap().held_out_starts(3));
     let (rate, low, high) = (json["success_rate"].as_f64().unwrap(), json["wilson_95"][0].as_f64().unwrap(), json["wilson_95"][1].as_f64().unwrap());
     assert!(low <= rate && rate <= high && high - low > 0.3, "{rate} in [{low}, {high}] for 3 episodes");
-    assert_bad_input(&run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--held-out", "0"]), "--held-out must be 1-100000");
+}
+
+/// `--validation N`: the first N starts of the task's second stream, apart from the held-out
+/// one; the two flags together are refused.
+#[test]
+fn eval_on_validation_starts_uses_its_own_stream_and_excludes_held_out() {
+    let policy = checkpoint_template().to_str().unwrap();
+    let (_, starts) = eval_on_starts(policy, "--validation", 2);
+    let task = s2s_sim::Task::load("cylinder-to-box").unwrap();
+    assert_eq!(starts, task.validation_starts(2));
+    assert_ne!(starts, task.held_out_starts(2));
+    let both = run(&["eval", "--policy", policy, "--task", "cylinder-to-box", "--validation", "2", "--held-out", "2"]);
+    assert_eq!(both.status.code(), Some(2), "{}", stderr(&both));
+    assert!(stderr(&both).contains("cannot be used with"), "{}", stderr(&both));
 }
 
 /// `--policy` given more than once: one ensemble whose chunk is the members' mean. The same

@@ -21,7 +21,7 @@
 //! the target stage. Its stderr is passed on to the run's. The child ends itself when its stdin
 //! closes, so a killed run leaves nothing writing into its directory, and a run that stops with
 //! an error kills its children. Either way what the child had not finished has no completion
-//! marker (checkpoint.json, eval.json, held-out.json) and the rerun does it again.
+//! marker (checkpoint.json, eval.json, held-out-sealed.json) and the rerun does it again.
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
@@ -122,7 +122,7 @@ impl Background {
         let root = dir.root.join("target").join(name);
         let done = root.join("checkpoint").join("checkpoint.json").is_file()
             && root.join("eval.json").is_file()
-            && (config.held_out_episodes == 0 || root.join("held-out.json").is_file());
+            && (config.held_out_episodes == 0 || root.join(super::held_out::HELD_OUT_FILE).is_file());
         if done || self.jobs.iter().any(|job| job.name == name) {
             return Ok(());
         }

@@ -51,13 +51,25 @@ pub fn fork_origin(root: &Path) -> Option<ForkOrigin> {
 }
 
 /// The top-level keys (or `section.key`) whose values differ between two configs.
-fn differing_keys(a: &RunConfig, b: &RunConfig) -> Result<Vec<String>, EngineError> {
-    let table = |c: &RunConfig| match toml::Value::try_from(c) {
+fn config_table(config: &RunConfig) -> Result<toml::Table, EngineError> {
+    match toml::Value::try_from(config) {
         Ok(toml::Value::Table(table)) => Ok(table),
         Ok(_) => Err(EngineError::Config("a run config is not a table".into())),
         Err(e) => Err(EngineError::Config(format!("a run config cannot be written as TOML: {e}"))),
+    }
+}
+
+/// The value of `key` (`name` or `table.name`) in a config's table, as TOML writes it.
+fn value_at(table: &toml::Table, key: &str) -> Option<String> {
+    let value = match key.split_once('.') {
+        Some((outer, inner)) => table.get(outer)?.as_table()?.get(inner)?,
+        None => table.get(key)?,
     };
-    let (a, b) = (table(a)?, table(b)?);
+    Some(value.to_string().chars().take(80).collect())
+}
+
+fn differing_keys(a: &RunConfig, b: &RunConfig) -> Result<Vec<String>, EngineError> {
+    let (a, b) = (config_table(a)?, config_table(b)?);
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort_unstable();
     keys.dedup();
@@ -158,11 +170,20 @@ pub fn fork(from: &Path, at: u32, root: &Path, config: &RunConfig) -> Result<(),
     let differ: Vec<String> =
         differing_keys(&old, config)?.into_iter().filter(|k| !MAY_DIFFER.contains(&k.split('.').next().unwrap_or_default())).collect();
     if !differ.is_empty() {
+        // Each key with both values, so that the fix (e.g. `--seed 1`) is in the message.
+        let (there, here) = (config_table(&old)?, config_table(config)?);
+        let shown: Vec<String> = differ
+            .iter()
+            .map(|key| match (value_at(&there, key), value_at(&here, key)) {
+                (Some(a), Some(b)) => format!("{key} ({a} there, {b} here)"),
+                _ => key.clone(),
+            })
+            .collect();
         return Err(EngineError::BadInput(format!(
             "a fork of {} may change only {}; this config also changes {}",
             from.display(),
             MAY_DIFFER.join(", "),
-            differ.join(", ")
+            shown.join(", ")
         )));
     }
     if at >= old.iterations || at >= config.iterations {

@@ -81,9 +81,13 @@ pub(super) fn held_out_stage(
     Ok(rows)
 }
 
+/// The file a model's held-out result is kept in, beside its checkpoint directory. Results on
+/// the stream the held-out set had before it was re-keyed stay in `held-out.json`, unread.
+pub(crate) const HELD_OUT_FILE: &str = "held-out-sealed.json";
+
 /// Where a model's held-out result is kept: beside its checkpoint directory.
 pub(crate) fn held_out_path(checkpoint: &Path) -> PathBuf {
-    checkpoint.parent().map_or_else(|| PathBuf::from("held-out.json"), |p| p.join("held-out.json"))
+    checkpoint.parent().map_or_else(|| PathBuf::from(HELD_OUT_FILE), |p| p.join(HELD_OUT_FILE))
 }
 
 /// Evaluates (or, done before, reads) the model `model` of `checkpoint` on the held-out starts

@@ -61,11 +61,16 @@ pub struct Args {
     /// SmolVLA does, 0 is deterministic).
     #[arg(long)]
     noise_scale: Option<f32>,
-    /// Evaluate on the task's held-out starts instead of its grid: the first N (default 100) of
-    /// a seeded stream of its own that no rollout, training or choice of settings uses (the
-    /// grid is the development set).
-    #[arg(long, num_args = 0..=1, default_missing_value = "100", value_name = "N")]
+    /// Evaluate on the task's held-out (reporting) starts instead of its grid: the first N
+    /// (default 100) of a seeded stream of its own that no rollout, training or choice of
+    /// settings uses. Report these figures; never decide on them (decide with --validation or
+    /// the grid, the development set).
+    #[arg(long, num_args = 0..=1, default_missing_value = "100", value_name = "N", conflicts_with = "validation")]
     held_out: Option<u32>,
+    /// Evaluate on the task's validation starts instead of its grid: the first N (default 200)
+    /// of a second seeded stream, apart from the held-out one, for choosing settings.
+    #[arg(long, num_args = 0..=1, default_missing_value = "200", value_name = "N")]
+    validation: Option<u32>,
     #[arg(long)]
     quiet: bool,
 }
@@ -75,10 +80,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Err(super::bad_input(format!("--envs must be 1-256, got {}", args.envs)));
     }
     let task = Task::load(&args.task)?;
-    let set = match args.held_out {
-        Some(n) if !(1..=100_000).contains(&n) => return Err(super::bad_input(format!("--held-out must be 1-100000 starts, got {n}"))),
-        Some(n) => EvalSet::HeldOut(n),
-        None => EvalSet::Grid(None),
+    let set = match (args.held_out, args.validation) {
+        (Some(n), _) | (_, Some(n)) if !(1..=100_000).contains(&n) => {
+            let flag = if args.held_out.is_some() { "--held-out" } else { "--validation" };
+            return Err(super::bad_input(format!("{flag} must be 1-100000 starts, got {n}")));
+        }
+        (Some(n), _) => EvalSet::HeldOut(n),
+        (None, Some(n)) => EvalSet::Validation(n),
+        (None, None) => EvalSet::Grid(None),
     };
     let sim = SimModel::load(task)?;
     if args.policy.len() > MAX_MEMBERS {
@@ -125,10 +134,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut pending: Vec<s2s_data::Episode> = Vec::new();
     let mut record_error: Option<anyhow::Error> = None;
-    let total = match set {
-        EvalSet::HeldOut(n) => u64::from(n),
-        EvalSet::Grid(_) => sim.task.evaluation_grid().len() as u64,
-    };
+    let total = set.len(sim.task.evaluation_grid().len()) as u64;
     let bar = super::progress_bar(total, "eval", args.quiet || args.json);
     if let Some(dir) = &args.videos {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -2,7 +2,7 @@ use s2s_policy::SuperTinyConfig;
 
 #[derive(clap::Subcommand)]
 pub enum Command {
-    /// Parameter count and shape of a collector preset.
+    /// Parameter count and shape of a model preset: the collector's or the target's (--family).
     Info(InfoArgs),
 }
 

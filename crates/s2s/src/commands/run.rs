@@ -40,7 +40,7 @@ pub struct Args {
     /// Override `gamma`.
     #[arg(long)]
     gamma: Option<f32>,
-    /// Override `verifier` (oracle, success-only, none, vlm, noisy-oracle).
+    /// Override `verifier` (oracle, success-only, none, vlm, noisy-oracle, learned).
     #[arg(long)]
     verifier: Option<String>,
     /// Override `vlm.endpoint` (an OpenAI-compatible base URL, e.g. http://127.0.0.1:8000/v1).

@@ -102,6 +102,10 @@ pub struct VlmArgs {
     /// here from the reference dataset's seed videos.
     #[arg(long, value_name = "FILE")]
     learned_model: Option<PathBuf>,
+    /// `learned`: a TOML file of `[learned]` keys, with or without the header (grid, tail-secs,
+    /// scale, margin, unfinished-before, sharpness, labelled-data, labels), as in a run config.
+    #[arg(long, value_name = "FILE", conflicts_with = "learned_model")]
+    learned_config: Option<PathBuf>,
     /// `learned`: the dataset of rollouts a person marked, to learn from beside the seeds.
     #[arg(long, value_name = "DIR", requires = "labels")]
     labelled: Option<PathBuf>,
@@ -113,16 +117,7 @@ pub struct VlmArgs {
 impl VlmArgs {
     fn resolve(&self) -> anyhow::Result<VlmConfig> {
         let mut config = match &self.vlm_config {
-            Some(path) => {
-                let text = s2s_data::read_regular_text(path, 1 << 20).map_err(|error| bad(format!("cannot read {}: {error}", path.display())))?;
-                let value: toml::Table = toml::from_str(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?;
-                // The keys on their own, or under a `[vlm]` header as in a run config.
-                let keys = match value.get("vlm") {
-                    Some(toml::Value::Table(vlm)) if value.len() == 1 => vlm.clone(),
-                    _ => value,
-                };
-                keys.try_into::<VlmConfig>().map_err(|error| bad(format!("{}: {error}", path.display())))?
-            }
+            Some(path) => table_file::<VlmConfig>(path, "vlm")?,
             None => VlmConfig::default(),
         };
         if let Some(endpoint) = &self.endpoint {
@@ -165,8 +160,13 @@ impl VlmArgs {
         let learned = match (kind, &self.learned_model) {
             (VerifierKind::Learned, Some(path)) => Some(s2s_verify::LearnedModel::load(path).map_err(bad)?),
             (VerifierKind::Learned, None) => {
-                let settings =
-                    s2s_verify::LearnedSettings { labelled_data: self.labelled.clone(), labels: self.labels.clone(), ..Default::default() };
+                let mut settings = match &self.learned_config {
+                    Some(path) => table_file::<s2s_verify::LearnedSettings>(path, "learned")?,
+                    None => s2s_verify::LearnedSettings::default(),
+                };
+                if self.labelled.is_some() {
+                    (settings.labelled_data, settings.labels) = (self.labelled.clone(), self.labels.clone());
+                }
                 let dataset = LeRobotDataset::open(seeds)?;
                 let trained = s2s_verify::learned::train_from_datasets(&dataset, &settings).map_err(|error| {
                     let hint = if error.contains("no seed episode") {
@@ -192,6 +192,18 @@ impl VlmArgs {
             grasp_offset_tolerance_mm: self.grasp_offset_tolerance_mm.unwrap_or(defaults.grasp_offset_tolerance_mm),
         }
     }
+}
+
+/// The settings of a TOML file holding one table's keys, on their own or under a `[header]`
+/// as in a run config.
+fn table_file<T: serde::de::DeserializeOwned>(path: &Path, header: &str) -> anyhow::Result<T> {
+    let text = s2s_data::read_regular_text(path, 1 << 20).map_err(|error| bad(format!("cannot read {}: {error}", path.display())))?;
+    let value: toml::Table = toml::from_str(&text).map_err(|error| bad(format!("{}: {error}", path.display())))?;
+    let keys = match value.get(header) {
+        Some(toml::Value::Table(table)) if value.len() == 1 => table.clone(),
+        _ => value,
+    };
+    keys.try_into::<T>().map_err(|error| bad(format!("{}: {error}", path.display())))
 }
 
 fn bad(message: String) -> anyhow::Error {
