@@ -3,7 +3,14 @@
 own files, so that no figure there can drift from the runs it came from. Never edit either by
 hand: change the manifest (docs/results.toml) or rerun the runs, then run this again.
 
-Usage: scripts/results.py [--manifest FILE] [--out FILE] [--readme FILE|--no-readme]
+Usage: scripts/results.py [--collect] [--archive DIR] [--manifest FILE] [--out FILE] [--readme FILE|--no-readme]
+
+The pages are generated from an archive of the few small files read of each run (report.json,
+each iteration's verdicts.jsonl, which held-out stream it used; calibration and tables JSON),
+docs/runs/ by default, committed beside the pages, since run directories are large and not in
+the repository. `--collect` first copies those files from the runs named in the manifest into
+the archive (a run no longer on disk keeps its archived copy); without it nothing is read
+outside the archive, so the pages can be regenerated on any clone.
 
 The manifest names, for each group of results, the command that made the runs and the run
 directories (relative to the repository root, or absolute):
@@ -35,10 +42,14 @@ of the stream the set had before it was re-keyed is marked as such.
 import json
 import math
 import os
+import shutil
 import sys
 import tomllib
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Where the files read of the runs are kept, and whether to refresh them from the runs first.
+ARCHIVE = os.path.join(ROOT, "docs", "runs")
+COLLECT = False
 Z = 1.959964
 
 
@@ -77,6 +88,25 @@ def path_of(name):
     return name if os.path.isabs(name) else os.path.join(ROOT, name)
 
 
+def archived(name, part, required=True):
+    """The archive's copy of `part` of the manifest's path `name` (a run directory, or a file
+    with part ""); with --collect it is copied there from the run first. None when the file is
+    neither in the run nor in the archive and not `required`."""
+    if "\0" in name or ".." in name.replace("\\", "/").split("/"):
+        fail(f"{name!r} in the manifest goes up a directory ('..'), which the archive cannot hold")
+    copy = os.path.join(ARCHIVE, name.lstrip("/"), part) if part else os.path.join(ARCHIVE, name.lstrip("/"))
+    live = os.path.join(path_of(name), part) if part else path_of(name)
+    if COLLECT and os.path.isfile(live):
+        os.makedirs(os.path.dirname(copy), exist_ok=True)
+        shutil.copyfile(live, copy)
+    if os.path.isfile(copy):
+        return copy
+    if required:
+        fail(f"{os.path.join(name, part) if part else name} does not exist in the archive {ARCHIVE}"
+             + ("" if COLLECT else " (scripts/results.py --collect copies it from the run)"))
+    return None
+
+
 def read_json(path):
     try:
         with open(path) as f:
@@ -92,14 +122,19 @@ class Run:
 
     def __init__(self, name, grid_episodes):
         self.name = name
-        self.dir = path_of(name)
-        self.report = read_json(os.path.join(self.dir, "report.json"))
+        self.report = read_json(archived(name, "report.json"))
         self.config = self.report.get("config", {})
         self.seed = self.config.get("seed")
         self.grid_n = self.config.get("eval-episodes") or grid_episodes
         self.held_out = {(r["model"], r["task"]): (r["successes"], r["episodes"]) for r in self.report.get("held_out", [])}
-        first = os.path.join(self.dir, "iterations", "iter-000")
-        self.sealed = os.path.isfile(os.path.join(first, "held-out-sealed.json")) or not os.path.isfile(os.path.join(first, "held-out.json"))
+        # A run's first iteration keeps the held-out file of the stream its figures are of.
+        sealed = archived(name, "iterations/iter-000/held-out-sealed.json", required=False)
+        old = archived(name, "iterations/iter-000/held-out.json", required=False)
+        self.sealed = sealed is not None or old is None
+        self.verdict_files = {
+            row["iteration"]: archived(name, f"iterations/iter-{row['iteration']:03}/verdicts.jsonl", required=False)
+            for row in self.report.get("iterations", [])
+        }
 
     def rows(self, task):
         return [r for r in self.report.get("iterations", []) if r["task"] == task]
@@ -119,8 +154,8 @@ class Run:
         """Per iteration: (admitted, admitted that succeeded, successes) from the recorded outcome."""
         out = []
         for row in self.rows(task):
-            path = os.path.join(self.dir, "iterations", f"iter-{row['iteration']:03}", "verdicts.jsonl")
-            if not os.path.isfile(path):
+            path = self.verdict_files.get(row["iteration"])
+            if path is None:
                 continue
             admitted = good = successes = 0
             with open(path) as f:
@@ -281,7 +316,7 @@ def calibration_section(group):
     lines += ["| rollouts | TP | FP | FN | TN | precision | recall | AUROC |", "|---|---|---|---|---|---|---|---|"]
     total = [0, 0, 0, 0]
     for name in group["files"]:
-        c = read_json(path_of(name))["calibration"]
+        c = read_json(archived(name, ""))["calibration"]
         tp, fp, fn, tn = c["true_positives"], c["false_positives"], c["false_negatives"], c["true_negatives"]
         total = [a + b for a, b in zip(total, (tp, fp, fn, tn))]
         auroc = "-" if c.get("auroc") is None else f"{c['auroc']:.3f}"
@@ -294,7 +329,7 @@ def calibration_section(group):
 def paper_section(group):
     """The paper's Tables II and III from `s2s experiment paper`'s tables.json, pooled over run seeds."""
     n = group.get("grid-episodes", 40)
-    tables = [read_json(path_of(name)) for name in group["files"]]
+    tables = [read_json(archived(name, "")) for name in group["files"]]
     lines = [f"### The paper's Tables II and III over {len(tables)} run seed(s)", "", f"`{group['command']}`", ""]
     lines += [
         "Table II, like with like: the target model trained on the 4 seeds plus MimicGen's episodes, or on the run's curated data of the same size; "
@@ -332,22 +367,27 @@ def paper_section(group):
 
 
 def main(argv):
+    global ARCHIVE, COLLECT
     manifest, out, readme = os.path.join(ROOT, "docs", "results.toml"), os.path.join(ROOT, "docs", "RESULTS.md"), os.path.join(ROOT, "README.md")
     args = list(argv)
     while args:
         flag = args.pop(0)
         if flag == "--no-readme":
             readme = None
-        elif flag in ("--manifest", "--out", "--readme") and args:
+        elif flag == "--collect":
+            COLLECT = True
+        elif flag in ("--manifest", "--out", "--readme", "--archive") and args:
             value = args.pop(0)
-            if flag == "--manifest":
+            if flag == "--archive":
+                ARCHIVE = os.path.abspath(value)
+            elif flag == "--manifest":
                 manifest = value
             elif flag == "--out":
                 out = value
             else:
                 readme = value
         else:
-            fail(f"unknown argument {flag!r} (usage: scripts/results.py [--manifest FILE] [--out FILE] [--readme FILE|--no-readme])")
+            fail(f"unknown argument {flag!r} (usage: scripts/results.py [--collect] [--archive DIR] [--manifest FILE] [--out FILE] [--readme FILE|--no-readme])")
     try:
         with open(manifest, "rb") as f:
             spec = tomllib.load(f)
@@ -356,7 +396,7 @@ def main(argv):
     doc = [
         "# Results",
         "",
-        "Generated by `scripts/results.py` from the runs named in `docs/results.toml`; do not edit by hand.",
+        "Generated by `scripts/results.py` from the runs named in `docs/results.toml` (their files read here are archived in `docs/runs/`); do not edit by hand.",
         "Every rate is successes/episodes with its Wilson 95 % interval; pooled rows add the run seeds' counts.",
         "Held-out figures are the reporting set's (a seeded stream of starts of its own), only ever reported;",
         "settings are decided on the evaluation grid (the development set) or on `s2s eval --validation`.",

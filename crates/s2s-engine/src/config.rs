@@ -10,6 +10,26 @@ use s2s_verify::VerifierKind;
 
 use crate::EngineError;
 
+/// Where a run's seeds come from when they are not the expert's (`seeds`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SeedSource {
+    /// One dataset holding the seeds of every task.
+    Dataset(PathBuf),
+    /// A dataset per task, keyed by the task as `tasks` names it.
+    PerTask(std::collections::BTreeMap<String, PathBuf>),
+}
+
+impl SeedSource {
+    /// The dataset holding `task`'s seeds, if any.
+    pub fn for_task(&self, task: &str) -> Option<&std::path::Path> {
+        match self {
+            SeedSource::Dataset(path) => Some(path),
+            SeedSource::PerTask(map) => map.get(task).map(PathBuf::as_path),
+        }
+    }
+}
+
 /// The resolved settings of one run; saved as RUN_DIR/config.toml.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
@@ -22,6 +42,13 @@ pub struct RunConfig {
     /// `centres` of its quadrants (see [`crate::seeds`]).
     #[serde(default)]
     pub seed_starts: crate::seeds::SeedPlacement,
+    /// Seed demonstrations to start from in place of the scripted expert's: a LeRobotDataset
+    /// v3.0 directory whose episodes are of the run's tasks (matched by instruction), or a table
+    /// `task = directory` (tasks it leaves out get the expert's). Paths are relative to the
+    /// directory `s2s run` starts in. Default: none (the expert records 4 per task at
+    /// `seed-starts`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seeds: Option<SeedSource>,
     /// Collector trainings; rollouts follow each but the last. Default 5.
     #[serde(default = "default_iterations")]
     pub iterations: u32,
@@ -492,6 +519,11 @@ impl RunConfig {
                 self.tasks.iter().position(|t| t == task).unwrap_or(0) + 1,
                 i + 1
             ));
+        }
+        if let Some(SeedSource::PerTask(map)) = &self.seeds
+            && let Some(task) = map.keys().find(|task| !self.tasks.contains(task))
+        {
+            return bad(format!("seeds names task '{task}', which tasks does not list"));
         }
         if self.verifier == VerifierKind::Vlm {
             self.vlm.validate().map_err(EngineError::Config)?;

@@ -134,6 +134,40 @@ pub(crate) fn build_verifier(dir: &RunDir, config: &RunConfig, dataset: &LeRobot
     Ok(Box::new(s2s_verify::LearnedVerifier { model, as_stored: true }))
 }
 
+/// Whether `dataset` holds seeds of `sim`'s task.
+fn has_seeds(dataset: &LeRobotDataset, sim: &SimModel) -> bool {
+    dataset
+        .episodes()
+        .iter()
+        .any(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed))
+}
+
+/// The seeds the config's `seeds` names, per task, read and checked before the run directory is
+/// touched; none for a task that records the expert's, or whose seeds the run's D(0) already
+/// holds (a resume does not need the seed dataset again).
+fn imported_seeds(
+    root: &Path,
+    config: &RunConfig,
+    sims: &[Arc<SimModel>],
+    features: &DatasetFeatures,
+) -> Result<Vec<Option<Vec<Episode>>>, EngineError> {
+    let Some(source) = &config.seeds else {
+        return Ok(vec![None; sims.len()]);
+    };
+    let existing = RunDir { root: root.to_path_buf() }.dataset();
+    let existing = if existing.join("meta/info.json").is_file() { Some(LeRobotDataset::open(&existing)?) } else { None };
+    let instructions: Vec<&str> = sims.iter().map(|sim| sim.task.spec.instruction.as_str()).collect();
+    let mut seeds = Vec::with_capacity(sims.len());
+    for (name, sim) in config.tasks.iter().zip(sims) {
+        let wanted = source.for_task(name).filter(|_| existing.as_ref().is_none_or(|d| !has_seeds(d, sim)));
+        seeds.push(match wanted {
+            Some(path) => Some(crate::seeds::seeds_from_dataset(path, sim, features, &instructions)?),
+            None => None,
+        });
+    }
+    Ok(seeds)
+}
+
 /// Runs (or resumes) the loop to completion; returns the report.
 pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnMut(Event)) -> Result<Report, EngineError> {
     let mut events = |event: Event| events(event);
@@ -143,19 +177,20 @@ pub fn run(root: &Path, config: &RunConfig, threads: usize, mut events: impl FnM
     check_verifier(config)?;
     let text_encoder = text_encoder(config)?;
     let (sims, features) = task_models(config)?;
+    let mut imported = imported_seeds(root, config, &sims, &features)?;
     let dir = prepare(root, config)?;
 
-    // D(0): the 4 seeds of every task, one append per task (a rerun adds what is missing).
+    // D(0): the seeds of every task, one append per task (a rerun adds what is missing): the
+    // dataset's `seeds` names, or 4 by the expert.
     let mut dataset = LeRobotDataset::open_or_create(&dir.dataset(), features.clone())?;
     for (task_index, sim) in sims.iter().enumerate() {
-        let has_seeds = dataset
-            .episodes()
-            .iter()
-            .any(|e| e.tasks.first() == Some(&sim.task.spec.instruction) && e.provenance.as_ref().is_some_and(|p| p.origin == Origin::Seed));
-        if !has_seeds {
+        if !has_seeds(&dataset, sim) {
             let started = Instant::now();
-            events(Event::Stage { iteration: 0, stage: "seeds", total: 4 });
-            let seeds = record_seeds(sim, config.seed_starts, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?;
+            events(Event::Stage { iteration: 0, stage: "seeds", total: imported[task_index].as_ref().map_or(4, |s| s.len() as u64) });
+            let seeds = match imported[task_index].take() {
+                Some(seeds) => seeds,
+                None => record_seeds(sim, config.seed_starts, config.image_size, Rng::derive(&[config.seed, task_index as u64]), threads)?,
+            };
             dataset.append(&seeds)?;
             events(Event::StageDone {
                 iteration: 0,

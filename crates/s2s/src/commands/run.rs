@@ -55,6 +55,15 @@ pub struct Args {
     /// Override `seed`.
     #[arg(long)]
     seed: Option<u64>,
+    /// Start from the seed demonstrations in this LeRobotDataset v3.0 directory instead of the
+    /// expert's (`seeds`): every episode whose task is a run task's instruction, 1 or more per
+    /// task. It must record what the run records: the task's cameras (any order) at the run's
+    /// image size, the task's control rate as fps, its robot's state and action, and the world
+    /// state (observation.environment_state); nothing is resized or resampled, and a mismatch
+    /// is refused with what to change. Recorded by `s2s seeds`, the Python recorder, or
+    /// lerobot's writer in the seed2scale environments.
+    #[arg(long)]
+    seeds: Option<PathBuf>,
     /// No progress bars or stage lines.
     #[arg(long)]
     quiet: bool,
@@ -76,6 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 ("--vlm-model", args.vlm_model.is_some()),
                 ("--train-steps", args.train_steps.is_some()),
                 ("--seed", args.seed.is_some()),
+                ("--seeds", args.seeds.is_some()),
             ];
             let refused: Vec<&str> = changed.iter().filter(|(_, given)| *given).map(|(flag, _)| *flag).collect();
             if !refused.is_empty() {
@@ -121,6 +131,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             if let Some(v) = args.seed {
                 config.seed = v;
+            }
+            if let Some(dir) = &args.seeds {
+                // Saved whole in config.toml, so the run reads the same seeds wherever it resumes.
+                let dir = std::fs::canonicalize(dir).map_err(|e| super::bad_input(format!("--seeds {}: {e}", dir.display())))?;
+                config.seeds = Some(s2s_engine::config::SeedSource::Dataset(dir));
             }
             config.validate()?;
             if let Some(from) = &args.fork {
