@@ -7,7 +7,8 @@
 # A user who already has MuJoCo 3.17.0 may set MUJOCO_DYNAMIC_LINK_DIR instead; then no fetch.
 #
 # Options:
-#   --test     also Debian's chromium (for the test that renders report.html headless), and a
+#   --test     also Debian's chromium (for the test that renders report.html headless), xvfb and
+#              xdotool (for the test that types into the teleoperation window), and a
 #              Python venv (${S2S_CACHE_DIR}/test-venv) with pyarrow, which the test suite
 #              uses to check datasets independently of our own reader, and with the seed2scale
 #              Python package built from python/ (maturin) and its test tools (gymnasium, pytest),
@@ -96,8 +97,9 @@ for arg in "$@"; do
 done
 
 if [ "$want_test" = 1 ]; then
-    # The browser test of report.html renders it in headless Chromium.
-    install_system_packages chromium
+    # The browser test of report.html renders it in headless Chromium; the teleoperation
+    # window's test runs it under a virtual X server and types into it.
+    install_system_packages chromium xvfb xdotool
 else
     install_system_packages
 fi
@@ -107,7 +109,7 @@ else
     fetch_mujoco
 fi
 if [ "$want_test" = 1 ]; then
-    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15" "numpy>=1.24" "gymnasium>=1.0,<2" "pytest>=8" "maturin>=1.7,<2"
+    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15" "numpy>=1.24" "gymnasium>=1.0,<2" "pytest>=8" "maturin>=1.7,<2" "pygame>=2.5,<3"
     log "building the seed2scale Python package (python/) into $cache_dir/test-venv"
     PATH="$cache_dir/test-venv/bin:$PATH" "$cache_dir/test-venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps "$repo_root/python"
 fi

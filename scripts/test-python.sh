@@ -10,5 +10,7 @@ if [ ! -x "$venv/bin/pytest" ]; then
 fi
 # Not `python -m pytest`: that would put the source tree's seed2scale/ (without the built
 # extension) ahead of the installed package.
+# The tests drive the `s2s` binary that `cargo test --workspace` (or `cargo build`) built.
+export S2S_BIN=${S2S_BIN:-${CARGO_TARGET_DIR:-$repo_root/target}/debug/s2s}
 cd "$repo_root/python/tests"
 exec "$venv/bin/pytest" -q -p no:cacheprovider "$@" .
