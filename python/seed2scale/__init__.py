@@ -22,7 +22,7 @@ from . import _native  # noqa: E402
 from .env import Seed2ScaleEnv, make_env
 from .vector import Seed2ScaleVectorEnv
 
-__all__ = ["Seed2ScaleEnv", "Seed2ScaleVectorEnv", "make_env", "ENV_IDS", "builtin_tasks"]
+__all__ = ["Seed2ScaleEnv", "Seed2ScaleVectorEnv", "make_env", "ENV_IDS", "builtin_tasks", "env_id", "task_info"]
 
 
 def builtin_tasks():
@@ -32,6 +32,29 @@ def builtin_tasks():
 
 def _env_id(task):
     return "seed2scale/" + "".join(part.capitalize() for part in task.split("-")) + "-v0"
+
+
+def task_info(task):
+    """What a controller or an evaluation needs of a task (a built-in name or a ``task.toml``
+    path): ``name``, ``instruction``, ``control_hz``, ``max_steps``, the expert's heights and
+    the gripper's opening."""
+    return dict(_native.task_info(str(task)))
+
+
+def env_id(task):
+    """The Gymnasium id of a task: a built-in name's (``ENV_IDS``), or for a ``task.toml`` path an
+    id registered on first use, ``seed2scale/<its name>-<digest of its path>-v0``."""
+    task = str(task)
+    if task in ENV_IDS:
+        return ENV_IDS[task]
+    import hashlib
+
+    path = os.path.abspath(task)
+    name = task_info(path)["name"]
+    env = f"seed2scale/{''.join(c if c.isalnum() else '-' for c in name)}-{hashlib.sha1(path.encode()).hexdigest()[:8]}-v0"
+    if env not in gymnasium.registry:
+        gymnasium.register(id=env, entry_point="seed2scale.env:Seed2ScaleEnv", vector_entry_point="seed2scale.vector:Seed2ScaleVectorEnv", kwargs={"task": path})
+    return env
 
 
 #: Gymnasium id of each built-in task, e.g. ``"cylinder-to-box": "seed2scale/CylinderToBox-v0"``.

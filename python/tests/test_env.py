@@ -2,6 +2,8 @@
 and stepping from Python reproduces the episode the Rust side records (same start, same actions:
 the same states, world states, images and success)."""
 
+from pathlib import Path
+
 import gymnasium
 import numpy as np
 import pytest
@@ -102,3 +104,16 @@ def test_grid_starts_and_the_world_state_observation():
     assert np.allclose(obs["environment_state"][:2], env.grid[1], atol=1e-6)
     _, info = env.reset()
     assert info["start_xy_m"] == env.grid[2], "a reset without a seed takes the next grid point"
+
+
+def test_a_task_toml_path_gets_its_own_gymnasium_id_and_length():
+    path = Path(__file__).resolve().parents[2] / "assets" / "tasks" / "can-stacking" / "task.toml"
+    env_id = seed2scale.env_id(path)
+    assert env_id.startswith("seed2scale/can-stacking-") and env_id == seed2scale.env_id(str(path))
+    assert seed2scale.env_id("cylinder-to-box") == seed2scale.ENV_IDS["cylinder-to-box"]
+    env = gymnasium.make(env_id, image_size=16)
+    assert env.unwrapped.max_steps == seed2scale.task_info(path)["max_steps"] == 200
+    env.close()
+    assert seed2scale.task_info("cylinder-to-box")["max_steps"] == 190
+    with pytest.raises(ValueError):
+        seed2scale.env_id(path.parent / "no-such-task.toml")

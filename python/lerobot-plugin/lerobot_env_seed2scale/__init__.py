@@ -2,7 +2,8 @@
 
     lerobot-eval --env.type=seed2scale --env.task=cylinder-to-box --policy.path=OUTPUT/checkpoints/last/pretrained_model
 
-`task` is a built-in task name (``cylinder-to-box``, ``chip-to-basket``, ``can-stacking``).
+`task` is a built-in task name (``cylinder-to-box``, ``chip-to-basket``, ``can-stacking``) or a
+path to a ``task.toml`` of your own; the episode length and fps are the task's own unless given.
 Observations follow gym-aloha's keys: ``pixels/front`` and ``pixels/wrist`` become
 ``observation.images.front`` and ``...wrist``, ``agent_pos`` becomes ``observation.state``, as
 in the datasets ``s2s run`` writes. Those datasets also hold ``observation.environment_state``
@@ -26,8 +27,9 @@ CAMERAS = ("front", "wrist")
 @dataclass
 class Seed2ScaleEnvConfig(EnvConfig):
     task: str | None = "cylinder-to-box"
-    fps: int = 15
-    episode_length: int = 190
+    # None: the task's control rate and time limit (can-stacking runs 200 steps, the others 190).
+    fps: int | None = None
+    episode_length: int | None = None
     image_size: int = 96
     environment_state: bool = False
     # Episode k of lerobot-eval (seeded consecutively from --seed) starts at grid point
@@ -44,6 +46,11 @@ class Seed2ScaleEnvConfig(EnvConfig):
     )
 
     def __post_init__(self):
+        info = seed2scale.task_info(self.task)
+        if self.fps is None:
+            self.fps = int(info["control_hz"])
+        if self.episode_length is None:
+            self.episode_length = int(info["max_steps"])
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(8,))
         for camera in CAMERAS:
             self.features[f"pixels/{camera}"] = PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_size, self.image_size, 3))
@@ -56,7 +63,7 @@ class Seed2ScaleEnvConfig(EnvConfig):
 
     @property
     def gym_id(self) -> str:
-        return seed2scale.ENV_IDS.get(self.task, f"seed2scale/{self.task}")
+        return seed2scale.env_id(self.task)
 
     @property
     def gym_kwargs(self) -> dict:
