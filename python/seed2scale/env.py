@@ -19,7 +19,7 @@ class Seed2ScaleEnv(gymnasium.Env):
       - ``"state"``: ``float32[8]``, the 7 joint angles (rad) and the gripper opening (m);
       - ``"environment_state_pixels_agent_pos"``: ``"pixels_agent_pos"`` plus
         ``"environment_state"``: ``float32[17]``, the simulator's ground truth (object pose, hand
-        pose, target position, as ``observation.environment_state`` in our datasets), for
+        pose, target position, as ``s2s.environment_state`` in our datasets), for
         policies trained with it; a vision-only policy must not get it.
     The action is the 7 absolute joint targets (rad) and the gripper opening target (m).
     ``reset(options={"start_xy_m": [x, y]})`` puts the object there, ``{"grid_index": k}`` at the

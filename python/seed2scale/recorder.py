@@ -25,7 +25,7 @@ from . import _native
 Recorder = _native.Recorder
 Arm = _native.Arm
 
-# Where the 7-value slices of the world state sit (``observation.environment_state``).
+# Where the 7-value slices of the world state sit (``s2s.environment_state``).
 OBJECT_POSITION = slice(0, 3)
 TCP_POSITION = slice(7, 10)
 TARGET_POSITION = slice(14, 17)

@@ -30,7 +30,7 @@ def s2s(*args, check=True):
 
 def frames_of(dataset):
     tables = [pq.read_table(p) for p in sorted(Path(dataset).glob("data/chunk-*/file-*.parquet"))]
-    return {name: sum((t.column(name).to_pylist() for t in tables), []) for name in ("episode_index", "action", "observation.environment_state")}
+    return {name: sum((t.column(name).to_pylist() for t in tables), []) for name in ("episode_index", "action", "s2s.environment_state")}
 
 
 def test_the_humanlike_controller_records_seeds_that_start_a_run(tmp_path):
@@ -128,7 +128,7 @@ def test_the_keyboard_front_end_records_under_xvfb(tmp_path):
     check = json.loads(s2s("data", "check", str(out), "--json").stdout)
     assert check["problems"] == [], check
     frames = frames_of(out)
-    world = np.asarray(frames["observation.environment_state"])
+    world = np.asarray(frames["s2s.environment_state"])
     gripper = [a[7] for a in frames["action"]]
     assert world[:, 9].max() > world[0, 9] + 0.03, "holding w did not raise the hand"
     assert gripper[0] > 0.0 and gripper[-1] == 0.0, "space did not close the gripper"

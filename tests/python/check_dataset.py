@@ -21,7 +21,7 @@ def main(root):
     data = pq.read_table(sorted(glob.glob(os.path.join(root, "data/*/*.parquet"))))
     episodes = pq.read_table(sorted(glob.glob(os.path.join(root, "meta/episodes/*/*.parquet"))))
     tasks = pq.read_table(os.path.join(root, "meta/tasks.parquet"))
-    vectors = ["observation.state", "action"] + [n for n in ("observation.environment_state",) if n in info["features"]]
+    vectors = ["observation.state", "action"] + [n for n in ("s2s.environment_state", "observation.environment_state") if n in info["features"]]
     for name in vectors:
         field = data.schema.field(name)
         if not pa.types.is_fixed_size_list(field.type) or field.type.value_type != pa.float32():

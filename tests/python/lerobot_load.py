@@ -35,7 +35,7 @@ def main(root):
         "cameras": cameras,
         "decoded_frames": decoded,
         "state_shape": list(dataset[0]["observation.state"].shape),
-        "environment_state_shape": list(dataset[0]["observation.environment_state"].shape) if "observation.environment_state" in dataset[0] else None,
+        "environment_state_shape": next((list(dataset[0][k].shape) for k in ("s2s.environment_state", "observation.environment_state") if k in dataset[0]), None),
         "episodes": summary,
     }, indent=1))
 

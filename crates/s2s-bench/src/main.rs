@@ -404,6 +404,7 @@ fn bench_features(size: u32) -> DatasetFeatures {
         state_names: (0..8).map(|i| format!("s{i}")).collect(),
         action_names: (0..8).map(|i| format!("a{i}")).collect(),
         environment_state_names: Vec::new(),
+        world_state: Default::default(),
     }
 }
 

@@ -174,7 +174,7 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
                 let mut names: Vec<String> = dataset.features().cameras.iter().map(|c| DatasetFeatures::camera_key(c)).collect();
                 names.extend(["observation.state", "action", "timestamp", "frame_index", "episode_index", "index", "task_index"].map(String::from));
                 if !dataset.features().environment_state_names.is_empty() {
-                    names.push(crate::lerobot::ENVIRONMENT_STATE.into());
+                    names.push(dataset.features().world_state.key().into());
                 }
                 for name in names {
                     match stats[&name]["count"][0].as_u64() {
@@ -185,7 +185,7 @@ pub fn check(root: &Path) -> Result<CheckReport, DataError> {
                     let dims = match name.as_str() {
                         "observation.state" => Some(dataset.features().state_names.len()),
                         "action" => Some(dataset.features().action_names.len()),
-                        n if n == crate::lerobot::ENVIRONMENT_STATE => Some(dataset.features().environment_state_names.len()),
+                        n if n == dataset.features().world_state.key() => Some(dataset.features().environment_state_names.len()),
                         _ => None,
                     };
                     problems.extend(stats_problems(&name, &stats[&name], dims));

@@ -44,7 +44,7 @@ pub struct Frame {
     pub state: Vec<f32>,
     /// Absolute joint-position targets (rad) then gripper opening target (m).
     pub action: Vec<f32>,
-    /// The world's state the simulator knows (`observation.environment_state`: object pose,
+    /// The world's state the simulator knows (`s2s.environment_state`: object pose,
     /// tool-centre-point pose, target position); empty in datasets without that feature.
     pub environment_state: Vec<f32>,
     pub timestamp_secs: f32,

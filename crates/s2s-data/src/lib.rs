@@ -20,6 +20,6 @@ pub mod video;
 pub use episode::{Episode, Frame, GRASP_CLOSING_M, Image, InitialState, LIFTED_M, OBJECT_POSITION, Origin, Outcome, Provenance, TCP_POSITION};
 pub use error::DataError;
 pub use fsutil::{read_regular_file, read_regular_text};
-pub use lerobot::{DatasetFeatures, EpisodeMeta, LeRobotDataset};
+pub use lerobot::{DatasetFeatures, ENVIRONMENT_STATE, EpisodeMeta, LeRobotDataset, OBSERVATION_ENVIRONMENT_STATE, WorldStateKey};
 pub use metrics::{DatasetMetrics, GraspMetrics, PULL_MIN_DISTANCE_M, Pull, Tracking, TrajectoryMetrics};
 pub use rng::Rng;

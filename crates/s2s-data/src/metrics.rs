@@ -144,7 +144,7 @@ impl DatasetMetrics {
     }
 }
 
-/// How precisely a dataset's episodes grasp, read from `observation.environment_state` (the
+/// How precisely a dataset's episodes grasp, read from `s2s.environment_state` (the
 /// simulator's ground truth, not what a camera shows): per episode the grasp offset
 /// ([`crate::episode::grasp_offset_xy_m`]) and the slide before the lift, and over the episodes
 /// how the grasp point follows the object's start (a least-squares line per axis of grasp point

@@ -18,6 +18,7 @@ fn features(size: u32) -> DatasetFeatures {
         state_names: (0..8).map(|i| format!("s{i}")).collect(),
         action_names: (0..8).map(|i| format!("a{i}")).collect(),
         environment_state_names: (0..5).map(|i| format!("e{i}")).collect(),
+        world_state: Default::default(),
     }
 }
 
@@ -130,7 +131,7 @@ fn round_trip_keeps_frames_provenance_and_outcome() {
     // Dataset stats aggregate every frame.
     let stats = reopened.dataset_stats();
     assert_eq!(stats["observation.state"].count, 63);
-    assert_eq!(stats["observation.environment_state"].count, 63);
+    assert_eq!(stats["s2s.environment_state"].count, 63);
     assert_eq!(stats["index"].max, vec![62.0]);
 }
 

@@ -24,6 +24,7 @@ fn features() -> DatasetFeatures {
         state_names: vec!["s0".into(), "s1".into()],
         action_names: vec!["a0".into(), "a1".into()],
         environment_state_names: Vec::new(),
+        world_state: Default::default(),
     }
 }
 

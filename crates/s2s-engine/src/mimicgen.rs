@@ -138,7 +138,7 @@ pub struct Source {
 }
 
 /// Where the object's pose, the target's position and the TCP position sit in
-/// `observation.environment_state` ([`s2s_sim::ENVIRONMENT_STATE_NAMES`]).
+/// `s2s.environment_state` ([`s2s_sim::ENVIRONMENT_STATE_NAMES`]).
 const OBJECT_POSE: Range<usize> = 0..7;
 const TARGET_POSITION: Range<usize> = 14..17;
 
@@ -155,7 +155,7 @@ impl Source {
         for (t, frame) in episode.frames.iter().enumerate() {
             if frame.environment_state.len() != expected_state {
                 return Err(bad(if frame.environment_state.is_empty() {
-                    "has no observation.environment_state (the object's pose per frame), which MimicGen needs to place its segments; \
+                    "has no world state (s2s.environment_state: the object's pose per frame), which MimicGen needs to place its segments; \
                      record the seeds with `s2s seeds`"
                         .into()
                 } else {

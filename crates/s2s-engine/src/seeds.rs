@@ -74,8 +74,6 @@ pub fn record_seeds(sim: &Arc<SimModel>, placement: SeedPlacement, image_size: u
     run_episodes(&mut pool, &mut controller, requests, u32::MAX, |_| {})
 }
 
-const ENVIRONMENT_STATE: &str = "observation.environment_state";
-
 /// Most episodes read from a seed dataset: seeds are a handful of demonstrations, and each is
 /// held decoded in memory while D(0) is written.
 pub const MAX_SEED_EPISODES: usize = 64;
@@ -85,7 +83,8 @@ pub const MAX_SEED_EPISODES: usize = 64;
 /// size, control rate, state and action) before anything is written, each mismatch a one-line
 /// error naming the dataset, the feature and the fix. Nothing is resized or converted: a camera
 /// order other than the task's is the one thing taken as it is (the images are put in the task's
-/// order). The world state (`observation.environment_state`) must be the task's, since the
+/// order). The world state (`s2s.environment_state`, or `observation.environment_state` as an
+/// older build or a privileged dataset keeps it) must be the task's, since the
 /// loop's rollouts and metrics record it beside the seeds. The episodes become D(0)'s seeds: origin
 /// `seed`, their start read from the world state's first frame, their recorded start state and
 /// outcome kept where the dataset has them (ours), none otherwise (replay then refuses them).
@@ -135,13 +134,14 @@ pub fn seeds_from_dataset(root: &Path, sim: &SimModel, expected: &DatasetFeature
     if have.environment_state_names != expected.environment_state_names {
         return Err(bad(if have.environment_state_names.is_empty() {
             format!(
-                "it has no {} (the world state the loop records beside its rollouts): record the seeds in the task's simulation (s2s seeds, or the seed2scale Gymnasium environments)",
-                ENVIRONMENT_STATE
+                "it has no world state ({} or {}), which the loop records beside its rollouts: record the seeds in the task's simulation (s2s seeds, or the seed2scale recorder)",
+                s2s_data::ENVIRONMENT_STATE,
+                s2s_data::OBSERVATION_ENVIRONMENT_STATE
             )
         } else {
             format!(
                 "its {} is [{}], task {task}'s is [{}]",
-                ENVIRONMENT_STATE,
+                have.world_state.key(),
                 have.environment_state_names.join(", "),
                 expected.environment_state_names.join(", ")
             )
@@ -300,7 +300,7 @@ mod tests {
             ("size", small, &shrunk, "its images are 16x16, this run records 32x32"),
             ("fps", fps, &at_30, "recorded at 30 fps, task cylinder-to-box is controlled at 15 Hz"),
             ("action", arm, &short, "its action is [joint1"),
-            ("world", blind, &unseen, "it has no observation.environment_state"),
+            ("world", blind, &unseen, "it has no world state (s2s.environment_state or observation.environment_state)"),
             ("empty", expected.clone(), &[], "it holds no episodes"),
             ("task", expected.clone(), &other_task, "episode 0 is of task \"stack the cans\", which is no task of this run"),
             ("failed", expected.clone(), &failed, "episode 0 is recorded as failed"),

@@ -256,6 +256,7 @@ mod tests {
             state_names: vec!["s".into()],
             action_names: vec!["a".into()],
             environment_state_names: Vec::new(),
+            world_state: Default::default(),
         };
         let episode = TrainingEpisode {
             instruction: "x".into(),

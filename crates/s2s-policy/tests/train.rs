@@ -30,6 +30,7 @@ fn set() -> TrainingSet {
         state_names: vec!["a".into(), "b".into(), "c".into()],
         action_names: vec!["a".into(), "b".into(), "c".into()],
         environment_state_names: Vec::new(),
+        world_state: Default::default(),
     };
     let episodes = (0..3)
         .map(|e| TrainingEpisode {

@@ -154,6 +154,7 @@ impl SimModel {
             state_names: names.clone(),
             action_names: names,
             environment_state_names: ENVIRONMENT_STATE_NAMES.iter().map(|n| n.to_string()).collect(),
+            world_state: Default::default(),
         }
     }
 
@@ -230,7 +231,7 @@ pub struct Privileged {
     pub arm_qpos: [f64; ARM_JOINTS],
 }
 
-/// Names of the values of `observation.environment_state`, in order.
+/// Names of the values of `s2s.environment_state`, in order.
 pub const ENVIRONMENT_STATE_NAMES: [&str; 17] = [
     "object_x_m",
     "object_y_m",
@@ -252,7 +253,7 @@ pub const ENVIRONMENT_STATE_NAMES: [&str; 17] = [
 ];
 
 impl Privileged {
-    /// The world state recorded with every frame (`observation.environment_state`): the object's
+    /// The world state recorded with every frame (`s2s.environment_state`): the object's
     /// pose, the tool centre point's pose and the target's position, as [`ENVIRONMENT_STATE_NAMES`].
     pub fn environment_state(&self) -> Vec<f32> {
         let mut values = Vec::with_capacity(ENVIRONMENT_STATE_NAMES.len());

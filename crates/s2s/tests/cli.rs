@@ -157,10 +157,10 @@ fn seeds_are_four_successful_corner_episodes_in_a_sound_dataset() {
     assert_eq!(info["origins"]["seed"], 4);
     assert!(info["frames"].as_u64().unwrap() > 400);
     // The world state is a feature of every frame, with its names in info.json.
-    let environment = info["features"].as_array().unwrap().iter().find(|f| f["name"] == "observation.environment_state").cloned();
-    assert_eq!(environment, Some(serde_json::json!({"name": "observation.environment_state", "dtype": "float32", "shape": [17]})), "{info}");
+    let environment = info["features"].as_array().unwrap().iter().find(|f| f["name"] == "s2s.environment_state").cloned();
+    assert_eq!(environment, Some(serde_json::json!({"name": "s2s.environment_state", "dtype": "float32", "shape": [17]})), "{info}");
     let info_json: serde_json::Value = serde_json::from_slice(&std::fs::read(seeds.join("meta/info.json")).unwrap()).unwrap();
-    assert_eq!(info_json["features"]["observation.environment_state"]["names"][0], "object_x_m");
+    assert_eq!(info_json["features"]["s2s.environment_state"]["names"][0], "object_x_m");
 }
 
 #[test]
@@ -394,7 +394,7 @@ fn mimicgen_generates_from_seeds_and_refuses_seeds_without_world_state() {
     assert!(rate > 0.0 && rate <= 1.0 && report["attempts"].as_u64().unwrap() >= 2);
     let info = stdout_json(&run(&["data", "info", out.to_str().unwrap(), "--json"]));
     assert_eq!(info["origins"], serde_json::json!({"baseline": 2}));
-    // The same seeds written without observation.environment_state (as another writer would).
+    // The same seeds written without the world state (as another writer would).
     let dataset = s2s_data::LeRobotDataset::open(&seeds).unwrap();
     let mut features = dataset.features().clone();
     features.environment_state_names.clear();
@@ -411,7 +411,7 @@ fn mimicgen_generates_from_seeds_and_refuses_seeds_without_world_state() {
     let output =
         run(&["mimicgen", "--seeds", stripped.to_str().unwrap(), "--task", "cylinder-to-box", "--episodes", "2", "--out", refused.to_str().unwrap()]);
     assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
-    assert!(stderr(&output).contains("seed episode 0: has no observation.environment_state"), "{}", stderr(&output));
+    assert!(stderr(&output).contains("seed episode 0: has no world state (s2s.environment_state"), "{}", stderr(&output));
     assert!(!refused.exists(), "nothing is written for a refused input");
 }
 
@@ -476,22 +476,80 @@ fn lerobot_trains_act_on_our_seeds_and_evaluates_it_in_our_task() {
         .output()
         .unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
-    // lerobot-eval in our task through the plugin (`--env.type=seed2scale`), on grid starts; the
-    // policy was trained with the dataset's world state, so the environment hands it over.
-    let evaluated = dir.path().join("eval");
-    let output = Command::new(bin.join("lerobot-eval"))
-        .arg(format!("--policy.path={}", trained.join("checkpoints/last/pretrained_model").display()))
-        .args(["--env.type=seed2scale", "--env.task=cylinder-to-box", "--env.environment_state=true", "--eval.n_episodes=4"])
-        .args(["--eval.batch_size=2", "--policy.device=cpu"])
-        .arg(format!("--output_dir={}", evaluated.display()))
-        .env("HF_HUB_OFFLINE", "1")
-        .output()
-        .unwrap();
+    // Trained the ordinary way on our data, the policy sees the cameras and the robot's state:
+    // the world state is in every frame, but not under a name lerobot hands its policies.
+    let pretrained = trained.join("checkpoints/last/pretrained_model");
+    let policy: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(pretrained.join("config.json")).unwrap()).unwrap();
+    let inputs: Vec<&String> = policy["input_features"].as_object().unwrap().keys().collect();
+    assert_eq!(inputs, ["observation.images.front", "observation.images.wrist", "observation.state"], "{policy}");
+    // lerobot-eval in every built-in task through the plugin (`--env.type=seed2scale`), on grid
+    // starts, without extra flags, each task at its own episode length.
+    for task in ["cylinder-to-box", "chip-to-basket", "can-stacking"] {
+        let evaluated = dir.path().join(format!("eval-{task}"));
+        let output = Command::new(bin.join("lerobot-eval"))
+            .arg(format!("--policy.path={}", pretrained.display()))
+            .args(["--env.type=seed2scale", &format!("--env.task={task}"), "--eval.n_episodes=2"])
+            .args(["--eval.batch_size=2", "--policy.device=cpu"])
+            .arg(format!("--output_dir={}", evaluated.display()))
+            .env("HF_HUB_OFFLINE", "1")
+            .output()
+            .unwrap();
+        assert!(output.status.success(), "{task}: {}", stderr(&output));
+        let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(evaluated.join("eval_info.json")).unwrap()).unwrap();
+        let overall = &info["overall"];
+        assert_eq!(overall["n_episodes"], 2, "{info}");
+        let success = overall["pc_success"].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&success), "{info}");
+        eprintln!("lerobot-eval: ACT after 200 steps on 4 cylinder-to-box seeds succeeded on {success}% of 2 grid starts of {task}");
+    }
+}
+
+/// `s2s data world-state`: a copy with the world state as `observation.environment_state` (a
+/// privileged dataset) and back, each checking out, the rows and pictures unchanged; the source
+/// is only read, and a dataset without a world state, or an output inside the input, is refused.
+#[test]
+fn the_world_state_moves_between_its_names_and_nothing_else_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let seeds = dir.path().join("seeds");
+    assert!(run(&["seeds", "--task", "cylinder-to-box", "--image-size", "32", "--out", seeds.to_str().unwrap()]).status.success());
+    let features = |dataset: &Path| -> Vec<String> {
+        let info: serde_json::Value = serde_json::from_slice(&std::fs::read(dataset.join("meta/info.json")).unwrap()).unwrap();
+        info["features"].as_object().unwrap().keys().filter(|k| k.contains("environment_state")).cloned().collect()
+    };
+    assert_eq!(features(&seeds), ["s2s.environment_state"]);
+    let before = std::fs::read(seeds.join("meta/info.json")).unwrap();
+    let privileged = dir.path().join("privileged");
+    let output = run(&["data", "world-state", seeds.to_str().unwrap(), "--as", "observation", "--out", privileged.to_str().unwrap()]);
     assert!(output.status.success(), "{}", stderr(&output));
-    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(evaluated.join("eval_info.json")).unwrap()).unwrap();
-    let overall = &info["overall"];
-    assert_eq!(overall["n_episodes"], 4, "{info}");
-    let success = overall["pc_success"].as_f64().unwrap();
-    assert!((0.0..=100.0).contains(&success), "{info}");
-    eprintln!("lerobot-eval: ACT after 200 steps on 4 seeds succeeded on {success}% of 4 grid starts");
+    assert_eq!(features(&privileged), ["observation.environment_state"]);
+    let back = dir.path().join("back");
+    let output = run(&["data", "world-state", privileged.to_str().unwrap(), "--out", back.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(features(&back), ["s2s.environment_state"]);
+    assert_eq!(std::fs::read(seeds.join("meta/info.json")).unwrap(), before, "the source changed");
+    let summary = |dataset: &Path| {
+        let path = dataset.to_str().unwrap();
+        let check = stdout_json(&run(&["data", "check", path, "--json"]));
+        assert_eq!(check["problems"], serde_json::json!([]), "{path}: {check}");
+        // The grasp metrics read the world state: the same under either name.
+        let mut metrics = stdout_json(&run(&["metrics", path, "--json"]));
+        metrics.as_object_mut().unwrap().remove("dataset");
+        (metrics, stdout_json(&run(&["data", "info", path, "--json"]))["frames"].clone())
+    };
+    let original = summary(&seeds);
+    assert_eq!(summary(&privileged), original);
+    assert_eq!(summary(&back), original);
+    // The pictures were copied, not encoded again: the videos are as long.
+    for camera in ["front", "wrist"] {
+        let video = |dataset: &Path| std::fs::read(dataset.join(format!("videos/observation.images.{camera}/chunk-000/file-000.mp4"))).unwrap().len();
+        assert_eq!(video(&back), video(&seeds), "{camera}");
+    }
+    let nested = seeds.join("inside");
+    let refused = run(&["data", "world-state", seeds.to_str().unwrap(), "--out", nested.to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/lerobot-0.6.1-two-cameras");
+    let refused = run(&["data", "world-state", fixture.to_str().unwrap(), "--out", dir.path().join("none").to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("holds no world state"), "{}", stderr(&refused));
+    assert!(!dir.path().join("none").exists());
 }

@@ -6,11 +6,13 @@
 path to a ``task.toml`` of your own; the episode length and fps are the task's own unless given.
 Observations follow gym-aloha's keys: ``pixels/front`` and ``pixels/wrist`` become
 ``observation.images.front`` and ``...wrist``, ``agent_pos`` becomes ``observation.state``, as
-in the datasets ``s2s run`` writes. Those datasets also hold ``observation.environment_state``
-(the object's and the hand's poses, the target: the simulator's ground truth), and a policy that
-lerobot trains on them takes it as an input when the dataset has it (ACT does); evaluate such a
-policy with ``--env.environment_state=true`` (the environment then hands it the same 17 values),
-and say so: it is not a vision-only policy.
+in the datasets ``s2s run`` writes. Those datasets also hold the simulator's ground truth (the
+object's and the hand's poses, the target) as ``s2s.environment_state``, a name lerobot does not
+hand its policies, so a policy trained on them sees the cameras and the robot's state only and is
+evaluated here without extra flags. A privileged dataset (``s2s data world-state DIR --out NEW
+--as observation``) holds it as ``observation.environment_state``, which lerobot's policies take
+as an input (ACT does); evaluate such a policy with ``--env.environment_state=true`` (the
+environment then hands it the same 17 values), and say so: it is not a vision-only policy.
 """
 
 from dataclasses import dataclass, field

@@ -17,7 +17,6 @@ use arrow_schema::{DataType, Field};
 use serde_json::Value;
 
 use super::episodes_table::{EpisodeMeta, VideoLocation, episodes_batch};
-use super::features::ENVIRONMENT_STATE;
 use super::{DatasetFeatures, LeRobotDataset};
 use crate::fsutil::{create_parent, rename_synced, sync_dir, sync_file, write_atomic};
 use crate::stats::FeatureStats;
@@ -552,7 +551,7 @@ fn rows_stats(
     stats.insert("observation.state".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.state))));
     stats.insert("action".into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.action))));
     if !features.environment_state_names.is_empty() {
-        stats.insert(ENVIRONMENT_STATE.into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.environment_state))));
+        stats.insert(features.world_state.key().into(), FeatureStats::of_rows(&to_f64(&mut episode.frames.iter().map(|f| &f.environment_state))));
     }
     let fps = f64::from(episode.fps);
     stats.insert("timestamp".into(), FeatureStats::of_rows(&rows_of(&mut (0..n).map(|i| f64::from(i as f32 / fps as f32)))));

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use arrow_array::{ArrayRef, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{Field, Schema};
 
-use super::features::{ENVIRONMENT_STATE, INDEX_FEATURES};
+use super::features::INDEX_FEATURES;
 use super::{DatasetFeatures, LeRobotDataset};
 use crate::fsutil::collect_files;
 use crate::stats::{FeatureStats, QUANTILES};
@@ -103,7 +103,7 @@ pub(crate) fn episodes_batch(metas: &[EpisodeMeta], features: &DatasetFeatures) 
     let mut stat_names: Vec<String> = features.camera_keys();
     stat_names.push("observation.state".into());
     if !features.environment_state_names.is_empty() {
-        stat_names.push(ENVIRONMENT_STATE.into());
+        stat_names.push(features.world_state.key().into());
     }
     stat_names.extend(["action", "timestamp"].map(String::from));
     stat_names.extend(INDEX_FEATURES.map(String::from));

@@ -29,13 +29,50 @@ pub struct DatasetFeatures {
     pub image_width: u32,
     pub state_names: Vec<String>,
     pub action_names: Vec<String>,
-    /// Names of `observation.environment_state` (the world state the simulator knows: object
-    /// and tool poses, the target); empty when the dataset has no such feature.
+    /// Names of the world state the simulator knows (object and tool poses, the target),
+    /// stored under [`DatasetFeatures::world_state`]'s key; empty when the dataset has none.
     pub environment_state_names: Vec<String>,
+    /// Under which name the world state is stored.
+    pub world_state: WorldStateKey,
 }
 
-/// LeRobot's name for non-image state that is not the robot's own.
-pub const ENVIRONMENT_STATE: &str = "observation.environment_state";
+/// Where our datasets keep the world state: beside the observations, under a name lerobot does
+/// not hand its policies (it takes every `observation.*` feature as an input), so that a policy
+/// trained on our data the ordinary way sees only what a robot sees.
+pub const ENVIRONMENT_STATE: &str = "s2s.environment_state";
+
+/// LeRobot's name for non-image state that is not the robot's own: a policy lerobot trains
+/// takes it as an input. Datasets an older build wrote keep the world state there, and so do
+/// privileged ones (`s2s data world-state --as observation`).
+pub const OBSERVATION_ENVIRONMENT_STATE: &str = "observation.environment_state";
+
+/// Under which of its two names a dataset stores the world state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WorldStateKey {
+    /// [`ENVIRONMENT_STATE`]: not an observation, so no policy lerobot trains reads it.
+    #[default]
+    Hidden,
+    /// [`OBSERVATION_ENVIRONMENT_STATE`]: an input of the policies lerobot trains (privileged).
+    Observation,
+}
+
+impl WorldStateKey {
+    /// The feature's name.
+    pub fn key(self) -> &'static str {
+        match self {
+            WorldStateKey::Hidden => ENVIRONMENT_STATE,
+            WorldStateKey::Observation => OBSERVATION_ENVIRONMENT_STATE,
+        }
+    }
+
+    /// `hidden` or `observation`.
+    pub fn name(self) -> &'static str {
+        match self {
+            WorldStateKey::Hidden => "hidden",
+            WorldStateKey::Observation => "observation",
+        }
+    }
+}
 
 impl DatasetFeatures {
     /// One line: cameras, image size, state and action widths, rate.
@@ -86,7 +123,7 @@ impl DatasetFeatures {
         features.insert("observation.state".into(), json!({"dtype": "float32", "shape": [self.state_names.len()], "names": self.state_names}));
         if !self.environment_state_names.is_empty() {
             features.insert(
-                ENVIRONMENT_STATE.into(),
+                self.world_state.key().into(),
                 json!({"dtype": "float32", "shape": [self.environment_state_names.len()], "names": self.environment_state_names}),
             );
         }
@@ -147,6 +184,13 @@ impl DatasetFeatures {
                 .and_then(|names| names.iter().map(|n| n.as_str().map(str::to_string)).collect());
             Ok(given.unwrap_or_else(|| (0..dims).map(|i| format!("{key}_{i}")).collect()))
         };
+        let world_state = match (info.features.contains_key(ENVIRONMENT_STATE), info.features.contains_key(OBSERVATION_ENVIRONMENT_STATE)) {
+            (true, true) => {
+                return Err(corrupt(format!("features hold both {ENVIRONMENT_STATE} and {OBSERVATION_ENVIRONMENT_STATE}: one world state")));
+            }
+            (false, true) => WorldStateKey::Observation,
+            _ => WorldStateKey::Hidden,
+        };
         Ok(DatasetFeatures {
             fps: info.fps,
             robot_type: info.robot_type.clone().unwrap_or_default(),
@@ -155,7 +199,8 @@ impl DatasetFeatures {
             image_width: width,
             state_names: names("observation.state")?,
             action_names: names("action")?,
-            environment_state_names: if info.features.contains_key(ENVIRONMENT_STATE) { names(ENVIRONMENT_STATE)? } else { Vec::new() },
+            environment_state_names: if info.features.contains_key(world_state.key()) { names(world_state.key())? } else { Vec::new() },
+            world_state,
         })
     }
 
@@ -164,7 +209,7 @@ impl DatasetFeatures {
         let vector = |dims: usize| DataType::FixedSizeList(Arc::new(Field::new(ELEMENT, DataType::Float32, true)), dims as i32);
         let mut fields = vec![Field::new("observation.state", vector(self.state_names.len()), true)];
         if !self.environment_state_names.is_empty() {
-            fields.push(Field::new(ENVIRONMENT_STATE, vector(self.environment_state_names.len()), true));
+            fields.push(Field::new(self.world_state.key(), vector(self.environment_state_names.len()), true));
         }
         fields.extend([
             Field::new("action", vector(self.action_names.len()), true),
@@ -186,7 +231,7 @@ impl DatasetFeatures {
             "task_index": value("int64"),
         }}});
         if !self.environment_state_names.is_empty() {
-            hf["info"]["features"][ENVIRONMENT_STATE] = list(self.environment_state_names.len());
+            hf["info"]["features"][self.world_state.key()] = list(self.environment_state_names.len());
         }
         let metadata: std::collections::HashMap<String, String> = [("huggingface".to_string(), hf.to_string())].into_iter().collect();
         Arc::new(Schema::new(fields).with_metadata(metadata))
@@ -219,9 +264,10 @@ impl DatasetFeatures {
             }
             if frame.environment_state.len() != self.environment_state_names.len() {
                 return Err(mismatch(format!(
-                    "has an environment state of {} values, the dataset {} ({ENVIRONMENT_STATE})",
+                    "has an environment state of {} values, the dataset {} ({})",
                     frame.environment_state.len(),
-                    self.environment_state_names.len()
+                    self.environment_state_names.len(),
+                    self.world_state.key()
                 )));
             }
         }

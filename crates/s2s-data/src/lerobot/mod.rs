@@ -38,7 +38,7 @@ pub(crate) use append::{data_batch, placement_stats};
 pub(crate) use episodes_table::episodes_batch;
 pub use episodes_table::{EpisodeMeta, VideoLocation};
 pub(crate) use features::Info;
-pub use features::{DatasetFeatures, ENVIRONMENT_STATE, MAX_FPS, MAX_IMAGE_SIDE, MAX_VECTOR_DIMS};
+pub use features::{DatasetFeatures, ENVIRONMENT_STATE, MAX_FPS, MAX_IMAGE_SIDE, MAX_VECTOR_DIMS, OBSERVATION_ENVIRONMENT_STATE, WorldStateKey};
 pub use read::EpisodeFrames;
 
 use crate::DataError;

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
-use super::{ENVIRONMENT_STATE, EpisodeMeta, LeRobotDataset};
+use super::{EpisodeMeta, LeRobotDataset};
 use crate::table;
 use crate::{DataError, Episode, Frame, Image, Origin, Provenance};
 
@@ -11,7 +11,7 @@ use crate::{DataError, Episode, Frame, Image, Origin, Provenance};
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeFrames {
     pub state: Vec<Vec<f32>>,
-    /// `observation.environment_state` per frame (empty rows when the dataset has none).
+    /// `s2s.environment_state` per frame (empty rows when the dataset has none).
     pub environment_state: Vec<Vec<f32>>,
     pub action: Vec<Vec<f32>>,
     pub timestamp: Vec<f32>,
@@ -53,12 +53,13 @@ impl LeRobotDataset {
                 });
             }
             let environment_width = self.features.environment_state_names.len();
+            let world_state = self.features.world_state.key();
             let environment = if environment_width > 0 {
-                let rows = to_f32(table::nested_f64_rows(&batch, ENVIRONMENT_STATE, &path)?);
+                let rows = to_f32(table::nested_f64_rows(&batch, world_state, &path)?);
                 if let Some(row) = rows.iter().position(|r| r.len() != environment_width) {
                     return Err(DataError::Corrupt {
                         path: path.clone(),
-                        message: format!("row {row} has {} {ENVIRONMENT_STATE} values, info.json says {environment_width}", rows[row].len()),
+                        message: format!("row {row} has {} {world_state} values, info.json says {environment_width}", rows[row].len()),
                     });
                 }
                 rows
@@ -79,7 +80,7 @@ impl LeRobotDataset {
                         format!("negative index (episode {}, frame {}, task {})", episode_index[row], frame_index[row], task_index[row]),
                     ));
                 }
-                let values = [("observation.state", &state[row]), ("action", &action[row]), (ENVIRONMENT_STATE, &environment[row])];
+                let values = [("observation.state", &state[row]), ("action", &action[row]), (world_state, &environment[row])];
                 if let Some((name, _)) = values.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
                     return Err(bad_row(row, format!("{name} holds a value that is not finite (NaN or infinite)")));
                 }

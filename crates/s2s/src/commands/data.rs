@@ -1,7 +1,7 @@
 use std::path::PathBuf;
 
 use s2s_data::journal::Recovery;
-use s2s_data::{LeRobotDataset, check::check, merge::merge};
+use s2s_data::{LeRobotDataset, WorldStateKey, check::check, merge::merge};
 
 #[derive(clap::Subcommand)]
 pub enum Command {
@@ -18,6 +18,32 @@ pub enum Command {
     /// Finish or roll back an append that was interrupted (a crash, a kill), after checking
     /// that its journal names only files the append itself created.
     Recover(RecoverArgs),
+    /// Write a copy of a dataset with its world state under the other name: `hidden`
+    /// (s2s.environment_state, which lerobot does not hand its policies; what this build writes,
+    /// and the way to bring a dataset an older build wrote up to date) or `observation`
+    /// (observation.environment_state, which every policy lerobot trains takes as an input: a
+    /// privileged dataset). The pictures are copied, not encoded again; DIR is only read.
+    WorldState(WorldStateArgs),
+}
+
+#[derive(clap::Args)]
+pub struct WorldStateArgs {
+    dir: PathBuf,
+    /// The new dataset's directory (must not exist).
+    #[arg(long)]
+    out: PathBuf,
+    /// Where the copy keeps the world state: `hidden` or `observation`.
+    #[arg(long = "as", value_enum, default_value = "hidden")]
+    key: WorldStateName,
+}
+
+/// `--as` of `s2s data world-state`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum WorldStateName {
+    /// s2s.environment_state: not an input of the policies lerobot trains.
+    Hidden,
+    /// observation.environment_state: an input of the policies lerobot trains (privileged).
+    Observation,
 }
 
 #[derive(clap::Args)]
@@ -63,6 +89,35 @@ pub struct MergeArgs {
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
+        Command::WorldState(args) => {
+            super::guard_output(&args.out, &[&args.dir], false, |_| false)?;
+            let source = LeRobotDataset::open(&args.dir)?;
+            if source.features().environment_state_names.is_empty() {
+                return Err(super::bad_input(format!("{} holds no world state to put under another name", args.dir.display())));
+            }
+            let mut features = source.features().clone();
+            features.world_state = match args.key {
+                WorldStateName::Hidden => WorldStateKey::Hidden,
+                WorldStateName::Observation => WorldStateKey::Observation,
+            };
+            let key = features.world_state.key();
+            let (episodes, frames) = super::write_new_dataset(&args.out, false, |staging| {
+                let mut copy = LeRobotDataset::create(staging, features)?;
+                let indices: Vec<u64> = source.episodes().iter().map(|m| m.episode_index).collect();
+                for batch in indices.chunks(16) {
+                    let rows = batch.iter().map(|&i| Ok((i, source.read_episode(i, false)?))).collect::<anyhow::Result<Vec<_>>>()?;
+                    if copy.try_append_copied(&source, &rows)?.is_none() {
+                        // Videos an older build wrote may not start each episode at a keyframe:
+                        // those pictures are decoded and encoded again.
+                        let whole = batch.iter().map(|&i| source.read_episode(i, true)).collect::<Result<Vec<_>, _>>()?;
+                        copy.append(&whole)?;
+                    }
+                }
+                Ok((copy.episodes().len(), copy.total_frames()))
+            })?;
+            println!("{}: {episodes} episodes, {frames} frames, the world state as {key}", args.out.display());
+            Ok(())
+        }
         Command::Retime(args) => {
             let dataset = LeRobotDataset::open(&args.dir)?;
             let retimed = dataset.retime_videos()?;

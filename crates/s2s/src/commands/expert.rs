@@ -46,7 +46,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0, conflicts_with = "grasp_as_recorded")]
     grasp_offset_mm: f64,
     /// With --starts-of, each demonstration closes the gripper where that episode's did,
-    /// relative to the object (read from its `observation.environment_state`), with the expert's
+    /// relative to the object (read from its `s2s.environment_state`), with the expert's
     /// own motion: a collector's grasp points without the rest of its trajectory.
     #[arg(long, requires = "starts_of")]
     grasp_as_recorded: bool,

@@ -69,7 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<22} {:>11.3}% {:>11.3}%", "HF power ratio", mean.hf_power_ratio * 100.0, median.hf_power_ratio * 100.0);
     if !grasp.is_empty() {
         let mm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
-        println!("\ngrasps (observation.environment_state: the simulator's ground truth), by origin");
+        println!("\ngrasps (the world state: the simulator's ground truth), by origin");
         println!(
             "{:<20} {:>8} {:>8} {:>10} {:>7} {:>9} {:>17} {:>17} {:>18}",
             "origin", "episodes", "grasped", "offset mm", "p90 mm", "slide mm", "x: gain, scatter", "y: gain, scatter", "toward seed (n)"

@@ -59,7 +59,7 @@ pub struct Args {
     /// expert's (`seeds`): every episode whose task is a run task's instruction, 1 or more per
     /// task. It must record what the run records: the task's cameras (any order) at the run's
     /// image size, the task's control rate as fps, its robot's state and action, and the world
-    /// state (observation.environment_state); nothing is resized or resampled, and a mismatch
+    /// state (s2s.environment_state); nothing is resized or resampled, and a mismatch
     /// is refused with what to change. Recorded by `s2s seeds`, the Python recorder, or
     /// lerobot's writer in the seed2scale environments.
     #[arg(long)]
