@@ -392,8 +392,9 @@ impl Arm {
     }
 }
 
-/// What a controller of the task needs to know of it: the expert's heights (grasp, carry,
-/// release, m), the gripper's widest opening (m), the control rate and the time limit.
+/// What a controller or a dataset writer needs to know of the task: the expert's heights (grasp,
+/// carry, release, m), the gripper's widest opening (m), the control rate, the time limit, and
+/// the cameras and the names of the state, action and world-state values its datasets hold.
 #[pyfunction]
 fn task_info<'py>(py: Python<'py>, task: &str) -> PyResult<Bound<'py, PyDict>> {
     let sim = load(task)?;
@@ -407,6 +408,12 @@ fn task_info<'py>(py: Python<'py>, task: &str) -> PyResult<Bound<'py, PyDict>> {
     dict.set_item("lift_height_m", spec.expert.lift_height_m)?;
     dict.set_item("release_height_m", spec.expert.release_height_m)?;
     dict.set_item("gripper_open_m", GRIPPER_MAX_OPENING_M)?;
+    // The names a dataset of the task gives its vectors (as `s2s run --seeds` checks them).
+    let features = sim.dataset_features(16, 16);
+    dict.set_item("cameras", features.cameras)?;
+    dict.set_item("state_names", features.state_names)?;
+    dict.set_item("action_names", features.action_names)?;
+    dict.set_item("environment_state_names", features.environment_state_names)?;
     Ok(dict)
 }
 

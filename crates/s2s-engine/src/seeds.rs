@@ -119,11 +119,11 @@ pub fn seeds_from_dataset(root: &Path, sim: &SimModel, expected: &DatasetFeature
             have.fps, expected.fps
         )));
     }
+    let unnamed = |have: &[String], key: &str| have.iter().enumerate().all(|(i, name)| *name == format!("{key}_{i}"));
     for (key, have, want) in [("observation.state", &have.state_names, &expected.state_names), ("action", &have.action_names, &expected.action_names)]
     {
         // A writer that named no element gets `<key>_<i>`: only the width can be checked.
-        let unnamed = have.iter().enumerate().all(|(i, name)| *name == format!("{key}_{i}"));
-        if have.len() != want.len() || !(unnamed || have == want) {
+        if have.len() != want.len() || !(unnamed(have, key) || have == want) {
             return Err(bad(format!(
                 "its {key} is [{}], task {task}'s robot has [{}]: record the seeds with the task's robot (joint positions in rad, then the gripper opening in m)",
                 have.join(", "),
@@ -131,7 +131,11 @@ pub fn seeds_from_dataset(root: &Path, sim: &SimModel, expected: &DatasetFeature
             )));
         }
     }
-    if have.environment_state_names != expected.environment_state_names {
+    // Unnamed world-state values of the task's width are taken in the task's order.
+    let world_unnamed = unnamed(&have.environment_state_names, have.world_state.key())
+        && have.environment_state_names.len() == expected.environment_state_names.len()
+        && !have.environment_state_names.is_empty();
+    if have.environment_state_names != expected.environment_state_names && !world_unnamed {
         return Err(bad(if have.environment_state_names.is_empty() {
             format!(
                 "it has no world state ({} or {}), which the loop records beside its rollouts: record the seeds in the task's simulation (s2s seeds, or the seed2scale recorder)",

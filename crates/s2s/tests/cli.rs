@@ -553,3 +553,26 @@ fn the_world_state_moves_between_its_names_and_nothing_else_changes() {
     assert!(stderr(&refused).contains("holds no world state"), "{}", stderr(&refused));
     assert!(!dir.path().join("none").exists());
 }
+
+/// Seeds lerobot's own writer made, recorded in our Gymnasium environment (4 episodes, the
+/// expert's actions), start `s2s run --seeds`: D(0) is those 4 episodes.
+#[test]
+#[ignore = "needs the lerobot venv: scripts/setup.sh --lerobot, then cargo test -p s2s --test cli -- --ignored"]
+fn a_run_starts_from_seeds_lerobot_wrote() {
+    let dir = tempfile::tempdir().unwrap();
+    let python = test_python().parent().unwrap().parent().unwrap().parent().unwrap().join("lerobot-venv/bin/python");
+    assert!(python.exists(), "{} is missing: run scripts/setup.sh --lerobot", python.display());
+    let seeds = dir.path().join("lerobot-seeds");
+    let output =
+        Command::new(&python).arg(python_script("lerobot_record_seeds.py")).arg(&seeds).arg("32").env("HF_HUB_OFFLINE", "1").output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(&config, "iterations = 1\ntrain-steps = 2\nbatch-size = 2\nenvs = 2\nimage-size = 32\neval-episodes = 1\nheld-out-episodes = 0\n[target]\nenabled = false\n").unwrap();
+    let out = dir.path().join("run");
+    let output = run(&["run", "--quiet", "--config", config.to_str().unwrap(), "--seeds", seeds.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let info = stdout_json(&run(&["data", "info", out.join("dataset").to_str().unwrap(), "--json"]));
+    assert_eq!(info["origins"], serde_json::json!({"seed": 4}), "{info}");
+    let check = stdout_json(&run(&["data", "check", out.join("dataset").to_str().unwrap(), "--json"]));
+    assert_eq!(check["problems"], serde_json::json!([]), "{check}");
+}
