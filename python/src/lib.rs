@@ -338,17 +338,20 @@ impl Recorder {
         }
         let name = self.out.file_name().ok_or_else(|| bad(format!("{} names no directory", self.out.display())))?;
         let staging = self.out.with_file_name(format!(".{}.partial", name.to_string_lossy()));
+        if staging.exists() {
+            // Not removed: it may be anything; what an interrupted save left is the user's to look at.
+            return Err(bad(format!("{} exists (an interrupted save?): remove it, or save elsewhere", staging.display())));
+        }
         let written = (|| -> Result<(), String> {
-            if staging.exists() {
-                std::fs::remove_dir_all(&staging).map_err(|e| format!("{}: {e}", staging.display()))?;
-            }
             let features = self.sim.dataset_features(self.image_size, self.image_size);
             let mut dataset = LeRobotDataset::create(&staging, features).map_err(|e| e.to_string())?;
             dataset.append(&self.kept).map_err(|e| e.to_string())?;
             std::fs::rename(&staging, &self.out).map_err(|e| format!("{}: {e}", self.out.display()))
         })();
         if let Err(message) = written {
-            let _ = std::fs::remove_dir_all(&staging);
+            if staging.join("meta/info.json").is_file() {
+                let _ = std::fs::remove_dir_all(&staging);
+            }
             return Err(PyRuntimeError::new_err(message));
         }
         Ok(self.out.clone())
