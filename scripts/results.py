@@ -16,6 +16,7 @@ The manifest names, for each group of results, the command that made the runs an
 directories (relative to the repository root, or absolute):
 
     machine = "..."                        # where the runs ran
+    note = "..."                           # optional: a paragraph under it
     [[default]]                            # a task's built-in default over run seeds
     task = "cylinder-to-box"
     command = "s2s run --seed S --out runs/default-sS"
@@ -404,6 +405,8 @@ def main(argv):
         f"Machine: {spec.get('machine', 'not stated')}.",
         "",
     ]
+    if spec.get("note"):
+        doc += [str(spec["note"]), ""]
     summaries = []
     sections = [
         ("default", "The built-in default", default_section),
