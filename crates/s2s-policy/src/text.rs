@@ -20,7 +20,19 @@ pub enum TextEncoder {
     Hashed { dim: usize },
 }
 
+/// Width of the hashed stand-in where no T5 is given (T5-small's width).
+pub const HASHED_DIM: usize = 512;
+
 impl TextEncoder {
+    /// A run's encoder: T5 from `dir` when one is given ([`TextEncoder::t5_from_dir`]), the hashed
+    /// stand-in of [`HASHED_DIM`] otherwise.
+    pub fn t5_or_hashed(dir: Option<&Path>) -> Result<TextEncoder, PolicyError> {
+        match dir {
+            Some(dir) => TextEncoder::t5_from_dir(dir),
+            None => Ok(TextEncoder::Hashed { dim: HASHED_DIM }),
+        }
+    }
+
     /// Loads `config.json`, `model.safetensors` and `tokenizer.json` from `dir`.
     pub fn t5_from_dir(dir: &Path) -> Result<TextEncoder, PolicyError> {
         let encoder = T5Encoder::load(dir)?;

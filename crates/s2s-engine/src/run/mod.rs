@@ -77,10 +77,7 @@ pub(crate) struct TaskContext {
 
 /// The instruction encoder a run config names: its T5, or the hashed stand-in.
 pub(crate) fn text_encoder(config: &RunConfig) -> Result<TextEncoder, EngineError> {
-    Ok(match &config.t5 {
-        Some(path) => TextEncoder::t5_from_dir(path)?,
-        None => TextEncoder::Hashed { dim: 512 },
-    })
+    Ok(TextEncoder::t5_or_hashed(config.t5.as_deref())?)
 }
 
 /// The simulator models of a run config's tasks (loaded and checked) and the dataset features

@@ -114,10 +114,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
 }
 
 pub fn text_encoder(t5: Option<&std::path::Path>, quiet: bool) -> anyhow::Result<TextEncoder> {
-    let encoder = match t5 {
-        Some(dir) => TextEncoder::t5_from_dir(dir).with_context(|| format!("loading T5 from {}", dir.display()))?,
-        None => TextEncoder::Hashed { dim: 512 },
-    };
+    let encoder = TextEncoder::t5_or_hashed(t5).with_context(|| format!("loading T5 from {}", t5.map_or("-".into(), |d| d.display().to_string())))?;
     if !quiet {
         eprintln!("text encoder: {}", encoder.describe());
     }
