@@ -109,7 +109,7 @@ else
     fetch_mujoco
 fi
 if [ "$want_test" = 1 ]; then
-    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15" "numpy>=1.24" "gymnasium>=1.0,<2" "pytest>=8" "maturin>=1.7,<2" "pygame>=2.5,<3"
+    make_venv "$cache_dir/test-venv" python3 "pyarrow>=15" "numpy>=1.24" "gymnasium>=1.1,<2" "pytest>=8" "maturin>=1.7,<2" "pygame>=2.5,<3"
     log "building the seed2scale Python package (python/) into $cache_dir/test-venv"
     PATH="$cache_dir/test-venv/bin:$PATH" "$cache_dir/test-venv/bin/python" -m pip install -q --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps "$repo_root/python"
 fi
