@@ -38,6 +38,8 @@ def record(task, controller, out, starts, image_size=96, keep_failures=False, ma
     ``keep_failures``. Returns a list of ``{"start_xy_m", "steps", "success", "attempts"}``."""
     if not starts:
         raise ValueError("starts is empty: give at least one (x, y) start")
+    if not 16 <= int(image_size) <= 480:
+        raise ValueError(f"image_size must be within 16-480 pixels, got {image_size}")
     max_attempts = 3 if max_attempts is None else int(max_attempts)
     if max_attempts < 1:
         raise ValueError(f"max_attempts must be at least 1, got {max_attempts}")

@@ -80,6 +80,10 @@ def main(argv=None):
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     if not 0.01 <= args.speed <= 1.0:
         parser.error(f"--speed must be within 0.01-1 m/s, got {args.speed}")
+    if not 16 <= args.image_size <= 480:
+        parser.error(f"--image-size must be within 16-480 pixels, got {args.image_size}")
+    if not 1 <= args.scale <= 16:
+        parser.error(f"--scale must be within 1-16, got {args.scale}")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
         import pygame
@@ -88,7 +92,9 @@ def main(argv=None):
     try:
         recorder = _native.Recorder(args.task, args.out, image_size=args.image_size)
     except ValueError as e:
-        sys.exit(f"error: {e}")
+        # Bad input, as argparse's own errors: one line, exit 2.
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
     teleop = Teleop(args.task, args.speed)
     starts = seed_starts(args.task)
     pygame.init()
